@@ -1,0 +1,114 @@
+"""Checkpoints: one self-describing file that ``torch.load(..., weights_only=True)`` reads.
+
+It carries everything a transfer needs: format name and version, msxfer version, model and
+training configs, weights, normaliser statistics, the skeleton, fps and window, the trajectory
+joint, style names with a style bank (latent mean/std per named style), step and data fingerprint.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from . import __version__
+from .data import skeleton_from_dict, skeleton_to_dict
+from .features import Normaliser
+from .model import FlowConfig, MPFN
+from .motion import Skeleton
+
+FORMAT = "msxfer-checkpoint"
+VERSION = 1
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "checkpoints" / "xia.pt"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used; the message names the file."""
+
+
+@dataclass
+class Checkpoint:
+    """A loaded model with everything needed to use it."""
+
+    model: MPFN
+    config: FlowConfig
+    x_norm: Normaliser
+    r_norm: Normaliser
+    skeleton: Skeleton
+    fps: float
+    window: int
+    tj: int
+    style_names: list[str]
+    style_bank: dict[str, tuple[np.ndarray, np.ndarray]]  # name -> (mean (C',), std (C',))
+    train_config: dict = field(default_factory=dict)
+    step: int = 0
+    fingerprint: str = ""
+    extra: dict = field(default_factory=dict)
+    path: str = ""
+
+
+def to_payload(ck: Checkpoint) -> dict:
+    """The plain dict that is saved (tensors, numbers, strings, lists, dicts only)."""
+    state = {k: v.detach().cpu().clone() for k, v in ck.model.state_dict().items()}
+    bank = {n: {"mean": torch.as_tensor(m, dtype=torch.float32), "std": torch.as_tensor(s, dtype=torch.float32)}
+            for n, (m, s) in ck.style_bank.items()}
+    return {
+        "format": FORMAT, "version": VERSION, "msxfer_version": __version__,
+        "model_config": ck.config.to_dict(), "train_config": ck.train_config, "state_dict": state,
+        "x_norm": ck.x_norm.to_dict(), "r_norm": ck.r_norm.to_dict(),
+        "skeleton": skeleton_to_dict(ck.skeleton), "fps": float(ck.fps), "window": int(ck.window),
+        "trajectory_joint": int(ck.tj), "style_names": list(ck.style_names), "style_bank": bank,
+        "step": int(ck.step), "data_fingerprint": ck.fingerprint, "extra": ck.extra,
+    }
+
+
+def save_checkpoint(ck: Checkpoint, path: str | Path) -> None:
+    """Save atomically; refuses weights that are not finite."""
+    for name, t in ck.model.state_dict().items():
+        if t.is_floating_point() and not torch.isfinite(t).all():
+            raise CheckpointError(f"{path}: refusing to save non-finite weights ({name})")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        torch.save(to_payload(ck), tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def load_checkpoint(path: str | Path | None = None, device: str = "cpu") -> Checkpoint:
+    """Load a checkpoint (default: the one shipped in ``checkpoints/``)."""
+    path = Path(path) if path else DEFAULT_CHECKPOINT
+    if not path.is_file():
+        raise CheckpointError(f"{path}: checkpoint not found")
+    try:
+        p = torch.load(path, map_location=device, weights_only=True)
+    except Exception as e:  # torch raises many types for a file that is not a checkpoint
+        raise CheckpointError(f"{path}: not a readable checkpoint ({type(e).__name__})") from None
+    if not isinstance(p, dict) or p.get("format") != FORMAT:
+        raise CheckpointError(f"{path}: not an msxfer checkpoint")
+    if p.get("version") != VERSION:
+        raise CheckpointError(f"{path}: checkpoint format version {p.get('version')} is not supported "
+                              f"(this msxfer {__version__} reads version {VERSION})")
+    return from_payload(p, str(path))
+
+
+def from_payload(p: dict, path: str = "") -> Checkpoint:
+    cfg = FlowConfig.from_dict(p["model_config"])
+    model = MPFN(cfg)
+    try:
+        model.load_state_dict(p["state_dict"])
+    except RuntimeError as e:
+        raise CheckpointError(f"{path}: weights do not match the model config ({str(e)[:200]})") from None
+    model.eval()
+    bank = {n: (v["mean"].double().numpy(), v["std"].double().numpy()) for n, v in p["style_bank"].items()}
+    return Checkpoint(model, cfg, Normaliser.from_dict(p["x_norm"]), Normaliser.from_dict(p["r_norm"]),
+                      skeleton_from_dict(p["skeleton"]), p["fps"], p["window"], p["trajectory_joint"],
+                      list(p["style_names"]), bank, p.get("train_config", {}), p.get("step", 0),
+                      p.get("data_fingerprint", ""), p.get("extra", {}), path)

@@ -1,0 +1,136 @@
+"""The command line: a thin layer over the library. Each command parses, calls one function, reports.
+
+Results go to stdout, progress and logs to stderr. User errors become one line and a non-zero exit
+(``--debug`` shows the traceback instead).
+"""
+from __future__ import annotations
+
+import functools
+import json
+import sys
+from pathlib import Path
+
+import click
+
+from . import __version__
+
+USER_ERRORS: tuple[type[BaseException], ...] = ()
+
+
+def _user_errors() -> tuple[type[BaseException], ...]:
+    from .bvh import BvhError
+    from .checkpoint import CheckpointError
+    from .data import DataError
+    from .training import TrainError
+    from .transfer import TransferError
+
+    return (BvhError, CheckpointError, DataError, TrainError, TransferError, OSError)
+
+
+def friendly(fn):
+    """Turn the library's user errors into one ``click.ClickException`` line."""
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        debug = click.get_current_context().find_root().params.get("debug", False)
+        try:
+            return fn(*args, **kwargs)
+        except click.ClickException:
+            raise
+        except KeyboardInterrupt:
+            raise click.ClickException("interrupted") from None
+        except _user_errors() as e:
+            if debug:
+                raise
+            raise click.ClickException(_one_line(e)) from None
+    return wrapper
+
+
+def _one_line(e: BaseException) -> str:
+    if isinstance(e, OSError) and e.filename:
+        return f"{e.filename}: {e.strerror or e}"
+    return " ".join(str(e).split()) or type(e).__name__
+
+
+def _emit(result: dict, as_json: bool, human: str) -> None:
+    click.echo(json.dumps(result, indent=2, default=str) if as_json else human)
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="msxfer")
+@click.option("--debug", is_flag=True, help="Show tracebacks instead of one-line errors.")
+def main(debug: bool) -> None:
+    """Transfer the style of one motion-capture clip onto the content of another (BVH files)."""
+
+
+@main.command()
+@click.argument("data_dirs", nargs=-1, required=True, type=click.Path(exists=True, path_type=Path))
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="Dataset file to write (.npz).")
+@click.option("--fps", default=30.0, show_default=True, help="Model frame rate.")
+@click.option("--window", default=32, show_default=True, help="Clip length in model frames.")
+@click.option("--stride", default=8, show_default=True, help="Frames between clip starts.")
+@click.option("--holdout-style", multiple=True, help="Leave this style out of training (repeatable).")
+@click.option("--pattern", default=None, help="File-name regex with (?P<style>...) [and (?P<content>...)]; "
+              "default: the folder's MANIFEST.tsv, else '{style}_{content}_...'.")
+@click.option("--split-column", default=None, help="Manifest column with train/test (default: split or aberman_split).")
+@click.option("--test-fraction", default=0.1, show_default=True, help="Test share when no split column exists.")
+@click.option("--force", is_flag=True, help="Overwrite an existing output file.")
+@click.option("--json", "as_json", is_flag=True, help="Machine-readable summary on stdout.")
+@friendly
+def preprocess(data_dirs, output, fps, window, stride, holdout_style, pattern, split_column, test_fraction,
+               force, as_json):
+    """Turn labelled BVH folders into a clip dataset for training."""
+    from .data import TRAIN, TEST, preprocess as run
+
+    if output.exists() and not force:
+        raise click.ClickException(f"{output}: already exists (use --force to overwrite)")
+    ds = run(list(data_dirs), fps, window, stride, tuple(holdout_style), pattern, split_column, test_fraction)
+    ds.save(output)
+    summary = dict(output=str(output), files=len(ds.files), clips=len(ds.x),
+                   train_clips=int((ds.split == TRAIN).sum()), test_clips=int((ds.split == TEST).sum()),
+                   channels=int(ds.x.shape[1]), styles=ds.style_names, skipped_short=len(ds.meta["skipped_short"]))
+    _emit(summary, as_json, f"{output}: {summary['clips']} clips ({summary['train_clips']} train, "
+          f"{summary['test_clips']} test) from {summary['files']} files, styles: {', '.join(ds.style_names)}")
+
+
+@main.command()
+@click.argument("dataset", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option("-o", "--output", "run_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
+              help="Run directory (config, log, checkpoints).")
+@click.option("--steps", default=3000, show_default=True)
+@click.option("--batch", default=32, show_default=True)
+@click.option("--lr", default=5e-4, show_default=True)
+@click.option("--seed", default=0, show_default=True)
+@click.option("--device", default="auto", type=click.Choice(["auto", "cpu", "cuda"]), show_default=True)
+@click.option("--flow-steps", default=8, show_default=True, help="Flow steps K (paper: 16).")
+@click.option("--width", default=64, show_default=True, help="Transformer width.")
+@click.option("--heads", default=2, show_default=True)
+@click.option("--layers", default=1, show_default=True, help="Encoder layers per coupling.")
+@click.option("--coupling", default="transformer", type=click.Choice(["transformer", "conv"]), show_default=True)
+@click.option("--temporal", default="interpolate", type=click.Choice(["interpolate", "squeeze", "none"]),
+              show_default=True)
+@click.option("--w-content", default=3.0, show_default=True)
+@click.option("--w-style", default=3.0, show_default=True)
+@click.option("--w-triplet", default=0.1, show_default=True)
+@click.option("--w-recon", default=4.0, show_default=True)
+@click.option("--w-quat", default=1.0, show_default=True)
+@click.option("--save-every", default=250, show_default=True)
+@click.option("--resume", is_flag=True, help="Continue the run in the run directory exactly.")
+@click.option("--json", "as_json", is_flag=True)
+@friendly
+def train(dataset, run_dir, steps, batch, lr, seed, device, flow_steps, width, heads, layers, coupling, temporal,
+          w_content, w_style, w_triplet, w_recon, w_quat, save_every, resume, as_json):
+    """Train M-PFN on a preprocessed dataset (torchrun for several processes)."""
+    from .model.losses import LossWeights
+    from .training import TrainConfig, run_training
+
+    weights = LossWeights(w_content, w_style, w_triplet, w_recon, w_quat)
+    cfg = TrainConfig(steps=steps, batch=batch, lr=lr, seed=seed, device=device, save_every=save_every,
+                      weights=weights)
+    overrides = dict(steps=flow_steps, width=width, heads=heads, layers=layers, coupling=coupling,
+                     temporal=temporal, ff=2 * width)
+    result = run_training(dataset, run_dir, cfg, overrides, resume=resume)
+    if result is None:
+        return
+    _emit(result, as_json, f"{result['checkpoint']}: {result['steps']} steps in {result['seconds']} s, "
+          + ", ".join(f"{k} {v:.4g}" for k, v in result["loss"].items()))

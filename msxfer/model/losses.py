@@ -1,0 +1,95 @@
+"""Training losses of M-PFN (paper eq. 4-9), with the decoded output projected before re-encoding.
+
+Reference: Gao et al., "Motion-oriented projection flow network for unpaired motion style
+transfer" (the M-PFN paper), section 3.3; Huang & Belongie 2017 (AdaIN content/style losses);
+Aberman et al. 2020 (style triplet loss).
+
+For an exactly invertible flow G, ``G(G^-1(p)) = p`` and ``G^-1(G(x)) = x``, so eq. 4, 5 and 7
+are identically zero as written (DESIGN.md measured it). They carry signal once the decoded motion
+is first projected back to a valid motion: undo the x2 doubling (the flow's inverse averages frame
+pairs) and renormalise every joint quaternion, then encode again. That is what ``project_valid``
+does and what every term below re-encodes.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import Tensor
+
+from .adain import adain, style_feature, style_stats
+
+
+@dataclass
+class LossWeights:
+    """Weights of eq. 9 (paper defaults) and the triplet margin delta of eq. 6."""
+
+    content: float = 3.0
+    style: float = 3.0
+    triplet: float = 0.1
+    recon: float = 4.0
+    quat: float = 1.0
+    margin: float = 5.0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def quaternions(x: Tensor, mean: Tensor, std: Tensor) -> Tensor:
+    """Normalised features ``x (B, 4J, T)`` -> raw quaternions ``(B, J, 4, T)``."""
+    raw = x * std[:, None] + mean[:, None]
+    return raw.reshape(x.shape[0], -1, 4, x.shape[-1])
+
+
+def project_valid(x: Tensor, mean: Tensor, std: Tensor) -> Tensor:
+    """Renormalise the joint quaternions of normalised features ``x (B, 4J, T)``."""
+    q = quaternions(x, mean, std)
+    q = q / q.norm(dim=2, keepdim=True).clamp_min(1e-6)
+    return (q.reshape(x.shape) - mean[:, None]) / std[:, None]
+
+
+def mpfn_losses(model, batch: dict[str, Tensor], mean: Tensor, std: Tensor,
+                w: LossWeights) -> dict[str, Tensor]:
+    """All loss terms and their weighted total.
+
+    batch: ``x``, ``r`` (anchor content clips, (B, C, T), (B, 4, T)); ``x_pos``, ``r_pos`` (another
+    clip of the anchor's style); ``x_sty``, ``r_sty`` (a clip of another style: the style input of
+    the transfer and the triplet's negative).
+    """
+    z_c = model(batch["x"], batch["r"])
+    z_p = model(batch["x_pos"], batch["r_pos"])
+    z_s = model(batch["x_sty"], batch["r_sty"])
+    mu_s, sd_s = style_stats(z_s)
+    p = adain(z_c, mu_s, sd_s)
+    y_raw = model.inverse(p, batch["r"])
+    z_y = model(project_valid(y_raw, mean, std), batch["r"])
+    mu_y, sd_y = style_stats(z_y)
+    terms = {
+        "content": (z_y - p).pow(2).mean(dim=(1, 2)).sqrt().mean(),
+        "style": ((mu_y - mu_s).pow(2).mean(dim=(1, 2)).sqrt() + (sd_y - sd_s).pow(2).mean(dim=(1, 2)).sqrt()).mean(),
+        "triplet": _triplet(style_feature(z_c), style_feature(z_p), style_feature(z_s), w.margin),
+        "recon": _recon(model, z_c, batch, mean, std) if w.recon else z_c.new_zeros(()),
+        "quat": _unit_quat(y_raw, mean, std),
+    }
+    terms["total"] = (w.content * terms["content"] + w.style * terms["style"] + w.triplet * terms["triplet"]
+                      + w.recon * terms["recon"] + w.quat * terms["quat"])
+    return terms
+
+
+def _recon(model, z_c: Tensor, batch: dict[str, Tensor], mean: Tensor, std: Tensor) -> Tensor:
+    """Eq. 7: the clip transferred onto itself, decoded and projected, against the input (L1)."""
+    y = model.inverse(adain(z_c, *style_stats(z_c)), batch["r"])
+    return (project_valid(y, mean, std) - batch["x"]).abs().mean()
+
+
+def _triplet(f_a: Tensor, f_p: Tensor, f_n: Tensor, margin: float) -> Tensor:
+    """Eq. 6 on whole style vectors ``f (B, 2C')``: distances between vectors, hinge at ``margin``."""
+    d_ap = (f_a - f_p).norm(dim=1)
+    d_an = (f_a - f_n).norm(dim=1)
+    return torch.relu(d_ap - d_an + margin).mean()
+
+
+def _unit_quat(x: Tensor, mean: Tensor, std: Tensor) -> Tensor:
+    """Eq. 8: how far decoded quaternions are from unit length, averaged over frames."""
+    q = quaternions(x, mean, std)
+    return (q.norm(dim=2) - 1.0).pow(2).mean()

@@ -1,0 +1,115 @@
+"""Skeleton and Motion: plain arrays with documented shapes.
+
+Quaternions follow the convention of ``msxfer.rotations`` (w, x, y, z; +Y up).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from . import rotations as rot
+
+POSITION_CHANNELS = ("Xposition", "Yposition", "Zposition")
+ROTATION_CHANNELS = ("Xrotation", "Yrotation", "Zrotation")
+
+
+@dataclass(frozen=True)
+class Skeleton:
+    """A joint hierarchy.
+
+    names: joint names, parents before children; parents (J,) int, -1 for the root;
+    offsets (J, 3) rest translations in file units; channels: per joint the BVH channel names in
+    file order (canonical spelling, e.g. ``("Xposition", ..., "Zrotation")``).
+    """
+
+    names: tuple[str, ...]
+    parents: np.ndarray
+    offsets: np.ndarray
+    channels: tuple[tuple[str, ...], ...]
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.names)
+
+    def rotation_order(self, j: int) -> str | None:
+        """Euler order of joint ``j`` (e.g. "ZXY") or None when it has no rotation channels."""
+        order = "".join(c[0] for c in self.channels[j] if c in ROTATION_CHANNELS)
+        return order or None
+
+    def index(self, name: str) -> int:
+        return self.names.index(name)
+
+    def same_topology(self, other: "Skeleton") -> bool:
+        """Same joint names and parents (bone lengths may differ)."""
+        return self.names == other.names and np.array_equal(self.parents, other.parents)
+
+    def bone_lengths(self) -> np.ndarray:
+        """Length of each joint's offset ``(J,)``."""
+        return np.linalg.norm(self.offsets, axis=-1)
+
+
+@dataclass
+class Motion:
+    """An animated skeleton.
+
+    rotations (T, J, 4): local joint rotations, unit quaternions;
+    translations (T, J, 3): local joint translations (the offset, or the position channels where a
+    joint has them; ``translations[:, 0]`` is the root position); frame_time: seconds per frame.
+    ``source`` carries what is needed to write the file back with its own header (see ``bvh``).
+    """
+
+    skeleton: Skeleton
+    rotations: np.ndarray
+    translations: np.ndarray
+    frame_time: float
+    source: object | None = field(default=None, repr=False)
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.rotations.shape[0])
+
+    @property
+    def fps(self) -> float:
+        return 1.0 / self.frame_time
+
+    @property
+    def root_positions(self) -> np.ndarray:
+        """``(T, 3)`` root translation."""
+        return self.translations[:, 0]
+
+    def copy(self, **changes) -> "Motion":
+        """A copy with some fields replaced (arrays are copied unless replaced)."""
+        base = dict(rotations=self.rotations.copy(), translations=self.translations.copy())
+        base.update(changes)
+        return replace(self, **base)
+
+
+def forward_kinematics(motion: Motion) -> tuple[np.ndarray, np.ndarray]:
+    """World rotations ``(T, J, 4)`` and world positions ``(T, J, 3)`` of every joint."""
+    sk = motion.skeleton
+    t = motion.n_frames
+    world_rot = np.empty((t, sk.n_joints, 4))
+    world_pos = np.empty((t, sk.n_joints, 3))
+    for j, p in enumerate(sk.parents):
+        if p < 0:
+            world_rot[:, j] = motion.rotations[:, j]
+            world_pos[:, j] = motion.translations[:, j]
+        else:
+            world_rot[:, j] = rot.multiply(world_rot[:, p], motion.rotations[:, j])
+            world_pos[:, j] = world_pos[:, p] + rot.rotate(world_rot[:, p], motion.translations[:, j])
+    return world_rot, world_pos
+
+
+def world_positions(motion: Motion) -> np.ndarray:
+    """World positions ``(T, J, 3)`` of every joint."""
+    return forward_kinematics(motion)[1]
+
+
+def local_positions(motion: Motion) -> np.ndarray:
+    """Root-local joint positions ``(T, J, 3)``: root x/z removed, heading turned to face +Z."""
+    pos = world_positions(motion)
+    root = motion.translations[:, 0].copy()
+    root[:, 1] = 0.0
+    inv_heading = rot.conjugate(rot.heading(motion.rotations[:, 0]))
+    return rot.rotate(inv_heading[:, None], pos - root[:, None])
