@@ -134,3 +134,102 @@ def train(dataset, run_dir, steps, batch, lr, seed, device, flow_steps, width, h
         return
     _emit(result, as_json, f"{result['checkpoint']}: {result['steps']} steps in {result['seconds']} s, "
           + ", ".join(f"{k} {v:.4g}" for k, v in result["loss"].items()))
+
+
+@main.command()
+@click.argument("content", required=False, type=click.Path(path_type=Path))
+@click.argument("style_path", metavar="[STYLE]", required=False, type=click.Path(path_type=Path))
+@click.option("--style", "style_name", default=None, help="A named style of the checkpoint (see `msxfer styles`).")
+@click.option("-o", "--output", type=click.Path(path_type=Path), help="Output .bvh, or folder for a folder of contents.")
+@click.option("--strength", default=1.0, show_default=True, type=float, help="0 = content unchanged, 1 = full style.")
+@click.option("--checkpoint", default=None, type=click.Path(path_type=Path), help="Default: the shipped checkpoint.")
+@click.option("--jobs", default=1, show_default=True, type=click.IntRange(1, 256), help="Worker processes.")
+@click.option("--shard", default=None, metavar="I/N", help="Only the I-th of N deterministic slices of a folder.")
+@click.option("--force", is_flag=True, help="Overwrite existing output files.")
+@click.option("--list-styles", is_flag=True, help="List the checkpoint's named styles and exit.")
+@click.option("--json", "as_json", is_flag=True, help="Machine-readable report on stdout.")
+@friendly
+def transfer(content, style_path, style_name, output, strength, checkpoint, jobs, shard, force, list_styles, as_json):
+    """Transfer a style onto CONTENT (a .bvh file or a folder of them).
+
+    The style is a clip STYLE (.bvh), a folder of clips of one style (statistics pooled), or
+    --style NAME from the checkpoint's style bank.
+    """
+    from . import batch
+    from .checkpoint import load_checkpoint
+
+    ck = load_checkpoint(checkpoint)
+    if list_styles:
+        return _print_styles(ck, as_json)
+    if content is None or output is None:
+        raise click.UsageError("need CONTENT and -o OUTPUT (or --list-styles)")
+    if not content.exists():
+        raise click.ClickException(f"{content}: no such file or folder")
+    if (style_path is None) == (style_name is None):
+        raise click.UsageError("give exactly one style: a STYLE file/folder or --style NAME")
+    files = ()
+    if style_path is not None:
+        if not style_path.exists():
+            raise click.ClickException(f"{style_path}: no such file or folder")
+        files = tuple(str(p) for p in batch.scan_folder(style_path)) if style_path.is_dir() else (str(style_path),)
+        if not files:
+            raise click.ClickException(f"{style_path}: no .bvh style clips found")
+    stats = batch.resolve_style(batch.StyleRequest(style_name, files), ck)
+    try:
+        jobs_list = batch.plan(content, output, shard)
+    except ValueError as e:
+        raise click.ClickException(str(e)) from None
+    blocked = batch.check_outputs(jobs_list, [j.input for j in jobs_list] + list(files), force)
+    blocked_in = {r.input for r in blocked}
+    todo = [j for j in jobs_list if j.input not in blocked_in]
+    results = batch.run_jobs(todo, ck, stats, strength, jobs) + blocked
+    order = {j.input: k for k, j in enumerate(jobs_list)}
+    results.sort(key=lambda r: order[r.input])
+    _report(results, as_json, single=not content.is_dir())
+    if any(r.status == "failed" for r in results):
+        sys.exit(1)
+    if content.is_file() and results and results[0].status == "skipped":
+        raise click.ClickException(results[0].error)
+
+
+def _report(results, as_json: bool, single: bool) -> None:
+    if as_json:
+        counts = {s: sum(r.status == s for r in results) for s in ("done", "failed", "skipped")}
+        click.echo(json.dumps(dict(files=[r.to_dict() for r in results], **counts), indent=2))
+        return
+    if single:
+        r = results[0]
+        if r.status == "done":
+            click.echo(f"{r.output}: {r.frames} frames written ({r.seconds:.2f} s)")
+        elif r.status == "failed":
+            click.echo(f"Error: {r.error}", err=True)
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title="msxfer transfer")
+    for col in ("input", "status", "frames", "seconds", "note"):
+        table.add_column(col)
+    for r in results:
+        table.add_row(r.input, r.status, str(r.frames) if r.frames else "", f"{r.seconds:.2f}", r.error)
+    con = Console(width=160)
+    con.print(table)
+    counts = {s: sum(r.status == s for r in results) for s in ("done", "failed", "skipped")}
+    con.print(f"{counts['done']} done, {counts['failed']} failed, {counts['skipped']} skipped")
+
+
+def _print_styles(ck, as_json: bool) -> None:
+    info = dict(checkpoint=ck.path, styles=ck.style_names, fps=ck.fps, joints=len(ck.skeleton.names),
+                step=ck.step, holdout_styles=ck.extra.get("holdout_styles", []))
+    _emit(info, as_json, "\n".join(ck.style_names))
+
+
+@main.command()
+@click.option("--checkpoint", default=None, type=click.Path(path_type=Path), help="Default: the shipped checkpoint.")
+@click.option("--json", "as_json", is_flag=True)
+@friendly
+def styles(checkpoint, as_json):
+    """List the named styles of a checkpoint."""
+    from .checkpoint import load_checkpoint
+
+    _print_styles(load_checkpoint(checkpoint), as_json)

@@ -12,7 +12,7 @@ import numpy as np
 
 AXES = "XYZ"
 EULER_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
-_GIMBAL_EPS = 1e-10
+_GIMBAL_EPS = 1e-12
 
 
 def normalize(q: np.ndarray) -> np.ndarray:
@@ -97,39 +97,96 @@ def from_matrix(m: np.ndarray) -> np.ndarray:
 def euler_to_quat(angles: np.ndarray, order: str) -> np.ndarray:
     """Quaternions ``(..., 4)`` from Euler angles ``(..., 3)`` (radians) in ``order`` (e.g. "ZXY")."""
     _check_order(order)
-    q = _axis_quat(AXES.index(order[0]), angles[..., 0])
-    for k in (1, 2):
-        q = multiply(q, _axis_quat(AXES.index(order[k]), angles[..., k]))
+    angles = np.asarray(angles, dtype=np.float64)
+    half = 0.5 * angles
+    return _euler_half_to_quat(np.cos(half), np.sin(half), order)
+
+
+def _euler_half_to_quat(c: np.ndarray, s: np.ndarray, order: str) -> np.ndarray:
+    """Closed form of ``R_i(a) R_j(b) R_k(c)`` from the cosines/sines ``(..., 3)`` of the half angles.
+
+    With ``e = +1`` for cyclic orders and ``-1`` otherwise:
+    ``w = c1c2c3 - e s1s2s3, q_i = s1c2c3 + e c1s2s3, q_j = c1s2c3 - e s1c2s3, q_k = c1c2s3 + e s1s2c3``.
+    """
+    i, j, k = (AXES.index(a) for a in order)
+    c1, c2, c3 = c[..., 0], c[..., 1], c[..., 2]
+    s1, s2, s3 = s[..., 0], s[..., 1], s[..., 2]
+    cc, ss, sc, cs = c1 * c2, s1 * s2, s1 * c2, c1 * s2
+    if (j - i) % 3 == 1:
+        ess, esc, ecs = ss, sc, cs
+    else:
+        ess, esc, ecs = -ss, -sc, -cs
+    q = np.empty(np.shape(c1) + (4,))
+    q[..., 0] = cc * c3 - ess * s3
+    q[..., 1 + i] = sc * c3 + ecs * s3
+    q[..., 1 + j] = cs * c3 - esc * s3
+    q[..., 1 + k] = cc * s3 + ess * c3
     return q
 
 
 def quat_to_euler(q: np.ndarray, order: str) -> np.ndarray:
     """Euler angles ``(..., 3)`` (radians, middle angle in [-pi/2, pi/2]) of quaternions ``(..., 4)``.
 
-    At gimbal lock (middle angle at +-90 degrees) the first and last angles are coupled; the last
-    one is set to 0 and the first solved exactly from the matrix, so the rotation is always right.
+    ``q`` and ``-q`` give the same angles. The first angle comes from the matrix and the last is
+    then solved from ``R_i(a)^T R`` (M. Day, "Converting a rotation matrix to Euler angles and
+    back"), so the angles reproduce the rotation to rounding error even next to gimbal lock.
+    At gimbal lock (middle angle at +-90 degrees) the first and last angles are coupled; the
+    last one is then 0.
     """
-    return matrix_to_euler(to_matrix(normalize(q)), order)
+    _check_order(order)
+    q = normalize(np.asarray(q, dtype=np.float64))
+    i, j, k = (AXES.index(c) for c in order)
+    entry = _quat_matrix_entry(q)
+    return _euler_from_entries(entry, i, j, k)
 
 
 def matrix_to_euler(m: np.ndarray, order: str) -> np.ndarray:
     """Euler angles ``(..., 3)`` of rotation matrices ``(..., 3, 3)``; see ``quat_to_euler``."""
     _check_order(order)
+    m = np.asarray(m, dtype=np.float64)
     i, j, k = (AXES.index(c) for c in order)
+    return _euler_from_entries(lambda r, c: m[..., r, c], i, j, k)
+
+
+def _quat_matrix_entry(q: np.ndarray):
+    """``entry(r, c)``: element ``(r, c)`` of the rotation matrix of unit quaternions ``q``."""
+    w = q[..., 0]
+    v = (q[..., 1], q[..., 2], q[..., 3])
+
+    def entry(r: int, c: int) -> np.ndarray:
+        if r == c:
+            a, b = v[(r + 1) % 3], v[(r + 2) % 3]
+            return 1.0 - 2.0 * (a * a + b * b)
+        t = 3 - r - c
+        wt = w * v[t]
+        rc = v[r] * v[c]
+        # R[r, c] = 2 (q_r q_c - w q_t) when (r, c, t) is cyclic, else 2 (q_r q_c + w q_t)
+        return 2.0 * (rc - wt) if (c - r) % 3 == 1 else 2.0 * (rc + wt)
+
+    return entry
+
+
+def _euler_from_entries(entry, i: int, j: int, k: int) -> np.ndarray:
     s = 1.0 if (j - i) % 3 == 1 else -1.0  # +1 for cyclic orders (XYZ, YZX, ZXY)
+    m_ik, m_jk, m_kk = entry(i, k), entry(j, k), entry(k, k)
+    m_ji, m_jj, m_ki, m_kj = entry(j, i), entry(j, j), entry(k, i), entry(k, j)
     # cos(b) from the two entries it scales keeps b accurate near +-90 degrees (arcsin does not)
-    cos_b = np.hypot(m[..., j, k], m[..., k, k])
-    b = np.arctan2(s * m[..., i, k], cos_b)
+    cos_b = np.hypot(m_jk, m_kk)
+    b = np.arctan2(s * m_ik, cos_b)
+    a = np.arctan2(-s * m_jk, m_kk)
     locked = cos_b < _GIMBAL_EPS
-    a = np.arctan2(-s * m[..., j, k], m[..., k, k])
-    c = np.arctan2(-s * m[..., i, j], m[..., i, i])
     if np.any(locked):
         # R = R_i(a) R_j(b) R_k(c) with c := 0; R_j(b) fixes e_j, so R e_j = R_i(a) e_j, and
         # R_i(a) e_j = cos(a) e_j + s sin(a) e_k.
-        a_lock = np.arctan2(s * m[..., k, j], m[..., j, j])
-        a = np.where(locked, a_lock, a)
-        c = np.where(locked, 0.0, c)
-    return np.stack([a, b, c], axis=-1)
+        a = np.where(locked, np.arctan2(s * m_kj, m_jj), a)
+    # c from row j of R_i(a)^T R = R_j(b) R_k(c): consistent with the a actually chosen
+    ca, sa = np.cos(a), np.sin(a)
+    c = np.arctan2(s * ca * m_ji + sa * m_ki, ca * m_jj + s * sa * m_kj)
+    out = np.empty(np.shape(b) + (3,))
+    out[..., 0] = a
+    out[..., 1] = b
+    out[..., 2] = c
+    return out
 
 
 def unwrap_euler(angles: np.ndarray, axis: int = 0) -> np.ndarray:
@@ -137,6 +194,44 @@ def unwrap_euler(angles: np.ndarray, axis: int = 0) -> np.ndarray:
     if angles.shape[axis] < 2:
         return angles
     return np.unwrap(angles, axis=axis)
+
+
+def continuous_euler(angles: np.ndarray, axis: int = 0) -> np.ndarray:
+    """Euler angles ``(T, ..., 3)`` made continuous along ``axis`` (time), same rotations.
+
+    Every rotation has two Euler solutions, ``(a, b, c)`` and ``(a + pi, pi - b, c + pi)`` (for
+    every order), each up to whole turns per angle. The first frame keeps the given solution; each
+    later frame takes the solution and the whole turns nearest to its predecessor, so a spin about
+    any of the three axes comes out as a smooth ramp (the middle angle leaves [-pi/2, pi/2] when
+    that is what continuity needs). Vectorised: the choice between the two solutions depends only
+    on each pair of neighbouring frames, so it is a running parity (as in ``make_continuous``).
+    """
+    x = np.moveaxis(np.asarray(angles, dtype=np.float64), axis, 0)
+    if x.shape[0] < 2:
+        return np.moveaxis(x.copy(), 0, axis)
+    alt = np.empty_like(x)
+    alt[..., 0] = x[..., 0] + np.pi
+    alt[..., 1] = np.pi - x[..., 1]
+    alt[..., 2] = x[..., 2] + np.pi
+    d_same = _wrap(x[1:] - x[:-1])
+    d_cross = _wrap(alt[1:] - x[:-1])
+    # distance(alt_t, alt_t-1) == distance(x_t, x_t-1) and distance(alt_t, x_t-1) ==
+    # distance(x_t, alt_t-1) (the middle difference only changes sign), so "switch branch" is a
+    # property of the pair alone.
+    switch = np.sum(d_cross * d_cross, -1) < np.sum(d_same * d_same, -1) - 1e-12
+    state = np.empty(x.shape[:-1], dtype=bool)
+    state[0] = False
+    state[1:] = (np.cumsum(switch, axis=0) & 1).astype(bool)
+    chosen = np.where(state[..., None], alt, x)
+    # whole turns: like np.unwrap, but counting turns as integers so no rounding accumulates
+    turns = np.rint(np.diff(chosen, axis=0) / (2.0 * np.pi))
+    chosen[1:] -= (2.0 * np.pi) * np.cumsum(turns, axis=0)
+    return np.moveaxis(chosen, 0, axis)
+
+
+def _wrap(x: np.ndarray) -> np.ndarray:
+    """Angles mapped into [-pi, pi)."""
+    return (x + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray) -> np.ndarray:

@@ -1,5 +1,145 @@
-"""The inference pipeline (filled in below)."""
+"""The inference pipeline: a pure function Motion x style -> Motion.
+
+The network runs at the checkpoint's frame rate; what it changes is measured there as a per-joint
+rotation ``delta = q_out * q_rec^-1`` (``q_rec`` being the flow's own decoding of the unchanged
+latent), interpolated to the content's own frame times and applied to the content's own
+rotations. So the content keeps its frame count, frame rate, detail at 120 fps, root path,
+heading and bone lengths, and strength 0 (or the clip's own style) returns it exactly.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from . import features as feat
+from . import rotations as rot
+from .checkpoint import Checkpoint
+from .model import adain, style_stats
+from .motion import Motion, Skeleton
+
+CHUNK = 512  # model frames per chunk for long clips; results equal one pass (local attention)
 
 
 class TransferError(ValueError):
     """A transfer that cannot be done; the message names the file."""
+
+
+@dataclass
+class StyleStats:
+    """Latent statistics of a style: per-channel mean and std ``(C',)``, and where they came from."""
+
+    mean: np.ndarray
+    std: np.ndarray
+    source: str
+
+
+def min_frames(ck: Checkpoint) -> int:
+    """Shortest clip (in model frames) whose statistics mean anything: a quarter window."""
+    return max(2, ck.window // 4)
+
+
+def check_skeleton(sk: Skeleton, ck: Checkpoint, name: str) -> None:
+    """Joint names must be the checkpoint's (bone lengths may differ)."""
+    if sk.names == ck.skeleton.names and np.array_equal(sk.parents, ck.skeleton.parents):
+        return
+    missing = [n for n in ck.skeleton.names if n not in sk.names]
+    extra = [n for n in sk.names if n not in ck.skeleton.names]
+    detail = []
+    if missing:
+        detail.append(f"missing joints: {', '.join(missing[:8])}{' ...' if len(missing) > 8 else ''}")
+    if extra:
+        detail.append(f"unexpected joints: {', '.join(extra[:8])}{' ...' if len(extra) > 8 else ''}")
+    if not detail:
+        detail.append("same joints in a different hierarchy or order")
+    raise TransferError(f"{name}: skeleton does not match the checkpoint's "
+                        f"({len(ck.skeleton.names)} joints, root {ck.skeleton.names[0]}): {'; '.join(detail)}")
+
+
+def _prepare(motion: Motion, ck: Checkpoint, name: str):
+    """Model-rate features of ``motion``: (x (1, C, T) normalised tensor, r tensor, heading, resampled)."""
+    check_skeleton(motion.skeleton, ck, name)
+    m = feat.resample(motion, ck.fps)
+    if m.n_frames < min_frames(ck):
+        raise TransferError(f"{name}: too short: {motion.n_frames} frames ({motion.n_frames * motion.frame_time:.2f} s); "
+                            f"the model needs at least {min_frames(ck)} frames at {ck.fps:g} fps "
+                            f"({min_frames(ck) / ck.fps:.2f} s)")
+    x, r, h = feat.motion_to_features(m, ck.tj)
+    dtype = next(ck.model.parameters()).dtype
+    xt = torch.as_tensor(ck.x_norm.transform(x)[None], dtype=dtype)
+    rt = torch.as_tensor(ck.r_norm.transform(r)[None], dtype=dtype)
+    return xt, rt, h, m
+
+
+@torch.no_grad()
+def encode(ck: Checkpoint, x: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
+    if ck.config.temporal == "squeeze" and x.shape[-1] % 2:
+        x, r = torch.cat([x, x[..., -1:]], -1), torch.cat([r, r[..., -1:]], -1)
+    return ck.model.encode_chunked(x, r, CHUNK)
+
+
+@torch.no_grad()
+def decode(ck: Checkpoint, z: torch.Tensor, r: torch.Tensor, frames: int) -> np.ndarray:
+    if ck.config.temporal == "squeeze" and r.shape[-1] % 2:
+        r = torch.cat([r, r[..., -1:]], -1)
+    x = ck.model.decode_chunked(z, r, CHUNK)[0, :, :frames]
+    return ck.x_norm.inverse(x.double().numpy())
+
+
+def style_from_motions(motions: list[tuple[Motion, str]], ck: Checkpoint) -> StyleStats:
+    """Style statistics pooled over the latents of one or more clips of one style."""
+    zs = []
+    for motion, name in motions:
+        x, r, _, _ = _prepare(motion, ck, name)
+        zs.append(encode(ck, x, r))
+    mean, std = style_stats(torch.cat(zs, dim=-1))
+    src = motions[0][1] if len(motions) == 1 else f"{len(motions)} clips"
+    return StyleStats(mean[0, :, 0].double().numpy(), std[0, :, 0].double().numpy(), src)
+
+
+def style_from_bank(name: str, ck: Checkpoint) -> StyleStats:
+    if name not in ck.style_bank:
+        raise TransferError(f"unknown style {name!r}; this checkpoint knows: {', '.join(sorted(ck.style_bank))}")
+    mean, std = ck.style_bank[name]
+    return StyleStats(np.asarray(mean), np.asarray(std), f"style bank: {name}")
+
+
+def transfer(content: Motion, style: StyleStats, ck: Checkpoint, strength: float = 1.0,
+             name: str = "content") -> Motion:
+    """``content`` with the style ``style`` at ``strength`` (0 = unchanged, 1 = full style)."""
+    if not np.isfinite(strength):
+        raise TransferError(f"strength must be a number, got {strength}")
+    x, r, h, m = _prepare(content, ck, name)
+    z_c = encode(ck, x, r)
+    dtype = z_c.dtype
+    z = adain(z_c, torch.as_tensor(style.mean, dtype=dtype), torch.as_tensor(style.std, dtype=dtype), strength)
+    parents = content.skeleton.parents
+    q_out = _decoded_rotations(decode(ck, z, r, m.n_frames), parents, ck.tj, h)
+    q_rec = _decoded_rotations(decode(ck, z_c, r, m.n_frames), parents, ck.tj, h)
+    delta = rot.multiply(q_out, rot.conjugate(q_rec))
+    delta[:, _fixed_joints(parents, ck.tj)] = np.array([1.0, 0.0, 0.0, 0.0])
+    times = np.arange(content.n_frames) * content.frame_time
+    delta_c, _ = feat.sample_arrays(delta, np.zeros(delta.shape[:2] + (3,)), m.frame_time, times)
+    rotations = rot.normalize(rot.multiply(delta_c, content.rotations))
+    out = content.copy(rotations=rotations)
+    if not np.all(np.isfinite(out.rotations)):
+        raise TransferError(f"{name}: the model produced non-finite rotations; nothing was written")
+    return out
+
+
+def _decoded_rotations(x: np.ndarray, parents: np.ndarray, tj: int, h: np.ndarray) -> np.ndarray:
+    """Rotations from decoded features with any yaw the network put on the trajectory joint
+    removed, then the content's heading ``h`` put back (the heading is the content's, always)."""
+    q = rot.normalize(np.ascontiguousarray(x.T).reshape(x.shape[1], -1, 4))
+    q, _ = feat.remove_heading(q, parents, tj)
+    return feat.apply_heading(q, parents, tj, h)
+
+
+def _fixed_joints(parents: np.ndarray, tj: int) -> list[int]:
+    """Ancestors of the trajectory joint: they carry placement, not style, and stay the content's."""
+    out, p = [], parents[tj]
+    while p >= 0:
+        out.append(p)
+        p = parents[p]
+    return out
