@@ -1,6 +1,6 @@
 """msxfer: motion style transfer on BVH files with a motion-oriented projection flow (M-PFN).
 
-The Python API (loaded lazily, so ``import msxfer`` stays cheap)::
+The Python API::
 
     import msxfer
     ck = msxfer.load_checkpoint()                      # the shipped default checkpoint
@@ -10,20 +10,12 @@ The Python API (loaded lazily, so ``import msxfer`` stays cheap)::
 """
 __version__ = "0.1.0"
 
-_API = {
-    "read_bvh": "bvh", "write_bvh": "bvh", "parse_bvh": "bvh", "BvhError": "bvh",
-    "Motion": "motion", "Skeleton": "motion", "world_positions": "motion",
-    "load_checkpoint": "checkpoint", "Checkpoint": "checkpoint", "CheckpointError": "checkpoint",
-    "transfer": "transfer", "style_from_bank": "transfer", "style_from_motions": "transfer",
-    "StyleStats": "transfer", "TransferError": "transfer",
-}
+from .bvh import BvhError, parse_bvh, read_bvh, write_bvh  # noqa: E402
+from .checkpoint import Checkpoint, CheckpointError, load_checkpoint  # noqa: E402
+from .motion import Motion, Skeleton, world_positions  # noqa: E402
+# The function shadows the submodule of the same name on purpose: ``msxfer.transfer(...)``.
+from .transfer import StyleStats, TransferError, style_from_bank, style_from_motions, transfer  # noqa: E402
 
-__all__ = sorted(_API) + ["__version__"]
-
-
-def __getattr__(name: str):
-    if name in _API:
-        import importlib
-
-        return getattr(importlib.import_module(f".{_API[name]}", __name__), name)
-    raise AttributeError(f"module 'msxfer' has no attribute {name!r}")
+__all__ = ["BvhError", "Checkpoint", "CheckpointError", "Motion", "Skeleton", "StyleStats", "TransferError",
+           "load_checkpoint", "parse_bvh", "read_bvh", "style_from_bank", "style_from_motions", "transfer",
+           "world_positions", "write_bvh", "__version__"]
