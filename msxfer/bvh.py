@@ -6,20 +6,38 @@ text of the input come back exactly.
 
 What is accepted beyond the strict format: CRLF / CR / mixed line ends, tabs and repeated spaces, a
 UTF-8 byte-order mark, scientific notation, ``Frame Time: .0083333``, channel names in any letter
-case (``ZPosition``), 0-frame files, ``{`` on the joint's own line, and exactly one extra frame line
-beyond the declared count (written by some exporters; it is dropped, with the declared count kept).
-Everything else that is not a well-formed BVH raises ``BvhError`` naming the file, the line and the
-problem.
+case (``ZPosition``), 0-frame files, ``{`` on the joint's own line, joint names with spaces or
+colons, and exactly one extra frame line beyond the declared count (written by some exporters; it
+is dropped, with the declared count kept). Everything else that is not a well-formed BVH raises
+``BvhError`` naming the file, the line (where there is one) and the problem: empty or
+whitespace-only files, binary or non-UTF-8 data, a truncated hierarchy or motion block, frame
+lines with fewer or more values than the channels declare, fewer frames than declared or more than
+one extra, NaN / infinite / non-numeric values, unknown channel names, duplicate joint names,
+``Frame Time`` not a positive number, more than one ``ROOT``, and files that cannot be read.
+
+Position channels replace the joint's OFFSET (as in bvhio, Blender and most readers); a joint
+without them is translated by its OFFSET. Rotation channels are applied in the order the
+``CHANNELS`` line lists them (intrinsic, ``R = R_first @ R_second @ R_third``).
+
+The writer puts each joint's Euler angles in its own channel order, continuous from frame to frame
+(``rotations.continuous_euler``: no 360-degree or branch jumps) and exact next to gimbal lock, and
+formats every value like ``'%.6f'`` (a vectorised formatter producing the same text, ``-0.000000``
+included). ``write_bvh`` is atomic: the file appears whole or not at all.
+
+Speed: the frame block is parsed by numpy's C reader straight from the file's bytes; the parsed
+hierarchy is cached by its exact text (datasets share one skeleton), and Euler angles are converted
+for all joints of one rotation order at once.
 
 bvhio (https://github.com/Wasserwecken/bvhio) is used only in the tests, as an independent oracle.
 """
 from __future__ import annotations
 
+import functools
 import io
 import os
 import re
-import warnings
 import tempfile
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,22 +48,42 @@ from .motion import POSITION_CHANNELS, ROTATION_CHANNELS, Motion, Skeleton
 
 _CANONICAL = {c.lower(): c for c in POSITION_CHANNELS + ROTATION_CHANNELS}
 _NEWLINE = re.compile(r"\r\n|\r|\n")
-_WRITE_ROWS = 4096
+# a line that is exactly "MOTION": where a well-formed hierarchy ends (used for the header cache)
+_MOTION_LINE = re.compile(r"MOTION[ \t]*(?:\r\n|\r|\n|\Z)")
+_NON_SPACE_TEXT = re.compile(r"\S")
+# the whitespace numpy's reader splits on (str.split() would also split at Unicode spaces)
+_FIELD_SEP = re.compile(r"[ \t\x0b\x0c\x1c-\x1f]+")
+# what numpy's reader accepts as a finite number (ASCII digits only: float() would take '١')
+_NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?\Z")
+_BOM = b"\xef\xbb\xbf"
+_HEADER_CACHE: dict[str, tuple[Skeleton, int]] = {}
+_HEADER_CACHE_SIZE = 64
+_CONVERT_ROWS = 1024  # frames per piece when converting rotations (bounds temporary memory)
+_FORMAT_ROWS = 1024
+_HEAD_BYTES = 1 << 20  # files up to this size are read whole; beyond, the frames stream from disk  # frames per piece when formatting text
+_HALF_DEG = np.pi / 360.0  # degrees -> half angle in radians
 
 
 class BvhError(ValueError):
     """A file that is not a readable BVH; the message names the file, the line and the problem."""
 
 
+class _EndOfText(BvhError):
+    """The text ended where more was expected."""
+
+
 @dataclass(frozen=True)
 class BvhSource:
     """What the writer needs to reproduce a file's header: verbatim hierarchy text up to and
-    including the ``MOTION`` line, the literal ``Frame Time`` value and the line ending."""
+    including the ``MOTION`` line, the literal ``Frame Time`` value and the line ending.
+    ``skeleton`` is the skeleton that header describes; the header is reused only for a motion
+    with that same skeleton (otherwise a fresh hierarchy is written)."""
 
     header: str
     frame_time_text: str
     newline: str
     path: str = ""
+    skeleton: Skeleton | None = None
 
 
 class _Lines:
@@ -72,55 +110,191 @@ class _Lines:
             self.i += 1
             if toks:
                 return toks
-        raise BvhError(f"{self.path}: unexpected end of file after line {self.i}")
+        raise _EndOfText(f"{self.path}: unexpected end of file after line {self.i}")
+
+
+# ---------------------------------------------------------------------------------------- reading
 
 
 def read_bvh(path: str | os.PathLike) -> Motion:
     """Read a BVH file into a ``Motion`` (rotations as quaternions, translations in file units)."""
     path = str(path)
     try:
-        data = Path(path).read_bytes()
+        f = open(path, "rb")
     except IsADirectoryError:
         raise BvhError(f"{path}: is a directory, not a BVH file") from None
     except OSError as e:
         raise BvhError(f"{path}: cannot read ({e.strerror or e})") from None
-    return parse_bvh(data, path)
+    with f:
+        try:
+            head = f.read(_HEAD_BYTES)
+            if len(head) < _HEAD_BYTES:
+                return _parse([head], path)
+            # a large file: parse the header from its first part and let numpy read the frames
+            # straight from the file, so that the text is never held in memory
+            return _parse_large(f, head, path)
+        except OSError as e:
+            raise BvhError(f"{path}: cannot read ({e.strerror or e})") from None
 
 
 def parse_bvh(data: bytes | str, path: str = "<string>") -> Motion:
     """Parse BVH content (bytes or text); ``path`` is used in error messages."""
-    text = _decode(data, path)
+    return _parse([data], path)
+
+
+class _MemoryBlock:
+    """The frame block of content held in memory: ``raw[offset:]``."""
+
+    def __init__(self, raw: bytes, offset: int):
+        self.raw, self.offset = raw, offset
+
+    def stream(self):
+        s = io.BytesIO(self.raw)
+        s.seek(self.offset)
+        return s
+
+    def data(self) -> bytes:
+        return self.raw[self.offset:]
+
+
+class _FileBlock:
+    """The frame block of an open file, from byte ``offset`` to its end."""
+
+    def __init__(self, f, offset: int):
+        self.f, self.offset = f, offset
+
+    def stream(self):
+        self.f.seek(self.offset)
+        return self.f
+
+    def data(self) -> bytes:
+        self.f.seek(self.offset)
+        return self.f.read()
+
+
+def _parse(box: list, path: str) -> Motion:
+    # the content travels in a list so that this function holds the only reference and can free
+    # it once the numbers are parsed
+    data = box.pop()
+    if isinstance(data, str):
+        text = data[1:] if data.startswith("\ufeff") else data
+        raw, bom = None, 0
+    else:
+        raw = bytes(data)
+        text, bom = _decode(raw, path)
+    del data
+    if _NON_SPACE_TEXT.search(text) is None:
+        raise BvhError(f"{path}: empty file")
     lines = _Lines(text, path)
-    skeleton = _parse_hierarchy(lines)
+    header = _parse_header(lines)
+    if raw is None:
+        block = _MemoryBlock(text[lines.pos:].encode("utf-8"), 0)
+    else:
+        block = _MemoryBlock(raw, bom + _utf8_len(text, lines.pos))
+    del text, raw, lines
+    return _finish(header, block, path)
+
+
+def _parse_large(f, head: bytes, path: str) -> Motion:
+    cut = head.rfind(b"\n") + 1
+    try:
+        if not cut:
+            raise _EndOfText
+        text, bom = _decode(head[:cut], path)
+        if _NON_SPACE_TEXT.search(text) is None:
+            raise _EndOfText
+        lines = _Lines(text, path)
+        header = _parse_header(lines)
+    except _EndOfText:  # the header does not end in the first part: read it all
+        return _parse([head + f.read()], path)
+    offset = bom + _utf8_len(text, lines.pos)
+    del text, head, lines
+    return _finish(header, _FileBlock(f, offset), path)
+
+
+def _utf8_len(text: str, end: int) -> int:
+    part = text[:end]
+    return end if part.isascii() else len(part.encode("utf-8"))
+
+
+@dataclass
+class _Header:
+    skeleton: Skeleton
+    header_text: str
+    n_frames: int
+    frame_time_text: str
+    frame_time: float
+    newline: str
+    start_line: int  # number of the last line before the frames
+
+
+def _parse_header(lines: _Lines) -> _Header:
+    skeleton = _hierarchy(lines)
     header_end = lines.pos
     n_frames, ft_text, frame_time = _parse_motion_header(lines)
-    values = _parse_frames(lines, n_frames, sum(len(c) for c in skeleton.channels))
-    rotations, translations = channels_to_pose(skeleton, values)
-    source = BvhSource(text[:header_end], ft_text, _dominant_newline(text), path)
-    return Motion(skeleton, rotations, translations, frame_time, source)
+    text = lines.text
+    newline = _dominant_newline(text[:header_end] + text[lines.pos:lines.pos + 4096])
+    return _Header(skeleton, text[:header_end], n_frames, ft_text, frame_time, newline, lines.i)
 
 
-def _decode(data: bytes | str, path: str) -> str:
-    if isinstance(data, str):
-        text = data
-    else:
-        if b"\x00" in data:
-            raise BvhError(f"{path}: binary data (NUL bytes), not a BVH text file")
-        try:
-            text = data.decode("utf-8")
-        except UnicodeDecodeError as e:
-            raise BvhError(f"{path}: not UTF-8 text (invalid byte at offset {e.start})") from None
-    if text.startswith("\ufeff"):
-        text = text[1:]
-    if not text.strip():
-        raise BvhError(f"{path}: empty file")
-    return text
+def _finish(h: _Header, block, path: str) -> Motion:
+    values = _parse_frames(block, path, h.start_line, h.n_frames,
+                           sum(len(c) for c in h.skeleton.channels))
+    rotations, translations = channels_to_pose(h.skeleton, values)
+    del values
+    source = BvhSource(h.header_text, h.frame_time_text, h.newline, path, h.skeleton)
+    return Motion(h.skeleton, rotations, translations, h.frame_time, source)
+
+
+def _decode(raw: bytes, path: str) -> tuple[str, int]:
+    if b"\x00" in raw:
+        raise BvhError(f"{path}: binary data (NUL bytes), not a BVH text file")
+    bom = len(_BOM) if raw.startswith(_BOM) else 0
+    try:
+        text = raw[bom:].decode("utf-8") if bom else raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = raw.count(b"\n", 0, bom + e.start) + 1
+        raise BvhError(f"{path}, line {line}: not UTF-8 text (invalid byte at offset "
+                       f"{bom + e.start})") from None
+    return text, bom
+
+
+def _hierarchy(lines: _Lines) -> Skeleton:
+    """Parse the hierarchy, or take it from the cache of hierarchies parsed before (exact text)."""
+    end = _motion_line_end(lines.text)
+    if end:
+        hit = _HEADER_CACHE.get(lines.text[:end])
+        if hit is not None:
+            skeleton, n_lines = hit
+            lines.pos, lines.i = end, n_lines
+            return _copy_skeleton(skeleton)
+    skeleton = _parse_hierarchy(lines)
+    if len(_HEADER_CACHE) >= _HEADER_CACHE_SIZE:
+        _HEADER_CACHE.pop(next(iter(_HEADER_CACHE)))
+    _HEADER_CACHE[lines.text[:lines.pos]] = (_copy_skeleton(skeleton), lines.i)
+    return skeleton
+
+
+def _motion_line_end(text: str) -> int:
+    """End (after its line break) of the first line that is exactly "MOTION", or 0."""
+    at = text.find("MOTION")
+    while at >= 0:
+        line_start = max(text.rfind("\n", 0, at), text.rfind("\r", 0, at)) + 1
+        m = _MOTION_LINE.match(text, at)
+        if m is not None and not text[line_start:at].strip(" \t"):
+            return m.end()
+        at = text.find("MOTION", at + 6)
+    return 0
+
+
+def _copy_skeleton(sk: Skeleton) -> Skeleton:
+    return Skeleton(sk.names, sk.parents.copy(), sk.offsets.copy(), sk.channels)
 
 
 def _parse_hierarchy(lines: _Lines) -> Skeleton:
     toks = lines.next_tokens()
-    if toks[0].upper() != "HIERARCHY":
-        raise lines.error(f"not a BVH file: expected 'HIERARCHY', found {toks[0][:40]!r}")
+    if toks[0].upper() != "HIERARCHY" or len(toks) != 1:
+        raise lines.error(f"not a BVH file: expected 'HIERARCHY', found {' '.join(toks)[:40]!r}")
     toks = lines.next_tokens()
     if toks[0].upper() != "ROOT":
         raise lines.error(f"expected 'ROOT', found {toks[0][:40]!r}")
@@ -129,8 +303,8 @@ def _parse_hierarchy(lines: _Lines) -> Skeleton:
     toks = lines.next_tokens()
     if toks[0].upper() == "ROOT":
         raise lines.error("more than one ROOT; msxfer reads single-skeleton files only")
-    if toks[0].upper() != "MOTION":
-        raise lines.error(f"expected 'MOTION' after the hierarchy, found {toks[0][:40]!r}")
+    if toks[0].upper() != "MOTION" or len(toks) != 1:
+        raise lines.error(f"expected 'MOTION' after the hierarchy, found {' '.join(toks)[:40]!r}")
     return Skeleton(tuple(names), np.array(parents, dtype=np.int64),
                     np.array(offsets, dtype=np.float64).reshape(-1, 3), tuple(channels))
 
@@ -173,11 +347,11 @@ def _parse_joint(lines, toks, parent, names, parents, offsets, channels) -> None
             _parse_joint(lines, toks, index, names, parents, offsets, channels)
         elif key == "END":
             _parse_end_site(lines, toks)
-        elif key == "}":
+        elif key == "}" and len(toks) == 1:
             _check_joint_ready(lines, name, offsets[index], channels[index], line_no)
             return
         else:
-            raise lines.error(f"unexpected {toks[0][:40]!r} in joint {name!r}")
+            raise lines.error(f"unexpected {' '.join(toks)[:40]!r} in joint {name!r}")
 
 
 def _check_joint_ready(lines, name, offset, chans, line_no) -> None:
@@ -196,10 +370,9 @@ def _expect_brace(lines: _Lines) -> None:
 def _parse_offset(lines: _Lines, toks: list[str]) -> list[float]:
     if len(toks) != 4:
         raise lines.error(f"OFFSET needs 3 numbers, found {len(toks) - 1}")
-    try:
-        values = [float(t) for t in toks[1:]]
-    except ValueError:
-        raise lines.error(f"OFFSET values are not numbers: {' '.join(toks[1:])[:60]!r}") from None
+    if not all(_NUMBER.match(t) for t in toks[1:]):
+        raise lines.error(f"OFFSET values are not finite numbers: {' '.join(toks[1:])[:60]!r}")
+    values = [float(t) for t in toks[1:]]
     if not all(np.isfinite(values)):
         raise lines.error("OFFSET contains NaN or infinity")
     return values
@@ -217,7 +390,7 @@ def _parse_channels(lines: _Lines, toks: list[str], name: str) -> tuple[str, ...
     for t in toks[2:]:
         c = _CANONICAL.get(t.lower())
         if c is None:
-            raise lines.error(f"unknown channel {t!r} in joint {name!r} "
+            raise lines.error(f"unknown channel {t[:40]!r} in joint {name!r} "
                               "(expected X/Y/Z position or rotation)")
         if c in chans:
             raise lines.error(f"channel {t!r} appears twice in joint {name!r}")
@@ -251,10 +424,9 @@ def _parse_motion_header(lines: _Lines) -> tuple[int, str, float]:
     if n_frames < 0:
         raise lines.error(f"negative frame count {n_frames}")
     ft_text = _header_field(lines, "Frame Time:")
-    try:
-        frame_time = float(ft_text)
-    except ValueError:
-        raise lines.error(f"'Frame Time:' is not a number: {ft_text[:40]!r}") from None
+    if not _NUMBER.match(ft_text):
+        raise lines.error(f"'Frame Time:' is not a number: {ft_text[:40]!r}")
+    frame_time = float(ft_text)
     if not np.isfinite(frame_time) or frame_time <= 0:
         raise lines.error(f"'Frame Time: {ft_text}' must be a positive number of seconds")
     return n_frames, ft_text, frame_time
@@ -271,54 +443,88 @@ def _header_field(lines: _Lines, label: str) -> str:
     return value
 
 
-def _parse_frames(lines: _Lines, n_frames: int, n_channels: int) -> np.ndarray:
-    """Frame values ``(T, C)``; numpy's C parser on the whole block, a slow pass only to name an error."""
-    block = lines.text[lines.pos:]
-    values = None
-    if block.strip() and n_channels:
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                values = np.loadtxt(io.StringIO(block), dtype=np.float64, ndmin=2, comments=None)
-        except ValueError:
-            values = None
-        if values is not None and (values.shape[1] != n_channels or not np.all(np.isfinite(values))):
-            values = None
-    elif not block.strip():
-        values = np.zeros((0, n_channels))
+def _parse_frames(block, path: str, start_line: int, n_frames: int, n_channels: int) -> np.ndarray:
+    """Frame values ``(T, C)`` from the lines after ``Frame Time``.
+
+    numpy's C reader parses the bytes where they are (in memory or in the file); when it fails, or
+    the result is not a ``(T, n_channels)`` block of finite numbers, a slow pass over the lines
+    names the bad line.
+    """
+    values = _load_values(block.stream(), n_frames, n_channels)
+    data = None
     if values is None:
-        _locate_bad_line(lines, block, n_channels)
+        data = block.data()
+        if b"\r" in data:  # numpy's reader ends lines at "\n" only
+            data = data.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+            values = _load_values(io.BytesIO(data), n_frames, n_channels)
+        if values is None:
+            _locate_bad_line(data, path, start_line, n_channels)
     if values.shape[0] < n_frames:
-        raise lines.error(f"declares {n_frames} frames but has {values.shape[0]} frame lines",
-                          lines.i + values.shape[0] + 1)
+        data = block.data() if data is None else data
+        end_line = start_line + len(_NEWLINE.findall(data.decode("latin-1"))) + 1
+        raise BvhError(f"{path}, line {end_line}: declares {n_frames} frames but the file ends "
+                       f"after {values.shape[0]} frame lines")
     if values.shape[0] > n_frames + 1:
-        raise lines.error(f"declares {n_frames} frames but has {values.shape[0]} frame lines")
+        line = _frame_line_number(block.data() if data is None else data, start_line, n_frames + 1)
+        raise BvhError(f"{path}, line {line}: declares {n_frames} frames but has more than "
+                       f"{n_frames + 1} frame lines (one extra is tolerated)")
     return values[:n_frames]
 
 
-def _locate_bad_line(lines: _Lines, block: str, n_channels: int) -> None:
-    for k, line in enumerate(_NEWLINE.split(block)):
-        toks = line.split()
+def _load_values(stream, n_frames: int, n_channels: int) -> np.ndarray | None:
+    """``(T, n_channels)`` finite values (T <= n_frames + 2), or None when the block is not that."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "input contained no data"
+            # max_rows: numpy sizes its buffer once; two extra rows are enough to tell "too many"
+            values = np.loadtxt(stream, dtype=np.float64, ndmin=2, comments=None,
+                                encoding="latin-1", quotechar=None, max_rows=n_frames + 2)
+    except ValueError:
+        return None
+    if values.shape[0] == 0:
+        return np.zeros((0, n_channels))
+    if values.shape[1] != n_channels or not np.isfinite(values).all():
+        return None
+    return values
+
+
+def _block_lines(data: bytes) -> list[str]:
+    return _NEWLINE.split(data.decode("utf-8", errors="replace"))
+
+
+def _frame_line_number(data: bytes, start_line: int, k: int) -> int:
+    """Line number of the frame line with 0-based index ``k`` (blank lines skipped)."""
+    seen = 0
+    for n, line in enumerate(_block_lines(data)):
+        if line.split():
+            if seen == k:
+                return start_line + n + 1
+            seen += 1
+    return start_line
+
+
+def _locate_bad_line(data: bytes, path: str, start_line: int, n_channels: int) -> None:
+    for k, line in enumerate(_block_lines(data)):
+        toks = [t for t in _FIELD_SEP.split(line) if t]
         if not toks:
             continue
-        line_no = lines.i + k + 1
+        where = f"{path}, line {start_line + k + 1}"
+        bad = next((t for t in toks if not _NUMBER.match(t)), None)
+        if bad is not None:
+            if _is_nonfinite(bad):
+                raise BvhError(f"{where}: NaN or infinite value {bad[:20]!r} in frame data")
+            raise BvhError(f"{where}: not a number: {bad[:40]!r}")
         if len(toks) != n_channels:
-            raise lines.error(f"frame line has {len(toks)} values, the channels declare {n_channels}",
-                              line_no)
-        try:
-            row = [float(t) for t in toks]
-        except ValueError:
-            bad = next(t for t in toks if not _is_float(t))
-            raise lines.error(f"not a number: {bad[:40]!r}", line_no) from None
-        if not all(np.isfinite(row)):
-            raise lines.error("NaN or infinite value in frame data", line_no)
-    raise lines.error("frame data could not be read")
+            raise BvhError(f"{where}: frame line has {len(toks)} values, the channels declare "
+                           f"{n_channels}")
+        if not np.isfinite([float(t) for t in toks]).all():
+            raise BvhError(f"{where}: number out of range (overflows to infinity) in frame data")
+    raise BvhError(f"{path}, line {start_line + 1}: frame data could not be read")
 
 
-def _is_float(t: str) -> bool:
+def _is_nonfinite(t: str) -> bool:
     try:
-        float(t)
-        return True
+        return not np.isfinite(float(t))
     except ValueError:
         return False
 
@@ -330,82 +536,121 @@ def _dominant_newline(text: str) -> str:
     return max((crlf, "\r\n"), (lf, "\n"), (cr, "\r"))[1]
 
 
-def channels_to_pose(skeleton: Skeleton, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Channel values ``(T, C)`` (degrees, file units) -> rotations ``(T, J, 4)``, translations ``(T, J, 3)``."""
-    t, j = values.shape[0], skeleton.n_joints
-    rotations = np.zeros((t, j, 4))
-    rotations[..., 0] = 1.0
-    translations = np.broadcast_to(skeleton.offsets, (t, j, 3)).copy()
+# ------------------------------------------------------------------------------ channels <-> pose
+
+
+@functools.lru_cache(maxsize=256)
+def _layout(channels: tuple[tuple[str, ...], ...]):
+    """Column bookkeeping of a channel layout, shared by every file with that layout.
+
+    Returns ``(n_channels, groups, pos_dst, pos_src)``: ``groups`` lists, per rotation order, the
+    joints ``(n,)`` with that order and their angle columns ``(n, 3)`` in order; position channel
+    ``pos_src[m]`` goes to element ``pos_dst[m]`` of the flattened ``(J * 3)`` translations.
+    """
+    by_order: dict[str, tuple[list[int], list[list[int]]]] = {}
+    pos_dst, pos_src = [], []
     col = 0
-    for k, chans in enumerate(skeleton.channels):
+    for j, chans in enumerate(channels):
         cols = {c: col + i for i, c in enumerate(chans)}
         col += len(chans)
         for axis, c in enumerate(POSITION_CHANNELS):
             if c in cols:
-                translations[:, k, axis] = values[:, cols[c]]
-        order = skeleton.rotation_order(k)
+                pos_dst.append(3 * j + axis)
+                pos_src.append(cols[c])
+        order = "".join(c[0] for c in chans if c in ROTATION_CHANNELS)
         if order:
-            angles = np.radians(values[:, [cols[a + "rotation"] for a in order]])
-            rotations[:, k] = rot.euler_to_quat(angles, order)
+            joints, angle_cols = by_order.setdefault(order, ([], []))
+            joints.append(j)
+            angle_cols.append([cols[a + "rotation"] for a in order])
+    groups = tuple((order, np.array(js, dtype=np.intp), np.array(cs, dtype=np.intp).reshape(-1, 3))
+                   for order, (js, cs) in by_order.items())
+    return col, groups, np.array(pos_dst, dtype=np.intp), np.array(pos_src, dtype=np.intp)
+
+
+def channels_to_pose(skeleton: Skeleton, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Channel values ``(T, C)`` (degrees, file units) -> rotations ``(T, J, 4)``, translations ``(T, J, 3)``."""
+    values = np.asarray(values, dtype=np.float64)
+    n_channels, groups, pos_dst, pos_src = _layout(tuple(skeleton.channels))
+    t, j = values.shape[0], skeleton.n_joints
+    if values.ndim != 2 or values.shape[1] != n_channels:
+        raise ValueError(f"values have shape {values.shape}, the channels need (T, {n_channels})")
+    rotations = np.empty((t, j, 4))
+    covered = sum(len(g[1]) for g in groups)
+    if covered < j:
+        rotations[:] = (1.0, 0.0, 0.0, 0.0)
+    translations = np.empty((t, j, 3))
+    translations[:] = skeleton.offsets
+    if len(pos_dst):
+        translations.reshape(t, j * 3)[:, pos_dst] = values[:, pos_src]
+    for start in range(0, t, _CONVERT_ROWS):
+        piece = values[start:start + _CONVERT_ROWS]
+        for order, joints, cols in groups:
+            # half angles as (3, n, g): each angle of the order a contiguous block
+            half = np.ascontiguousarray(piece[:, cols.T].transpose(1, 0, 2))
+            half *= _HALF_DEG
+            c, s = rot._cos_sin(half)
+            q = rot._half_cs_to_quat(c[0], c[1], c[2], s[0], s[1], s[2], order)
+            if len(joints) == j:
+                rotations[start:start + _CONVERT_ROWS] = q
+            else:
+                rotations[start:start + _CONVERT_ROWS, joints] = q
     return rotations, translations
 
 
 def pose_to_channels(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:
     """Inverse of ``channels_to_pose``: channel values ``(T, C)``, Euler angles continuous in time."""
-    cols = []
-    for k, chans in enumerate(skeleton.channels):
-        order = skeleton.rotation_order(k)
-        euler = None
-        if order:
-            euler = np.degrees(rot.unwrap_euler(rot.quat_to_euler(rotations[:, k], order), axis=0))
-        for c in chans:
-            if c in POSITION_CHANNELS:
-                cols.append(translations[:, k, POSITION_CHANNELS.index(c)])
-            else:
-                cols.append(euler[:, order.index(c[0])])
-    if not cols:
-        return np.zeros((rotations.shape[0], 0))
-    return np.stack(cols, axis=-1)
+    rotations = np.asarray(rotations, dtype=np.float64)
+    translations = np.asarray(translations, dtype=np.float64)
+    n_channels, groups, pos_dst, pos_src = _layout(tuple(skeleton.channels))
+    t, j = rotations.shape[0], skeleton.n_joints
+    out = np.empty((t, n_channels))
+    if len(pos_dst):
+        out[:, pos_src] = translations.reshape(t, j * 3)[:, pos_dst]
+    previous: dict[str, np.ndarray] = {}
+    for start in range(0, t, _CONVERT_ROWS):
+        stop = min(start + _CONVERT_ROWS, t)
+        for order, joints, cols in groups:
+            q = rotations[start:stop] if len(joints) == j else rotations[start:stop, joints]
+            euler = rot.continuous_euler(rot.quat_to_euler(q, order), axis=0,
+                                         previous=previous.get(order))
+            previous[order] = euler[-1]
+            out[start:stop, cols] = np.degrees(euler)
+    return out
+
+
+# ---------------------------------------------------------------------------------------- writing
 
 
 def format_bvh(motion: Motion) -> str:
     """The BVH text of ``motion``, with its source file's header when it has one."""
-    values = pose_to_channels(motion.skeleton, motion.rotations, motion.translations)
-    if not np.all(np.isfinite(values)):
-        raise BvhError("refusing to write NaN or infinite values")
-    src = motion.source if isinstance(motion.source, BvhSource) else None
-    nl = src.newline if src else "\n"
-    header = src.header if src else _hierarchy_text(motion.skeleton) + "MOTION\n"
-    ft = src.frame_time_text if src and abs(float(src.frame_time_text) - motion.frame_time) < 1e-12 \
-        else f"{motion.frame_time:.10g}"
-    parts = [header, f"Frames: {motion.n_frames}{nl}", f"Frame Time: {ft}{nl}"]
-    parts.extend(_format_rows(values, nl))
-    return "".join(parts)
-
-
-def _format_rows(values: np.ndarray, nl: str):
-    """Yield the motion block in pieces; one ``%`` per piece keeps formatting in C."""
-    if values.size == 0:
-        return
-    row = " ".join(["%.6f"] * values.shape[1]) + nl
-    for start in range(0, values.shape[0], _WRITE_ROWS):
-        piece = values[start:start + _WRITE_ROWS]
-        yield (row * piece.shape[0]) % tuple(piece.ravel().tolist())
+    return b"".join(_bvh_pieces(motion)).decode("utf-8")
 
 
 def write_bvh(path: str | os.PathLike, motion: Motion) -> None:
-    """Write ``motion`` to ``path`` atomically: the file appears whole or not at all."""
-    text = format_bvh(motion)
-    atomic_write_text(path, text)
+    """Write ``motion`` to ``path`` atomically: the file appears whole or not at all.
+
+    The text goes to a temporary file beside ``path`` that is renamed over it when complete; any
+    failure (bad values, a full disk, an interrupt) removes the temporary file and leaves an
+    existing ``path`` untouched.
+    """
+    _atomic_write(path, _bvh_pieces(motion))
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     """Write ``text`` to a temporary file beside ``path`` and rename it into place."""
+    _atomic_write(path, iter([text.encode("utf-8")]))
+
+
+def _atomic_write(path: str | os.PathLike, pieces) -> None:
     path = Path(path)
+    first = next(pieces)  # validates and computes everything that can fail before a file exists
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-            f.write(text)
+        with os.fdopen(fd, "wb") as f:
+            f.write(first)
+            for piece in pieces:
+                f.write(piece)
+        os.chmod(tmp, _target_mode(path))
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -415,24 +660,180 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
         raise
 
 
-def _hierarchy_text(skeleton: Skeleton) -> str:
-    """A fresh hierarchy for a skeleton that has no source file (End Sites at a tenth of the bone)."""
+def _target_mode(path: Path) -> int:
+    """The existing file's permissions, else the usual ones for a new file (mkstemp uses 0600)."""
+    try:
+        return path.stat().st_mode & 0o7777
+    except OSError:
+        return 0o666 & ~_UMASK
+
+
+def _current_umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _current_umask()
+
+
+def _bvh_pieces(motion: Motion):
+    """Generator of the file's bytes: the header first (all checks done before it is yielded)."""
+    values = pose_to_channels(motion.skeleton, motion.rotations, motion.translations)
+    if not np.isfinite(values).all():
+        raise BvhError(f"{_source_path(motion) or 'motion'}: refusing to write NaN or infinite values")
+    src = motion.source if isinstance(motion.source, BvhSource) else None
+    if src is not None and src.skeleton is not None and not _same_skeleton(src.skeleton, motion.skeleton):
+        src_nl, src = src.newline, None
+    else:
+        src_nl = src.newline if src else "\n"
+    nl = src_nl
+    header = src.header if src else _hierarchy_text(motion.skeleton, nl) + "MOTION" + nl
+    try:
+        same_ft = src is not None and abs(float(src.frame_time_text) - motion.frame_time) < 1e-12
+    except ValueError:
+        same_ft = False
+    ft = src.frame_time_text if same_ft else f"{motion.frame_time:.10g}"
+    return _pieces(header + f"Frames: {motion.n_frames}{nl}Frame Time: {ft}{nl}", values, nl)
+
+
+def _pieces(head: str, values: np.ndarray, nl: str):
+    yield head.encode("utf-8")
+    yield from _format_rows(values, nl)
+
+
+def _source_path(motion: Motion) -> str:
+    return motion.source.path if isinstance(motion.source, BvhSource) else ""
+
+
+def _same_skeleton(a: Skeleton, b: Skeleton) -> bool:
+    return (a is b) or (a.names == b.names and tuple(a.channels) == tuple(b.channels)
+                        and np.array_equal(a.parents, b.parents)
+                        and np.array_equal(a.offsets, b.offsets))
+
+
+def _format_rows(values: np.ndarray, nl: str):
+    """Yield the motion block as bytes, every value as ``'%.6f'`` would write it."""
+    if values.size == 0:
+        return
+    nl_b = nl.encode("ascii")
+    for start in range(0, values.shape[0], _FORMAT_ROWS):
+        piece = values[start:start + _FORMAT_ROWS]
+        out = format_fixed6(piece, nl_b)
+        yield out if out is not None else _format_rows_slow(piece, nl).encode("ascii")
+
+
+def _format_rows_slow(values: np.ndarray, nl: str) -> str:
+    row = " ".join(["%.6f"] * values.shape[1]) + nl
+    return (row * values.shape[0]) % tuple(values.ravel().tolist())
+
+
+def _digit_table(shift: int, dtype) -> np.ndarray:
+    """``table[d]``: the 3 ASCII digits of ``d < 1000`` as bytes of an integer (first digit lowest)."""
+    d = np.arange(1000)
+    t = (48 + d // 100) | (48 + d // 10 % 10) << 8 | (48 + d % 10) << 16
+    return (t << shift).astype(dtype)
+
+
+_D3_U32 = _digit_table(0, np.uint32)
+_D3_U32_8 = _digit_table(8, np.uint32)
+_D3_U64 = _digit_table(0, np.uint64)
+_MILLIONS = (10, 100, 1000, 10000, 100000, 1000000)
+
+
+def format_fixed6(values: np.ndarray, newline: bytes = b"\n") -> bytes | None:
+    """Rows of ``values (T, C)`` as text, each value exactly as ``'%.6f' % v`` writes it.
+
+    Values are separated by one space and each row ends with ``newline``. Vectorised: ``|v| * 1e6``
+    is rounded to an integer whose digits are looked up three at a time and packed into
+    machine words, one fixed-width slot per value whose unused leading bytes are then deleted.
+    Returns None (the caller then uses ``%``) where that could differ from ``'%.6f'``: a scaled
+    value within rounding error of a half (where the exact binary value decides the rounding),
+    ``|v| >= 1e7``, or a non-finite value. The sign is that of ``'%.6f'``: ``-0.0`` and negatives
+    that round to zero give ``-0.000000``.
+    """
+    v = np.asarray(values, dtype=np.float64)
+    if v.ndim != 2:
+        return None
+    if v.size == 0:
+        return newline * v.shape[0]
+    scaled = np.abs(v) * 1e6
+    top = scaled.max()
+    if not top < 1e13:  # also catches NaN
+        return None
+    rounded = np.rint(scaled)
+    tol = top * 2.0 ** -52  # |exact product - scaled| <= ulp / 2 <= this
+    if np.abs(scaled - rounded).max() >= 0.5 - tol:
+        # some value may sit on a rounding tie: decide per value, give up where undecidable
+        if (np.abs(scaled - np.floor(scaled) - 0.5) <= scaled * 2.0 ** -52).any():
+            return None
+    r = rounded.astype(np.int64)
+    ip = r // 1000000
+    fp = r - ip * 1000000
+    neg = np.signbit(v)
+    fh = fp // 1000
+    fl = fp - fh * 1000
+    n, c = v.shape
+    if top < 999999999.5:  # integer part <= 999: 12-byte slots [pad/sign, 3 digits | '.', 6 | sep]
+        slots = np.empty((n, c, 3), np.uint32)
+        nd_1 = (ip >= 10).astype(np.uint32)  # digits - 1
+        nd_1 += ip >= 100
+        lead = 3 - nd_1  # byte of the first digit
+        a = _D3_U32_8.take(ip) | np.uint32(0x30)
+        a ^= neg.astype(np.uint32) * np.left_shift(np.uint32(0x1D), (lead - 1) << 3)
+        start = lead - neg
+        a &= np.left_shift(np.uint32(0xFFFFFFFF), start << 3)
+        slots[..., 0] = a
+        slots[..., 1] = _D3_U32_8.take(fh) | np.uint32(0x2E)
+        slots[..., 2] = _D3_U32.take(fl) | np.uint32(0x20 << 24)
+        slots[:, -1, 2] ^= np.uint32((0x20 ^ 0x0A) << 24)
+    else:  # integer part < 10**7: 16-byte slots [pad/sign, 7 digits | '.', 6, sep]
+        slots = np.empty((n, c, 2), np.uint64)
+        nd_1 = np.zeros(ip.shape, np.uint64)  # digits - 1
+        for p10 in _MILLIONS:
+            nd_1 += ip >= p10
+        lead = 7 - nd_1
+        hi = ip // 1000000
+        mid = (ip // 1000) % 1000
+        lo = ip % 1000
+        a = (np.uint64(0x30) | (hi + 48).astype(np.uint64) << np.uint64(8)
+             | _D3_U64.take(mid) << np.uint64(16) | _D3_U64.take(lo) << np.uint64(40))
+        a ^= neg.astype(np.uint64) * np.left_shift(np.uint64(0x1D), (lead - np.uint64(1)) << np.uint64(3))
+        start = lead - neg
+        a &= np.left_shift(np.uint64(0xFFFFFFFFFFFFFFFF), start << np.uint64(3))
+        slots[..., 0] = a
+        slots[..., 1] = (np.uint64(0x2E) | _D3_U64.take(fh) << np.uint64(8)
+                         | _D3_U64.take(fl) << np.uint64(32) | np.uint64(0x20 << 56))
+        slots[:, -1, 1] ^= np.uint64((0x20 ^ 0x0A) << 56)
+    if slots.dtype.byteorder == ">" or (slots.dtype.byteorder == "=" and np.little_endian is False):
+        slots = slots.byteswap()
+    text = slots.tobytes().translate(None, b"\x00")
+    if newline != b"\n":
+        text = text.replace(b"\n", newline)
+    return text
+
+
+def _hierarchy_text(skeleton: Skeleton, nl: str = "\n") -> str:
+    """A fresh hierarchy for a skeleton without a matching source file (zero-length End Sites)."""
     children = {j: [k for k, p in enumerate(skeleton.parents) if p == j] for j in range(skeleton.n_joints)}
-    out = ["HIERARCHY\n"]
+    out = ["HIERARCHY" + nl]
+
+    def num(x) -> str:
+        return repr(float(x))
 
     def emit(j: int, depth: int) -> None:
         ind = "\t" * depth
         kind = "ROOT" if skeleton.parents[j] < 0 else "JOINT"
-        out.append(f"{ind}{kind} {skeleton.names[j]}\n{ind}{{\n")
+        out.append(f"{ind}{kind} {skeleton.names[j]}{nl}{ind}{{{nl}")
         o = skeleton.offsets[j]
-        out.append(f"{ind}\tOFFSET {o[0]:.6f} {o[1]:.6f} {o[2]:.6f}\n")
+        out.append(f"{ind}\tOFFSET {num(o[0])} {num(o[1])} {num(o[2])}{nl}")
         chans = skeleton.channels[j]
-        out.append(f"{ind}\tCHANNELS {len(chans)}{''.join(' ' + c for c in chans)}\n")
+        out.append(f"{ind}\tCHANNELS {len(chans)}{''.join(' ' + c for c in chans)}{nl}")
         for c in children[j]:
             emit(c, depth + 1)
         if not children[j]:
-            out.append(f"{ind}\tEnd Site\n{ind}\t{{\n{ind}\t\tOFFSET 0.000000 0.000000 0.000000\n{ind}\t}}\n")
-        out.append(f"{ind}}}\n")
+            out.append(f"{ind}\tEnd Site{nl}{ind}\t{{{nl}{ind}\t\tOFFSET 0.0 0.0 0.0{nl}{ind}\t}}{nl}")
+        out.append(f"{ind}}}{nl}")
 
     emit(0, 0)
     return "".join(out)

@@ -93,10 +93,23 @@ def preprocess(data_dirs, output, fps, window, stride, holdout_style, pattern, s
           f"{summary['test_clips']} test) from {summary['files']} files, styles: {', '.join(ds.style_names)}")
 
 
+PRESETS = {
+    # The paper's configuration (eq. 4-9 with its weights), kept reproducible.
+    "paper": dict(w_content=3.0, w_style=3.0, w_triplet=0.1, w_recon=4.0, w_quat=1.0, w_critic_style=0.0,
+                  w_critic_content=0.0, w_keep=0.0, style_channels=0),
+    # The paper's losses plus losses on the decoded output (a frozen critic) and a style/content
+    # split of the latent channels; see docs/results.md for what it changes.
+    "msxfer": dict(w_content=3.0, w_style=3.0, w_triplet=0.1, w_recon=0.0, w_quat=1.0, w_critic_style=1.0,
+                   w_critic_content=1.0, w_keep=1.0, style_channels=0),
+}
+
+
 @main.command()
 @click.argument("dataset", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("-o", "--output", "run_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="Run directory (config, log, checkpoints).")
+@click.option("--preset", default="paper", type=click.Choice(sorted(PRESETS)), show_default=True,
+              help="Loss configuration; the options below override single values.")
 @click.option("--steps", default=3000, show_default=True)
 @click.option("--batch", default=32, show_default=True)
 @click.option("--lr", default=5e-4, show_default=True)
@@ -109,29 +122,35 @@ def preprocess(data_dirs, output, fps, window, stride, holdout_style, pattern, s
 @click.option("--coupling", default="transformer", type=click.Choice(["transformer", "conv"]), show_default=True)
 @click.option("--temporal", default="interpolate", type=click.Choice(["interpolate", "squeeze", "none"]),
               show_default=True)
-@click.option("--w-content", default=3.0, show_default=True)
-@click.option("--w-style", default=3.0, show_default=True)
-@click.option("--w-triplet", default=0.1, show_default=True)
-@click.option("--w-recon", default=4.0, show_default=True)
-@click.option("--w-quat", default=1.0, show_default=True)
+@click.option("--w-content", type=float, help="Eq. 4 weight (paper 3).")
+@click.option("--w-style", type=float, help="Eq. 5 weight (paper 3).")
+@click.option("--w-triplet", type=float, help="Eq. 6 weight (paper 0.1).")
+@click.option("--w-recon", type=float, help="Eq. 7 weight (paper 4).")
+@click.option("--w-quat", type=float, help="Eq. 8 weight (paper 1).")
+@click.option("--w-critic-style", type=float, help="Decoded output read as the target style by the critic.")
+@click.option("--w-critic-content", type=float, help="Decoded output read as the content's motion by the critic.")
+@click.option("--w-keep", type=float, help="L1 between decoded output and content features.")
+@click.option("--style-channels", type=int, help="Latent channels that carry style (AdaIN there only); 0 = all.")
 @click.option("--save-every", default=250, show_default=True)
 @click.option("--resume", is_flag=True, help="Continue the run in the run directory exactly.")
 @click.option("--json", "as_json", is_flag=True)
 @friendly
-def train(dataset, run_dir, steps, batch, lr, seed, device, flow_steps, width, heads, layers, coupling, temporal,
-          w_content, w_style, w_triplet, w_recon, w_quat, save_every, resume, as_json):
+def train(dataset, run_dir, preset, steps, batch, lr, seed, device, flow_steps, width, heads, layers, coupling,
+          temporal, save_every, resume, as_json, **loss_options):
     """Train M-PFN on a preprocessed dataset (torchrun for several processes)."""
     from .model.losses import LossWeights
     from .training import TrainConfig, run_training
 
-    weights = LossWeights(w_content, w_style, w_triplet, w_recon, w_quat)
+    opts = dict(PRESETS[preset])
+    opts.update({k: v for k, v in loss_options.items() if v is not None})
+    weights = LossWeights(opts["w_content"], opts["w_style"], opts["w_triplet"], opts["w_recon"], opts["w_quat"],
+                          critic_style=opts["w_critic_style"], critic_content=opts["w_critic_content"],
+                          keep=opts["w_keep"])
     cfg = TrainConfig(steps=steps, batch=batch, lr=lr, seed=seed, device=device, save_every=save_every,
-                      weights=weights)
+                      weights=weights, style_channels=opts["style_channels"])
     overrides = dict(steps=flow_steps, width=width, heads=heads, layers=layers, coupling=coupling,
                      temporal=temporal, ff=2 * width)
     result = run_training(dataset, run_dir, cfg, overrides, resume=resume)
-    if result is None:
-        return
     _emit(result, as_json, f"{result['checkpoint']}: {result['steps']} steps in {result['seconds']} s, "
           + ", ".join(f"{k} {v:.4g}" for k, v in result["loss"].items()))
 

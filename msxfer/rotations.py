@@ -97,47 +97,73 @@ def from_matrix(m: np.ndarray) -> np.ndarray:
 def euler_to_quat(angles: np.ndarray, order: str) -> np.ndarray:
     """Quaternions ``(..., 4)`` from Euler angles ``(..., 3)`` (radians) in ``order`` (e.g. "ZXY")."""
     _check_order(order)
-    angles = np.asarray(angles, dtype=np.float64)
-    half = 0.5 * angles
-    return _euler_half_to_quat(np.cos(half), np.sin(half), order)
+    c, s = _cos_sin(0.5 * np.asarray(angles, dtype=np.float64))
+    return _euler_half_to_quat(c, s, order)
+
+
+def _cos_sin(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``cos(x), sin(x)`` from one ``tan(x / 2)`` (numpy's float64 sin and cos are each several
+    times slower than tan; the rational forms are accurate to a few ulp for every ``x``)."""
+    t = np.tan(0.5 * x)
+    t2 = t * t
+    d = 1.0 + t2
+    r = 1.0 / d
+    return (1.0 - t2) * r, (t + t) * r
 
 
 def _euler_half_to_quat(c: np.ndarray, s: np.ndarray, order: str) -> np.ndarray:
-    """Closed form of ``R_i(a) R_j(b) R_k(c)`` from the cosines/sines ``(..., 3)`` of the half angles.
+    """Closed form of ``R_i(a) R_j(b) R_k(c)`` from the cosines/sines ``(..., 3)`` of the half angles."""
+    return _half_cs_to_quat(c[..., 0], c[..., 1], c[..., 2], s[..., 0], s[..., 1], s[..., 2], order)
+
+
+def _half_cs_to_quat(c1, c2, c3, s1, s2, s3, order: str) -> np.ndarray:
+    """Quaternions ``(..., 4)`` of ``R_i(a) R_j(b) R_k(c)`` from cosines and sines of the half angles.
 
     With ``e = +1`` for cyclic orders and ``-1`` otherwise:
     ``w = c1c2c3 - e s1s2s3, q_i = s1c2c3 + e c1s2s3, q_j = c1s2c3 - e s1c2s3, q_k = c1c2s3 + e s1s2c3``.
     """
     i, j, k = (AXES.index(a) for a in order)
-    c1, c2, c3 = c[..., 0], c[..., 1], c[..., 2]
-    s1, s2, s3 = s[..., 0], s[..., 1], s[..., 2]
     cc, ss, sc, cs = c1 * c2, s1 * s2, s1 * c2, c1 * s2
-    if (j - i) % 3 == 1:
-        ess, esc, ecs = ss, sc, cs
+    if (j - i) % 3 != 1:
+        ss, sc_e, cs_e = -ss, -sc, -cs
     else:
-        ess, esc, ecs = -ss, -sc, -cs
-    q = np.empty(np.shape(c1) + (4,))
-    q[..., 0] = cc * c3 - ess * s3
-    q[..., 1 + i] = sc * c3 + ecs * s3
-    q[..., 1 + j] = cs * c3 - esc * s3
-    q[..., 1 + k] = cc * s3 + ess * c3
+        sc_e, cs_e = sc, cs
+    q = np.empty(np.shape(cc) + (4,))
+    q[..., 0] = cc * c3 - ss * s3
+    q[..., 1 + i] = sc * c3 + cs_e * s3
+    q[..., 1 + j] = cs * c3 - sc_e * s3
+    q[..., 1 + k] = cc * s3 + ss * c3
     return q
 
 
 def quat_to_euler(q: np.ndarray, order: str) -> np.ndarray:
     """Euler angles ``(..., 3)`` (radians, middle angle in [-pi/2, pi/2]) of quaternions ``(..., 4)``.
 
-    ``q`` and ``-q`` give the same angles. The first angle comes from the matrix and the last is
-    then solved from ``R_i(a)^T R`` (M. Day, "Converting a rotation matrix to Euler angles and
-    back"), so the angles reproduce the rotation to rounding error even next to gimbal lock.
-    At gimbal lock (middle angle at +-90 degrees) the first and last angles are coupled; the
-    last one is then 0.
+    Any non-zero length works (the matrix is formed homogeneously, so ``q`` need not be unit);
+    ``q`` and ``-q`` give the same angles and the zero quaternion gives zeros (the identity). The
+    first angle comes from the matrix and the last is then solved from ``R_i(a)^T R`` (M. Day,
+    "Converting a rotation matrix to Euler angles and back"), so the angles reproduce the rotation
+    to rounding error even next to gimbal lock. At gimbal lock (middle angle at +-90 degrees) the
+    first and last angles are coupled; the last one is then 0.
     """
     _check_order(order)
-    q = normalize(np.asarray(q, dtype=np.float64))
+    q = np.asarray(q, dtype=np.float64)
     i, j, k = (AXES.index(c) for c in order)
-    entry = _quat_matrix_entry(q)
-    return _euler_from_entries(entry, i, j, k)
+    w, v = q[..., 0], (q[..., 1], q[..., 2], q[..., 3])
+    sq = [v[0] * v[0], v[1] * v[1], v[2] * v[2]]
+    ww = w * w
+    norm2 = ww + sq[0] + sq[1] + sq[2]
+
+    def entry(r: int, c: int) -> np.ndarray:
+        # the rotation matrix times |q|^2
+        if r == c:
+            return (ww + sq[r]) - (sq[(r + 1) % 3] + sq[(r + 2) % 3])
+        t = 3 - r - c
+        rc, wt = v[r] * v[c], w * v[t]
+        # R[r, c] = 2 (q_r q_c - w q_t) when (r, c, t) is cyclic, else 2 (q_r q_c + w q_t)
+        return 2.0 * (rc - wt) if (c - r) % 3 == 1 else 2.0 * (rc + wt)
+
+    return _euler_from_entries(entry, i, j, k, norm2)
 
 
 def matrix_to_euler(m: np.ndarray, order: str) -> np.ndarray:
@@ -145,43 +171,36 @@ def matrix_to_euler(m: np.ndarray, order: str) -> np.ndarray:
     _check_order(order)
     m = np.asarray(m, dtype=np.float64)
     i, j, k = (AXES.index(c) for c in order)
-    return _euler_from_entries(lambda r, c: m[..., r, c], i, j, k)
+    return _euler_from_entries(lambda r, c: m[..., r, c], i, j, k, 1.0)
 
 
-def _quat_matrix_entry(q: np.ndarray):
-    """``entry(r, c)``: element ``(r, c)`` of the rotation matrix of unit quaternions ``q``."""
-    w = q[..., 0]
-    v = (q[..., 1], q[..., 2], q[..., 3])
-
-    def entry(r: int, c: int) -> np.ndarray:
-        if r == c:
-            a, b = v[(r + 1) % 3], v[(r + 2) % 3]
-            return 1.0 - 2.0 * (a * a + b * b)
-        t = 3 - r - c
-        wt = w * v[t]
-        rc = v[r] * v[c]
-        # R[r, c] = 2 (q_r q_c - w q_t) when (r, c, t) is cyclic, else 2 (q_r q_c + w q_t)
-        return 2.0 * (rc - wt) if (c - r) % 3 == 1 else 2.0 * (rc + wt)
-
-    return entry
-
-
-def _euler_from_entries(entry, i: int, j: int, k: int) -> np.ndarray:
+def _euler_from_entries(entry, i: int, j: int, k: int, scale) -> np.ndarray:
+    """Euler angles from ``entry(r, c)``, the matrix entries all times the same ``scale > 0``."""
     s = 1.0 if (j - i) % 3 == 1 else -1.0  # +1 for cyclic orders (XYZ, YZX, ZXY)
     m_ik, m_jk, m_kk = entry(i, k), entry(j, k), entry(k, k)
     m_ji, m_jj, m_ki, m_kj = entry(j, i), entry(j, j), entry(k, i), entry(k, j)
-    # cos(b) from the two entries it scales keeps b accurate near +-90 degrees (arcsin does not)
-    cos_b = np.hypot(m_jk, m_kk)
+    # cos(b) from the two entries it scales keeps b accurate near +-90 degrees (arcsin does not);
+    # (m_kk, -s m_jk) = cos(b) (cos a, sin a)
+    x, y = m_kk, (-s) * m_jk
+    cos_b = np.sqrt(x * x + y * y)
     b = np.arctan2(s * m_ik, cos_b)
-    a = np.arctan2(-s * m_jk, m_kk)
-    locked = cos_b < _GIMBAL_EPS
+    r = cos_b
+    locked = cos_b < _GIMBAL_EPS * scale
     if np.any(locked):
         # R = R_i(a) R_j(b) R_k(c) with c := 0; R_j(b) fixes e_j, so R e_j = R_i(a) e_j, and
         # R_i(a) e_j = cos(a) e_j + s sin(a) e_k.
-        a = np.where(locked, np.arctan2(s * m_kj, m_jj), a)
-    # c from row j of R_i(a)^T R = R_j(b) R_k(c): consistent with the a actually chosen
-    ca, sa = np.cos(a), np.sin(a)
-    c = np.arctan2(s * ca * m_ji + sa * m_ki, ca * m_jj + s * sa * m_kj)
+        x = np.where(locked, m_jj, x)
+        y = np.where(locked, s * m_kj, y)
+        r = np.sqrt(x * x + y * y)
+    a = np.arctan2(y, x)
+    # c from row j of R_i(a)^T R = R_j(b) R_k(c), with the a actually chosen, so that the three
+    # angles reproduce R even where a itself is poorly determined (next to gimbal lock)
+    r = np.where(r > 0, r, 1.0)
+    ca, sa = x / r, y / r
+    if s < 0:
+        c = np.arctan2(sa * m_ki - ca * m_ji, ca * m_jj - sa * m_kj)
+    else:
+        c = np.arctan2(ca * m_ji + sa * m_ki, ca * m_jj + sa * m_kj)
     out = np.empty(np.shape(b) + (3,))
     out[..., 0] = a
     out[..., 1] = b
@@ -196,42 +215,52 @@ def unwrap_euler(angles: np.ndarray, axis: int = 0) -> np.ndarray:
     return np.unwrap(angles, axis=axis)
 
 
-def continuous_euler(angles: np.ndarray, axis: int = 0) -> np.ndarray:
+def continuous_euler(angles: np.ndarray, axis: int = 0, previous: np.ndarray | None = None) -> np.ndarray:
     """Euler angles ``(T, ..., 3)`` made continuous along ``axis`` (time), same rotations.
 
     Every rotation has two Euler solutions, ``(a, b, c)`` and ``(a + pi, pi - b, c + pi)`` (for
     every order), each up to whole turns per angle. The first frame keeps the given solution; each
     later frame takes the solution and the whole turns nearest to its predecessor, so a spin about
     any of the three axes comes out as a smooth ramp (the middle angle leaves [-pi/2, pi/2] when
-    that is what continuity needs). Vectorised: the choice between the two solutions depends only
-    on each pair of neighbouring frames, so it is a running parity (as in ``make_continuous``).
+    that is what continuity needs). ``previous`` (``(..., 3)``, already continuous) is the frame
+    before the first one, to continue a sequence that is converted in pieces; the first frame is
+    then chosen relative to it too. Returns a new array.
+
+    Vectorised: ``distance(alt_t, alt_t-1) == distance(x_t, x_t-1)`` and ``distance(alt_t, x_t-1)
+    == distance(x_t, alt_t-1)`` (angle differences taken modulo whole turns; only the sign of the
+    middle difference changes), so "switch branch here" is a property of each pair of neighbouring
+    frames alone and the branch is a running parity, as in ``make_continuous``.
     """
     x = np.moveaxis(np.asarray(angles, dtype=np.float64), axis, 0)
-    if x.shape[0] < 2:
-        return np.moveaxis(x.copy(), 0, axis)
-    alt = np.empty_like(x)
-    alt[..., 0] = x[..., 0] + np.pi
-    alt[..., 1] = np.pi - x[..., 1]
-    alt[..., 2] = x[..., 2] + np.pi
-    d_same = _wrap(x[1:] - x[:-1])
-    d_cross = _wrap(alt[1:] - x[:-1])
-    # distance(alt_t, alt_t-1) == distance(x_t, x_t-1) and distance(alt_t, x_t-1) ==
-    # distance(x_t, alt_t-1) (the middle difference only changes sign), so "switch branch" is a
-    # property of the pair alone.
-    switch = np.sum(d_cross * d_cross, -1) < np.sum(d_same * d_same, -1) - 1e-12
-    state = np.empty(x.shape[:-1], dtype=bool)
-    state[0] = False
-    state[1:] = (np.cumsum(switch, axis=0) & 1).astype(bool)
-    chosen = np.where(state[..., None], alt, x)
-    # whole turns: like np.unwrap, but counting turns as integers so no rounding accumulates
-    turns = np.rint(np.diff(chosen, axis=0) / (2.0 * np.pi))
-    chosen[1:] -= (2.0 * np.pi) * np.cumsum(turns, axis=0)
-    return np.moveaxis(chosen, 0, axis)
+    if previous is not None:
+        x = np.concatenate([np.asarray(previous, dtype=np.float64)[None], x], axis=0)
+    else:
+        x = x.copy()
+    if x.shape[0] >= 2:
+        delta = x[1:] - x[:-1]
+        d_same = _wrap(delta)
+        d_cross = delta + np.pi
+        d_cross[..., 1] = np.pi - (x[1:, ..., 1] + x[:-1, ..., 1])
+        d_cross = _wrap(d_cross)
+        switch = np.einsum("...i,...i->...", d_cross, d_cross) < \
+            np.einsum("...i,...i->...", d_same, d_same) - 1e-12
+        if switch.any():
+            flip = np.zeros(x.shape[:-1], dtype=bool)
+            flip[1:] = (np.cumsum(switch, axis=0) & 1).astype(bool)
+            x[flip] = x[flip] * (1.0, -1.0, 1.0) + (np.pi, np.pi, np.pi)
+            delta = x[1:] - x[:-1]
+        # whole turns, like np.unwrap but counted as integers so that no rounding accumulates
+        turns = np.rint(delta * (0.5 / np.pi))
+        if turns.any():
+            x[1:] -= (2.0 * np.pi) * np.cumsum(turns, axis=0)
+    if previous is not None:
+        x = x[1:]
+    return np.moveaxis(x, 0, axis)
 
 
 def _wrap(x: np.ndarray) -> np.ndarray:
-    """Angles mapped into [-pi, pi)."""
-    return (x + np.pi) % (2.0 * np.pi) - np.pi
+    """Angles minus the nearest whole turn: in [-pi, pi]."""
+    return x - (2.0 * np.pi) * np.rint(x * (0.5 / np.pi))
 
 
 def slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray) -> np.ndarray:

@@ -21,6 +21,7 @@ from .checkpoint import Checkpoint, save_checkpoint
 from .data import TRAIN, ClipDataset
 from .model import FlowConfig, MPFN
 from .model.adain import style_stats
+from .model.critic import Critic, critic_accuracy, train_critic
 from .model.losses import LossWeights, mpfn_losses
 
 
@@ -39,7 +40,14 @@ class TrainConfig:
     save_every: int = 250
     grad_clip: float = 1.0
     max_bad_steps: int = 20
+    style_channels: int = 0  # latent channels that carry style (AdaIN acts there only); 0 = all
+    critic_steps: int = 600
     weights: LossWeights = field(default_factory=LossWeights)
+
+    @property
+    def uses_critic(self) -> bool:
+        w = self.weights
+        return bool(w.critic_style or w.critic_content or w.keep)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -110,7 +118,8 @@ class Trainer:
         self.mean = torch.tensor(ds.x_norm.mean, dtype=torch.float32, device=self.device)
         self.std = torch.tensor(ds.x_norm.std, dtype=torch.float32, device=self.device)
         self.step = 0
-        self.ddp = None
+        self.mask = style_mask(self.model.cfg, cfg.style_channels, self.device)
+        self.critic = None
 
     # -- state ------------------------------------------------------------------------------
     def resume(self) -> None:
@@ -133,8 +142,31 @@ class Trainer:
     def batch(self) -> dict[str, torch.Tensor]:
         a, p, n = self.sampler.draw(self.cfg.batch)
         pick = lambda t, i: t[torch.from_numpy(i)].to(self.device)  # noqa: E731
+        labels = lambda v, i: torch.from_numpy(v[i]).long().to(self.device)  # noqa: E731
         return dict(x=pick(self.x, a), r=pick(self.r, a), x_pos=pick(self.x, p), r_pos=pick(self.r, p),
-                    x_sty=pick(self.x, n), r_sty=pick(self.r, n), style=torch.from_numpy(self.ds.style[a]))
+                    x_sty=pick(self.x, n), r_sty=pick(self.r, n), style=labels(self.ds.style, a),
+                    style_sty=labels(self.ds.style, n), content=labels(self.ds.content, a))
+
+    def prepare_critic(self) -> None:
+        """Train the frozen critic on real training clips once (saved in the run directory)."""
+        path = self.run_dir / "critic.pt"
+        train = torch.from_numpy(self.ds.split == TRAIN)
+        n_s, n_c = len(self.ds.style_names), len(self.ds.content_names)
+        if path.exists():
+            self.critic = Critic(self.x.shape[1], n_s, n_c)
+            self.critic.load_state_dict(torch.load(path, weights_only=True))
+            self.critic.eval().requires_grad_(False)
+        else:
+            style, content = torch.from_numpy(self.ds.style).long(), torch.from_numpy(self.ds.content).long()
+            self.critic = train_critic(self.x[train], style[train], content[train], n_s, n_c,
+                                       steps=self.cfg.critic_steps, seed=self.cfg.seed)
+            if self.rank == 0:
+                torch.save(self.critic.state_dict(), path)
+            test = ~train
+            acc = critic_accuracy(self.critic, self.x[test], style[test], content[test]) if test.any() else None
+            if self.rank == 0 and acc:
+                print(f"critic: style {acc[0]:.0%}, content {acc[1]:.0%} on the held-out clips", file=sys.stderr)
+        self.critic.to(self.device)
 
     def initialise(self) -> None:
         """Data-dependent ActNorm init on the first batch (saved with the weights, never redone)."""
@@ -146,6 +178,8 @@ class Trainer:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         if self.step == 0:
             self.initialise()
+        if self.cfg.uses_critic:
+            self.prepare_critic()
         if self.world > 1:  # every rank starts from rank 0's weights (ActNorm init included)
             for t in self.model.state_dict().values():
                 dist.broadcast(t, src=0)
@@ -183,7 +217,7 @@ class Trainer:
     def _one_step(self, net) -> dict | None:
         self.model.train()
         b = self.batch()
-        terms = mpfn_losses(net, b, self.mean, self.std, self.cfg.weights)
+        terms = mpfn_losses(net, b, self.mean, self.std, self.cfg.weights, self.critic, self.mask)
         total = terms["total"]
         if self.world > 1:  # every rank must agree to skip, or DDP's all-reduce would hang
             flag = torch.tensor([float(torch.isfinite(total))], device=self.device)
@@ -206,10 +240,23 @@ class Trainer:
 
     # -- export -----------------------------------------------------------------------------
     def checkpoint(self) -> Checkpoint:
-        return make_checkpoint(self.model, self.ds, self.cfg.to_dict(), self.step)
+        return make_checkpoint(self.model, self.ds, self.cfg.to_dict(), self.step, self.cfg.style_channels)
 
 
-def make_checkpoint(model: MPFN, ds: ClipDataset, train_config: dict, step: int) -> Checkpoint:
+def style_mask(cfg: FlowConfig, style_channels: int, device=None) -> torch.Tensor | None:
+    """Boolean mask ``(C',)`` of the latent channels AdaIN acts on: the first ``style_channels``
+    (the 1x1 convolutions are free to rotate style into them); None for all channels."""
+    if not style_channels:
+        return None
+    if not 0 < style_channels <= cfg.flow_channels:
+        raise TrainError(f"--style-channels {style_channels}: must be between 1 and {cfg.flow_channels}")
+    mask = torch.zeros(cfg.flow_channels, dtype=torch.bool, device=device)
+    mask[:style_channels] = True
+    return mask
+
+
+def make_checkpoint(model: MPFN, ds: ClipDataset, train_config: dict, step: int,
+                    style_channels: int = 0) -> Checkpoint:
     """A Checkpoint with a style bank: per style, the mean over its training clips of the latent
     per-channel mean and std."""
     model.eval()
@@ -217,7 +264,7 @@ def make_checkpoint(model: MPFN, ds: ClipDataset, train_config: dict, step: int)
     return Checkpoint(model, model.cfg, ds.x_norm, ds.r_norm, ds.skeleton, float(ds.meta["fps"]),
                       int(ds.meta["window"]), int(ds.meta["tj"]), list(ds.style_names), bank,
                       train_config, step, ds.meta.get("fingerprint", ""),
-                      {"holdout_styles": ds.meta.get("holdout_styles", [])})
+                      {"holdout_styles": ds.meta.get("holdout_styles", []), "style_channels": int(style_channels)})
 
 
 @torch.no_grad()

@@ -113,7 +113,8 @@ def transfer(content: Motion, style: StyleStats, ck: Checkpoint, strength: float
     x, r, h, m = _prepare(content, ck, name)
     z_c = encode(ck, x, r)
     dtype = z_c.dtype
-    z = adain(z_c, torch.as_tensor(style.mean, dtype=dtype), torch.as_tensor(style.std, dtype=dtype), strength)
+    z = adain(z_c, torch.as_tensor(style.mean, dtype=dtype), torch.as_tensor(style.std, dtype=dtype), strength,
+              channels=style_channel_mask(ck))
     parents = content.skeleton.parents
     q_out = _decoded_rotations(decode(ck, z, r, m.n_frames), parents, ck.tj, h)
     q_rec = _decoded_rotations(decode(ck, z_c, r, m.n_frames), parents, ck.tj, h)
@@ -126,6 +127,16 @@ def transfer(content: Motion, style: StyleStats, ck: Checkpoint, strength: float
     if not np.all(np.isfinite(out.rotations)):
         raise TransferError(f"{name}: the model produced non-finite rotations; nothing was written")
     return out
+
+
+def style_channel_mask(ck: Checkpoint) -> torch.Tensor | None:
+    """The latent channels AdaIN acts on (a checkpoint trained with a style/content split), or None."""
+    n = int(ck.extra.get("style_channels", 0) or 0)
+    if not n:
+        return None
+    mask = torch.zeros(ck.config.flow_channels, dtype=torch.bool)
+    mask[:n] = True
+    return mask
 
 
 def _decoded_rotations(x: np.ndarray, parents: np.ndarray, tj: int, h: np.ndarray) -> np.ndarray:

@@ -18,6 +18,7 @@ import torch
 from torch import Tensor
 
 from .adain import adain, style_feature, style_stats
+from .critic import critic_losses
 
 
 @dataclass
@@ -30,6 +31,9 @@ class LossWeights:
     recon: float = 4.0
     quat: float = 1.0
     margin: float = 5.0
+    critic_style: float = 0.0  # output judged by the frozen critic: reads as the target style
+    critic_content: float = 0.0  # ... and still as the content's kind of motion
+    keep: float = 0.0  # L1 between decoded output and content features (stay the same motion)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -48,31 +52,41 @@ def project_valid(x: Tensor, mean: Tensor, std: Tensor) -> Tensor:
     return (q.reshape(x.shape) - mean[:, None]) / std[:, None]
 
 
-def mpfn_losses(model, batch: dict[str, Tensor], mean: Tensor, std: Tensor,
-                w: LossWeights) -> dict[str, Tensor]:
+def mpfn_losses(model, batch: dict[str, Tensor], mean: Tensor, std: Tensor, w: LossWeights,
+                critic=None, mask: Tensor | None = None) -> dict[str, Tensor]:
     """All loss terms and their weighted total.
 
     batch: ``x``, ``r`` (anchor content clips, (B, C, T), (B, 4, T)); ``x_pos``, ``r_pos`` (another
     clip of the anchor's style); ``x_sty``, ``r_sty`` (a clip of another style: the style input of
-    the transfer and the triplet's negative).
+    the transfer and the triplet's negative); with a critic also ``style_sty`` (B,) and ``content`` (B,).
+    ``mask`` (C',) bool: the latent channels that carry style (AdaIN and the triplet act on them
+    only); None for all.
     """
     z_c = model(batch["x"], batch["r"])
     z_p = model(batch["x_pos"], batch["r_pos"])
     z_s = model(batch["x_sty"], batch["r_sty"])
     mu_s, sd_s = style_stats(z_s)
-    p = adain(z_c, mu_s, sd_s)
+    p = adain(z_c, mu_s, sd_s, channels=mask)
     y_raw = model.inverse(p, batch["r"])
     z_y = model(project_valid(y_raw, mean, std), batch["r"])
     mu_y, sd_y = style_stats(z_y)
     terms = {
         "content": (z_y - p).pow(2).mean(dim=(1, 2)).sqrt().mean(),
         "style": ((mu_y - mu_s).pow(2).mean(dim=(1, 2)).sqrt() + (sd_y - sd_s).pow(2).mean(dim=(1, 2)).sqrt()).mean(),
-        "triplet": _triplet(style_feature(z_c), style_feature(z_p), style_feature(z_s), w.margin),
+        "triplet": _triplet(*(style_feature(z if mask is None else z[:, mask]) for z in (z_c, z_p, z_s)),
+                            margin=w.margin),
         "recon": _recon(model, z_c, batch, mean, std) if w.recon else z_c.new_zeros(()),
         "quat": _unit_quat(y_raw, mean, std),
     }
-    terms["total"] = (w.content * terms["content"] + w.style * terms["style"] + w.triplet * terms["triplet"]
-                      + w.recon * terms["recon"] + w.quat * terms["quat"])
+    total = (w.content * terms["content"] + w.style * terms["style"] + w.triplet * terms["triplet"]
+             + w.recon * terms["recon"] + w.quat * terms["quat"])
+    if critic is not None:
+        y = project_valid(y_raw, mean, std)
+        terms["critic_style"], terms["critic_content"] = critic_losses(critic, y, batch["style_sty"], batch["content"])
+        terms["keep"] = (y - batch["x"]).abs().mean()
+        total = total + w.critic_style * terms["critic_style"] + w.critic_content * terms["critic_content"] \
+            + w.keep * terms["keep"]
+    terms["total"] = total
     return terms
 
 

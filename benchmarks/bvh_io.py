@@ -1,0 +1,198 @@
+"""BVH read/write speed: msxfer.bvh against bvhio, and a 10-minute 120 fps take.
+
+    python benchmarks/bvh_io.py [--files N] [--rounds R] [--skip-bvhio] [--skip-long]
+
+* Xia (all 572 files unless ``--files``): ours and bvhio read every file and write back what they
+  read, in the same run. The machine may be shared, so the files are split into batches and the
+  two libraries alternate batch by batch (load changes hit both alike); the best of ``--rounds``
+  passes is kept for each. Reading includes opening the file; writing includes creating it.
+  bvhio reads with ``bvhio.readAsBvh`` (its raw parser; ``readAsHierarchy`` adds a much slower
+  conversion) and writes with ``bvhio.writeBvh`` on the container it read. Targets: our read
+  >= 15x and our write >= 10x bvhio's frames per second.
+* Long take: 72,000 frames (10 minutes at 120 fps) made by concatenating Xia clips in memory and
+  written to a temporary file; reading and writing it are timed in fresh subprocesses that report
+  their peak memory (``ru_maxrss`` of the whole process, which includes the Python interpreter and
+  numpy, and the ``tracemalloc`` peak of the operation alone). Targets: < 2 s and < 500 MB each.
+
+This is not a test; it prints a table. It needs ../shared/data/xia.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+XIA = ROOT.parent / "shared" / "data" / "xia"
+LONG_FRAMES = 72_000
+sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+
+from msxfer import bvh  # noqa: E402
+from msxfer.motion import Motion  # noqa: E402
+
+
+def _batches(items: list, size: int) -> list[list]:
+    return [items[i:i + size] for i in range(0, len(items), size)]
+
+
+def bench_xia(files: list[Path], rounds: int, with_bvhio: bool) -> dict:
+    if with_bvhio:
+        import bvhio
+    tmp = Path(tempfile.mkdtemp(prefix="bvh_bench_"))
+    batches = _batches(files, 16)
+    best = {}
+    frames = 0
+    for _ in range(rounds):
+        t = {"ours_read": 0.0, "ours_write": 0.0, "bvhio_read": 0.0, "bvhio_write": 0.0}
+        frames = 0
+        for batch in batches:
+            start = time.perf_counter()
+            motions = [bvh.read_bvh(f) for f in batch]
+            t["ours_read"] += time.perf_counter() - start
+            frames += sum(m.n_frames for m in motions)
+            start = time.perf_counter()
+            for k, m in enumerate(motions):
+                bvh.write_bvh(tmp / f"ours_{k}.bvh", m)
+            t["ours_write"] += time.perf_counter() - start
+            if with_bvhio:
+                start = time.perf_counter()
+                containers = [bvhio.readAsBvh(str(f)) for f in batch]
+                t["bvhio_read"] += time.perf_counter() - start
+                start = time.perf_counter()
+                for k, c in enumerate(containers):
+                    bvhio.writeBvh(str(tmp / f"bvhio_{k}.bvh"), c)
+                t["bvhio_write"] += time.perf_counter() - start
+        for key, value in t.items():
+            best[key] = min(best.get(key, float("inf")), value)
+    for f in tmp.iterdir():
+        f.unlink()
+    tmp.rmdir()
+    return {"frames": frames, "files": len(files), **best}
+
+
+def make_long_take(files: list[Path], path: Path) -> int:
+    """Concatenate Xia clips (all one skeleton) to LONG_FRAMES frames and write them to ``path``."""
+    rotations, translations, total = [], [], 0
+    first = None
+    for f in files:
+        m = bvh.read_bvh(f)
+        first = first or m
+        if m.skeleton.names != first.skeleton.names:
+            continue
+        take = min(m.n_frames, LONG_FRAMES - total)
+        rotations.append(m.rotations[:take])
+        translations.append(m.translations[:take])
+        total += take
+        if total >= LONG_FRAMES:
+            break
+    while total < LONG_FRAMES:  # fewer files than needed (--files): repeat what there is
+        take = min(len(rotations[0]), LONG_FRAMES - total)
+        rotations.append(rotations[0][:take])
+        translations.append(translations[0][:take])
+        total += take
+    long = Motion(first.skeleton, np.concatenate(rotations), np.concatenate(translations),
+                  first.frame_time, first.source)
+    bvh.write_bvh(path, long)
+    return long.n_frames
+
+
+_CHILD = r"""
+import json, resource, sys, time, tracemalloc
+sys.path.insert(0, {root!r})
+from msxfer import bvh
+path, mode = {path!r}, {mode!r}
+if mode == "write":
+    motion = bvh.read_bvh(path)          # setup, not timed
+    out = path + ".out.bvh"
+tracemalloc.start()
+start = time.perf_counter()
+if mode == "read":
+    motion = bvh.read_bvh(path)
+else:
+    bvh.write_bvh(out, motion)
+seconds = time.perf_counter() - start
+_, peak = tracemalloc.get_traced_memory()
+tracemalloc.stop()
+# a second, untraced run for the time (tracemalloc slows allocation-heavy code a little)
+start = time.perf_counter()
+if mode == "read":
+    motion = bvh.read_bvh(path)
+else:
+    bvh.write_bvh(out, motion)
+untraced = time.perf_counter() - start
+rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+print(json.dumps(dict(seconds=min(seconds, untraced), traced_peak=peak, rss=rss,
+                      frames=motion.n_frames)))
+"""
+
+
+def bench_long(path: Path, mode: str) -> dict:
+    code = _CHILD.format(root=str(ROOT), path=str(path), mode=mode)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    if out.returncode:
+        raise RuntimeError(out.stderr)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--files", type=int, default=0, help="use only the first N Xia files (0: all)")
+    ap.add_argument("--rounds", type=int, default=2, help="passes over the files; the best is kept")
+    ap.add_argument("--skip-bvhio", action="store_true")
+    ap.add_argument("--skip-long", action="store_true")
+    args = ap.parse_args()
+    files = sorted(XIA.glob("*.bvh"))
+    if not files:
+        sys.exit(f"no Xia files in {XIA}")
+    if args.files:
+        files = files[:args.files]
+
+    r = bench_xia(files, args.rounds, not args.skip_bvhio)
+    n = r["frames"]
+    rows = [("library / operation", "seconds", "frames/s", "vs bvhio", "target")]
+    for op, target in (("read", 15), ("write", 10)):
+        ours = n / r[f"ours_{op}"]
+        if args.skip_bvhio:
+            rows.append((f"msxfer {op}", f"{r[f'ours_{op}']:.2f}", f"{ours:,.0f}", "-", f">= {target}x"))
+            continue
+        theirs = n / r[f"bvhio_{op}"]
+        rows.append((f"msxfer {op}", f"{r[f'ours_{op}']:.2f}", f"{ours:,.0f}", f"{ours / theirs:.1f}x",
+                     f">= {target}x " + ("ok" if ours / theirs >= target else "MISSED")))
+        rows.append((f"bvhio {op}", f"{r[f'bvhio_{op}']:.2f}", f"{theirs:,.0f}", "1.0x", ""))
+    print(f"\n{r['files']} Xia files, {n:,} frames, best of {args.rounds} interleaved passes\n")
+    _table(rows)
+
+    if not args.skip_long:
+        with tempfile.TemporaryDirectory(prefix="bvh_long_") as d:
+            path = Path(d) / "long_take.bvh"
+            frames = make_long_take(files, path)
+            size = path.stat().st_size
+            rows = [("long take", "seconds", "frames/s", "peak RSS", "traced peak", "target")]
+            for mode in ("read", "write"):
+                res = bench_long(path, mode)
+                ok = res["seconds"] < 2 and res["rss"] < 500e6
+                rows.append((f"{mode} {frames:,} frames ({size / 1e6:.0f} MB)", f"{res['seconds']:.2f}",
+                             f"{frames / res['seconds']:,.0f}", f"{res['rss'] / 1e6:.0f} MB",
+                             f"{res['traced_peak'] / 1e6:.0f} MB",
+                             "< 2 s, < 500 MB " + ("ok" if ok else "MISSED")))
+            print()
+            _table(rows)
+
+
+def _table(rows: list[tuple]) -> None:
+    widths = [max(len(str(r[i])) for r in rows) for i in range(len(rows[0]))]
+    for k, row in enumerate(rows):
+        print("  ".join(str(c).ljust(w) if i == 0 else str(c).rjust(w) for i, (c, w) in enumerate(zip(row, widths))))
+        if k == 0:
+            print("  ".join("-" * w for w in widths))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,217 @@
+"""Folders of contents: relative paths, failures, shards, reports, safe writes, scan rules, workers."""
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+import torch
+from click.testing import CliRunner
+
+from msxfer import batch, read_bvh
+from msxfer.cli import main
+
+# short test-split clips (80-90 frames at 120 fps) keep every run quick
+CONTENTS = {"angry_18_000.bvh": "a", "childlike_18_000.bvh": "b/c", "neutral_18_000.bvh": "", "sexy_18_000.bvh": "b"}
+STYLE = "old_22_000.bvh"
+REPORT_KEYS = {"input", "output", "frames", "seconds", "status", "error"}
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)
+
+
+@pytest.fixture
+def work(tmp_path, xia_dir, monkeypatch) -> Path:
+    """tmp_path/in/{a,b,b/c}/*.bvh (copies of Xia clips) and tmp_path/style.bvh; cwd = tmp_path."""
+    for name, sub in CONTENTS.items():
+        (tmp_path / "in" / sub).mkdir(parents=True, exist_ok=True)
+        shutil.copy(xia_dir / name, tmp_path / "in" / sub / name)
+    shutil.copy(xia_dir / STYLE, tmp_path / "style.bvh")
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+def _run(*args):
+    return CliRunner().invoke(main, ["transfer", *map(str, args)])
+
+
+def _report(result) -> dict:
+    return json.loads(result.stdout)
+
+
+def _tree(root: Path) -> list[str]:
+    return sorted(p.relative_to(root).as_posix() for p in root.rglob("*") if p.is_file())
+
+
+def _relative_inputs():
+    return sorted(f"{sub}/{name}".lstrip("/") for name, sub in CONTENTS.items())
+
+
+def test_folder_keeps_relative_paths(work):
+    r = _run("in", "style.bvh", "-o", "out")
+    assert r.exit_code == 0, r.output
+    assert _tree(work / "out") == _relative_inputs()
+    for rel in _relative_inputs():
+        assert read_bvh(work / "out" / rel).n_frames == read_bvh(work / "in" / rel).n_frames
+    assert "4 done, 0 failed, 0 skipped" in r.stdout
+
+
+def test_one_bad_file_does_not_stop_the_rest(work):
+    (work / "in" / "b" / "broken.bvh").write_text("HIERARCHY\nROOT Hips\n{\n")
+    r = _run("in", "style.bvh", "-o", "out")
+    assert r.exit_code == 1
+    assert _tree(work / "out") == _relative_inputs()
+    assert "4 done, 1 failed" in r.stdout
+    assert "broken.bvh" in r.stdout
+    assert "Traceback" not in r.output and isinstance(r.exception, SystemExit)
+    rep = _report(_run("in", "style.bvh", "-o", "out2", "--json"))
+    failed = [f for f in rep["files"] if f["status"] == "failed"]
+    assert len(failed) == 1 and failed[0]["input"].endswith("broken.bvh") and "broken.bvh" in failed[0]["error"]
+    assert rep["done"] == 4 and rep["failed"] == 1
+
+
+@pytest.mark.xfail(strict=True, reason="the rich summary table truncates long paths with '...': the failing "
+                   "file of a folder given by absolute path is named nowhere in the human output")
+def test_failure_is_named_with_long_absolute_paths(work):
+    deep = work / "a_rather_long_folder_name_for_mocap_takes" / "session_2024_11_03" / "performer_01"
+    shutil.copytree(work / "in", deep)
+    bad = deep / "b" / "broken.bvh"
+    bad.write_text("HIERARCHY\nROOT Hips\n{\n")
+    r = _run(deep, work / "style.bvh", "-o", work / "out")
+    assert r.exit_code == 1
+    assert any(str(bad) in line for line in r.output.splitlines()), r.output
+
+
+def test_shards_partition_the_folder(work):
+    one = _report(_run("in", "style.bvh", "-o", "out", "--shard", "1/2", "--json"))
+    two = _report(_run("in", "style.bvh", "-o", "out", "--shard", "2/2", "--json"))
+    a, b = {f["input"] for f in one["files"]}, {f["input"] for f in two["files"]}
+    assert a and b and not a & b
+    assert len(a | b) == len(CONTENTS)
+    assert _tree(work / "out") == _relative_inputs()
+    assert one["skipped"] == two["skipped"] == 0
+
+
+@pytest.mark.parametrize("spec", ["0/2", "3/2", "x", "1/0"])
+def test_bad_shard_is_one_error_line(work, spec):
+    r = _run("in", "style.bvh", "-o", "out", "--shard", spec)
+    assert r.exit_code != 0 and isinstance(r.exception, SystemExit)
+    assert "--shard" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (work / "out").exists()
+
+
+def test_json_report(work):
+    r = _run("in", "style.bvh", "-o", "out", "--json")
+    assert r.exit_code == 0
+    rep = _report(r)
+    assert rep["done"] == 4 and rep["failed"] == 0 and rep["skipped"] == 0
+    assert len(rep["files"]) == 4
+    for f in rep["files"]:
+        assert set(f) >= REPORT_KEYS
+        assert f["status"] == "done" and f["error"] == ""
+        assert f["frames"] == read_bvh(f["input"]).n_frames
+        assert f["seconds"] >= 0 and Path(f["output"]).is_file()
+        assert Path(f["output"]).relative_to("out") == Path(f["input"]).relative_to("in")
+
+
+def test_existing_output_is_kept_without_force_and_replaced_with_it(work):
+    keep = work / "out" / "a" / "angry_18_000.bvh"
+    keep.parent.mkdir(parents=True)
+    keep.write_text("mine, do not touch\n")
+    rep = _report(_run("in", "style.bvh", "-o", "out", "--json"))
+    assert keep.read_text() == "mine, do not touch\n"
+    skipped = [f for f in rep["files"] if f["status"] == "skipped"]
+    assert [Path(f["output"]).name for f in skipped] == ["angry_18_000.bvh"] and "--force" in skipped[0]["error"]
+    assert rep["done"] == 3
+    r = _run("in", "style.bvh", "-o", "out", "--force", "--json")
+    assert r.exit_code == 0 and _report(r)["done"] == 4
+    assert read_bvh(keep).n_frames == read_bvh(work / "in" / "a" / "angry_18_000.bvh").n_frames
+
+
+def test_existing_single_output_is_kept_without_force(work):
+    out = work / "mine.bvh"
+    out.write_text("mine\n")
+    r = _run("in/neutral_18_000.bvh", "style.bvh", "-o", out)
+    assert r.exit_code != 0 and "--force" in r.stderr
+    assert out.read_text() == "mine\n"
+    r = _run("in/neutral_18_000.bvh", "style.bvh", "-o", out, "--force")
+    assert r.exit_code == 0 and read_bvh(out).n_frames == 79
+
+
+@pytest.mark.parametrize("target", ["in/neutral_18_000.bvh", "style.bvh"])
+def test_output_equal_to_an_input_is_refused(work, target):
+    before = (work / target).read_bytes()
+    r = _run("in/neutral_18_000.bvh", "style.bvh", "-o", target, "--force")
+    assert r.exit_code != 0
+    assert "overwrite an input" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert (work / target).read_bytes() == before
+
+
+def test_output_linked_to_an_input_is_refused(work):
+    (work / "out").mkdir()
+    (work / "out" / "neutral_18_000.bvh").symlink_to(work / "in" / "neutral_18_000.bvh")
+    before = (work / "in" / "neutral_18_000.bvh").read_bytes()
+    r = _run("in", "style.bvh", "-o", "out", "--force", "--json")
+    assert r.exit_code == 1
+    assert (work / "in" / "neutral_18_000.bvh").read_bytes() == before
+
+
+def test_output_folder_inside_the_input_folder_is_not_rescanned(work):
+    first = _report(_run("in", "style.bvh", "-o", "in/styled", "--json"))
+    assert first["done"] == 4
+    second = _run("in", "style.bvh", "-o", "in/styled", "--force", "--json")
+    assert second.exit_code == 0
+    rep = _report(second)
+    assert sorted(Path(f["input"]).relative_to("in").as_posix() for f in rep["files"]) == _relative_inputs()
+    assert not (work / "in" / "styled" / "styled").exists()
+    assert _tree(work / "in" / "styled") == _relative_inputs()
+
+
+def test_symlinks_out_of_the_input_folder_are_not_followed(work, xia_dir):
+    outside = work / "elsewhere"
+    outside.mkdir()
+    shutil.copy(xia_dir / "old_18_000.bvh", outside / "old_18_000.bvh")
+    (work / "in" / "link.bvh").symlink_to(outside / "old_18_000.bvh")
+    (work / "in" / "linked_dir").symlink_to(outside, target_is_directory=True)
+    (work / "in" / "alias.bvh").symlink_to(work / "in" / "a" / "angry_18_000.bvh")  # stays inside: fine
+    rep = _report(_run("in", "style.bvh", "-o", "out", "--json"))
+    names = sorted(Path(f["input"]).relative_to("in").as_posix() for f in rep["files"])
+    assert names == sorted(_relative_inputs() + ["alias.bvh"])
+    assert not (work / "out" / "link.bvh").exists() and not (work / "out" / "linked_dir").exists()
+
+
+def test_scan_folder_rules(tmp_path):
+    (tmp_path / "a" / "skip").mkdir(parents=True)
+    for rel in ("x.bvh", "a/Y.BVH", "a/skip/z.bvh", "a/notes.txt"):
+        (tmp_path / rel).write_text("")
+    found = batch.scan_folder(tmp_path, exclude=tmp_path / "a" / "skip")
+    assert [p.relative_to(tmp_path).as_posix() for p in found] == ["a/Y.BVH", "x.bvh"]
+
+
+def test_shard_is_deterministic_and_complete():
+    items = list(range(11))
+    parts = [batch.shard(items, f"{i}/3") for i in (1, 2, 3)]
+    assert sorted(sum(parts, [])) == items
+    assert parts == [batch.shard(items, f"{i}/3") for i in (1, 2, 3)]
+
+
+def test_two_workers_write_the_same_files_as_one(work):
+    r1 = _run("in", "style.bvh", "-o", "one", "--jobs", "1")
+    r2 = _run("in", "style.bvh", "-o", "two", "--jobs", "2")
+    assert r1.exit_code == 0 and r2.exit_code == 0, r2.output
+    assert _tree(work / "one") == _tree(work / "two") == _relative_inputs()
+    for rel in _relative_inputs():
+        assert (work / "one" / rel).read_bytes() == (work / "two" / rel).read_bytes(), rel
+
+
+def test_no_temporary_files_are_left(work):
+    (work / "in" / "broken.bvh").write_text("HIERARCHY\n")
+    _run("in", "style.bvh", "-o", "out")
+    leftovers = [p for p in work.rglob("*") if p.name.endswith(".tmp") or p.name.startswith(".")]
+    assert not leftovers

@@ -1,0 +1,210 @@
+"""The command line: version, help, styles, single-file transfers, and one-line errors for bad inputs."""
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from click.testing import CliRunner
+
+import msxfer
+import synthetic
+from msxfer import read_bvh
+from msxfer.cli import main
+
+CONTENT = "neutral_18_000.bvh"  # 79 frames
+STYLE = "old_22_000.bvh"
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)
+
+
+@pytest.fixture
+def work(tmp_path, xia_dir, monkeypatch) -> Path:
+    shutil.copy(xia_dir / CONTENT, tmp_path / "walk.bvh")
+    shutil.copy(xia_dir / STYLE, tmp_path / "style.bvh")
+    (tmp_path / "out").mkdir()
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+def _invoke(*args):
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+def _one_error_line(r, *fragments):
+    assert r.exit_code != 0
+    assert isinstance(r.exception, SystemExit), r.exception
+    assert "Traceback" not in r.output
+    lines = [line for line in r.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, r.stderr
+    assert lines[0].startswith("Error: ")
+    for f in fragments:
+        assert f in lines[0], (f, lines[0])
+    assert r.stdout.strip() == ""
+
+
+def test_version():
+    r = _invoke("--version")
+    assert r.exit_code == 0 and msxfer.__version__ in r.stdout and "msxfer" in r.stdout
+
+
+def test_version_in_a_real_process():
+    proc = subprocess.run([sys.executable, "-m", "msxfer", "--version"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == f"msxfer, version {msxfer.__version__}"
+
+
+def test_every_subcommand_has_help():
+    assert {"preprocess", "train", "transfer", "styles"} <= set(main.commands)
+    for name in main.commands:
+        r = _invoke(name, "--help")
+        assert r.exit_code == 0, name
+        assert r.stdout.startswith(f"Usage: main {name}") or f"{name} [OPTIONS]" in r.stdout, name
+        assert len(r.stdout.splitlines()) > 3, name
+    assert _invoke("--help").exit_code == 0
+
+
+def test_styles_lists_the_checkpoint_styles():
+    ck = msxfer.load_checkpoint()
+    r = _invoke("styles")
+    assert r.exit_code == 0
+    assert r.stdout.splitlines() == ck.style_names
+    info = json.loads(_invoke("styles", "--json").stdout)
+    assert info["styles"] == ck.style_names and info["joints"] == 31 and info["fps"] == 30.0
+    assert _invoke("transfer", "--list-styles").stdout.splitlines() == ck.style_names
+
+
+def test_transfer_single_file(work):
+    r = _invoke("transfer", "walk.bvh", "style.bvh", "-o", "out/styled.bvh")
+    assert r.exit_code == 0, r.output
+    assert "out/styled.bvh" in r.stdout and "79 frames" in r.stdout
+    out, src = read_bvh(work / "out" / "styled.bvh"), read_bvh(work / "walk.bvh")
+    assert out.n_frames == src.n_frames and out.skeleton.names == src.skeleton.names
+    assert sorted(p.name for p in (work / "out").iterdir()) == ["styled.bvh"]
+
+
+def test_transfer_into_an_existing_folder_and_new_subfolder(work):
+    assert _invoke("transfer", "walk.bvh", "style.bvh", "-o", "out").exit_code == 0
+    assert (work / "out" / "walk.bvh").is_file()
+    assert _invoke("transfer", "walk.bvh", "style.bvh", "-o", "new/deeper/w.bvh").exit_code == 0
+    assert (work / "new" / "deeper" / "w.bvh").is_file()
+
+
+def test_transfer_with_a_named_style_and_a_strength(work):
+    r = _invoke("transfer", "walk.bvh", "--style", "proud", "--strength", "0.5", "-o", "out/p.bvh", "--json")
+    assert r.exit_code == 0
+    rep = json.loads(r.stdout)
+    assert rep["done"] == 1 and rep["files"][0]["frames"] == 79
+
+
+def test_unknown_style_name_is_one_line_listing_the_known_ones(work):
+    r = _invoke("transfer", "walk.bvh", "--style", "sleepy", "-o", "out/x.bvh")
+    _one_error_line(r, "sleepy", *msxfer.load_checkpoint().style_names)
+    assert not list((work / "out").iterdir())
+
+
+@pytest.mark.parametrize("args", [["walk.bvh", "-o", "out/x.bvh"],
+                                  ["walk.bvh", "style.bvh", "--style", "old", "-o", "out/x.bvh"],
+                                  ["walk.bvh", "style.bvh"]])
+def test_usage_errors(work, args):
+    r = _invoke("transfer", *args)
+    assert r.exit_code == 2 and "Traceback" not in r.output
+    assert not list((work / "out").iterdir())
+
+
+def _truncated(work: Path) -> Path:
+    data = (work / "walk.bvh").read_bytes()
+    p = work / "truncated.bvh"
+    p.write_bytes(data[: int(len(data) * 0.6)])
+    return p
+
+
+def _with_nan(work: Path) -> Path:
+    lines = (work / "walk.bvh").read_text().splitlines(keepends=True)
+    values = lines[-10].split()
+    values[5] = "nan"
+    lines[-10] = " ".join(values) + "\n"
+    p = work / "nan.bvh"
+    p.write_text("".join(lines))
+    return p
+
+
+def _not_bvh(work: Path) -> Path:
+    p = work / "picture.bvh"
+    p.write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(range(256)) * 4)
+    return p
+
+
+def _text(work: Path) -> Path:
+    p = work / "notes.bvh"
+    p.write_text("shopping list: eggs, milk\n")
+    return p
+
+
+def _missing(work: Path) -> Path:
+    return work / "missing.bvh"
+
+
+BAD = {"missing": _missing, "truncated": _truncated, "nan": _with_nan, "not_bvh": _not_bvh, "text": _text}
+
+
+@pytest.mark.parametrize("role", ["content", "style"])
+@pytest.mark.parametrize("kind", sorted(BAD))
+def test_bad_input_is_one_error_line_and_writes_nothing(work, kind, role):
+    bad = BAD[kind](work)
+    args = [bad, "style.bvh"] if role == "content" else ["walk.bvh", bad]
+    r = _invoke("transfer", *args, "-o", "out/x.bvh")
+    _one_error_line(r, bad.name)
+    assert not list((work / "out").iterdir()), "no output and no temporary file"
+    assert not [p for p in work.iterdir() if p.name.endswith(".tmp") or p.name.startswith(".")]
+
+
+def test_debug_shows_the_real_exception(work):
+    bad = _text(work)
+    r = _invoke("--debug", "transfer", "walk.bvh", bad, "-o", "out/x.bvh")
+    assert isinstance(r.exception, msxfer.BvhError)
+
+
+def test_wrong_checkpoint_is_one_error_line(work):
+    (work / "ck.pt").write_text("not a checkpoint")
+    _one_error_line(_invoke("styles", "--checkpoint", "ck.pt"), "ck.pt")
+    _one_error_line(_invoke("transfer", "walk.bvh", "style.bvh", "-o", "out/x.bvh", "--checkpoint", "ck.pt"),
+                    "ck.pt")
+
+
+def test_wrong_skeleton_is_one_error_line(work, wild_dir):
+    shutil.copy(wild_dir / "mixamo_freebvh.bvh", work / "mixamo.bvh")
+    r = _invoke("transfer", "mixamo.bvh", "style.bvh", "-o", "out/x.bvh")
+    _one_error_line(r, "mixamo.bvh", "missing joints", "unexpected joints")
+    assert not list((work / "out").iterdir())
+
+
+def test_preprocess_and_train_commands(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    synthetic.write_dataset(tmp_path / "bvh", frames=64)
+    r = _invoke("preprocess", "bvh", "-o", "tiny.npz", "--json")
+    assert r.exit_code == 0, r.output
+    summary = json.loads(r.stdout)
+    assert summary["files"] == 12 and summary["styles"] == sorted(synthetic.STYLES) and summary["channels"] == 36
+    before = (tmp_path / "tiny.npz").read_bytes()
+    _one_error_line(_invoke("preprocess", "bvh", "-o", "tiny.npz"), "tiny.npz", "--force")
+    assert (tmp_path / "tiny.npz").read_bytes() == before
+    r = _invoke("train", "tiny.npz", "-o", "run", "--steps", "2", "--flow-steps", "2", "--width", "16",
+                "--batch", "4", "--device", "cpu", "--json")
+    assert r.exit_code == 0, r.output
+    result = json.loads(r.stdout)
+    assert result["steps"] == 2 and Path(result["checkpoint"]).is_file()
+    assert set(result["loss"]) == {"content", "style", "triplet", "recon", "quat", "total"}
+    _one_error_line(_invoke("train", "tiny.npz", "-o", "run", "--steps", "2", "--device", "cpu"), "--resume")
+    styles = _invoke("styles", "--checkpoint", "run/model.pt")
+    assert styles.exit_code == 0 and styles.stdout.splitlines() == sorted(synthetic.STYLES)
