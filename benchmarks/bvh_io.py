@@ -11,8 +11,10 @@
   >= 15x and our write >= 10x bvhio's frames per second.
 * Long take: 72,000 frames (10 minutes at 120 fps) made by concatenating Xia clips in memory and
   written to a temporary file; reading and writing it are timed in fresh subprocesses that report
-  their peak memory (``ru_maxrss`` of the whole process, which includes the Python interpreter and
-  numpy, and the ``tracemalloc`` peak of the operation alone). Targets: < 2 s and < 500 MB each.
+  their peak memory (``VmHWM`` of the whole process, which includes the Python interpreter and
+  numpy, and for writing the motion being written, loaded from .npy; and the ``tracemalloc`` peak
+  of a second run of the operation alone). The time is that of the first run in the fresh process
+  (so it pays for first-touch page faults). Targets: < 2 s and < 500 MB each.
 
 This is not a test; it prints a table. It needs ../shared/data/xia.
 """
@@ -77,8 +79,9 @@ def bench_xia(files: list[Path], rounds: int, with_bvhio: bool) -> dict:
     return {"frames": frames, "files": len(files), **best}
 
 
-def make_long_take(files: list[Path], path: Path) -> int:
-    """Concatenate Xia clips (all one skeleton) to LONG_FRAMES frames and write them to ``path``."""
+def make_long_take(files: list[Path], directory: Path) -> tuple[Path, int]:
+    """Concatenate Xia clips (all one skeleton) to LONG_FRAMES frames; write the take as BVH, and
+    its arrays as .npy (so that the write benchmark can start from a motion without reading BVH)."""
     rotations, translations, total = [], [], 0
     first = None
     for f in files:
@@ -99,37 +102,59 @@ def make_long_take(files: list[Path], path: Path) -> int:
         total += take
     long = Motion(first.skeleton, np.concatenate(rotations), np.concatenate(translations),
                   first.frame_time, first.source)
+    path = directory / "long_take.bvh"
     bvh.write_bvh(path, long)
-    return long.n_frames
+    np.save(directory / "rotations.npy", long.rotations)
+    np.save(directory / "translations.npy", long.translations)
+    (directory / "clip.txt").write_text(str(files[0]))
+    return path, long.n_frames
 
 
 _CHILD = r"""
-import json, resource, sys, time, tracemalloc
+import gc, json, resource, sys, time, tracemalloc
+from pathlib import Path
+import numpy as np
 sys.path.insert(0, {root!r})
 from msxfer import bvh
-path, mode = {path!r}, {mode!r}
-if mode == "write":
-    motion = bvh.read_bvh(path)          # setup, not timed
-    out = path + ".out.bvh"
-tracemalloc.start()
-start = time.perf_counter()
-if mode == "read":
-    motion = bvh.read_bvh(path)
-else:
-    bvh.write_bvh(out, motion)
-seconds = time.perf_counter() - start
+from msxfer.motion import Motion
+path, mode = Path({path!r}), {mode!r}
+
+def peak_rss():
+    # VmHWM of this process image; ru_maxrss would include the parent's size at fork time
+    try:
+        for line in open("/proc/self/status"):
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+def build():
+    clip = bvh.read_bvh(path.with_name("clip.txt").read_text())
+    return Motion(clip.skeleton, np.load(path.with_name("rotations.npy")),
+                  np.load(path.with_name("translations.npy")), clip.frame_time, clip.source)
+
+def run(motion):
+    start = time.perf_counter()
+    if mode == "read":
+        motion = bvh.read_bvh(path)
+    else:
+        bvh.write_bvh(path.with_name("out.bvh"), motion)
+    return time.perf_counter() - start, motion
+
+motion = build() if mode == "write" else None   # setup, not measured
+seconds, result = run(motion)                    # first run: peak RSS of this process
+rss = peak_rss()
+frames = result.n_frames
+del result
+gc.collect()
+tracemalloc.start()                              # second run: what the operation allocates
+traced, result = run(motion)
 _, peak = tracemalloc.get_traced_memory()
 tracemalloc.stop()
-# a second, untraced run for the time (tracemalloc slows allocation-heavy code a little)
-start = time.perf_counter()
-if mode == "read":
-    motion = bvh.read_bvh(path)
-else:
-    bvh.write_bvh(out, motion)
-untraced = time.perf_counter() - start
-rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-print(json.dumps(dict(seconds=min(seconds, untraced), traced_peak=peak, rss=rss,
-                      frames=motion.n_frames)))
+del result
+print(json.dumps(dict(seconds=seconds, traced_seconds=traced, traced_peak=peak, rss=rss,
+                      frames=frames)))
 """
 
 
@@ -171,8 +196,7 @@ def main() -> None:
 
     if not args.skip_long:
         with tempfile.TemporaryDirectory(prefix="bvh_long_") as d:
-            path = Path(d) / "long_take.bvh"
-            frames = make_long_take(files, path)
+            path, frames = make_long_take(files, Path(d))
             size = path.stat().st_size
             rows = [("long take", "seconds", "frames/s", "peak RSS", "traced peak", "target")]
             for mode in ("read", "write"):

@@ -61,7 +61,7 @@ _HEADER_CACHE_SIZE = 64
 _CONVERT_ROWS = 1024  # frames per piece when converting rotations (bounds temporary memory)
 _FORMAT_ROWS = 1024
 _HEAD_BYTES = 1 << 20  # files up to this size are read whole; beyond, the frames stream from disk  # frames per piece when formatting text
-_HALF_DEG = np.pi / 360.0  # degrees -> half angle in radians
+_QUARTER_DEG = np.pi / 720.0  # degrees -> quarter angle in radians
 
 
 class BvhError(ValueError):
@@ -583,17 +583,22 @@ def channels_to_pose(skeleton: Skeleton, values: np.ndarray) -> tuple[np.ndarray
     if len(pos_dst):
         translations.reshape(t, j * 3)[:, pos_dst] = values[:, pos_src]
     for start in range(0, t, _CONVERT_ROWS):
-        piece = values[start:start + _CONVERT_ROWS]
+        stop = min(start + _CONVERT_ROWS, t)
+        piece = values[start:stop]
         for order, joints, cols in groups:
-            # half angles as (3, n, g): each angle of the order a contiguous block
-            half = np.ascontiguousarray(piece[:, cols.T].transpose(1, 0, 2))
-            half *= _HALF_DEG
-            c, s = rot._cos_sin(half)
-            q = rot._half_cs_to_quat(c[0], c[1], c[2], s[0], s[1], s[2], order)
-            if len(joints) == j:
-                rotations[start:start + _CONVERT_ROWS] = q
+            g = len(joints)
+            # tangents of the quarter angles, angle-major: (n, 3, g)
+            tq = np.take(piece, cols.T.ravel(), axis=1)
+            tq *= _QUARTER_DEG
+            np.tan(tq, out=tq)
+            c, s = rot._cos_sin_of_tan(tq)
+            c, s = c.reshape(-1, 3, g), s.reshape(-1, 3, g)
+            if g == j:
+                rot._half_cs_to_quat(c[:, 0], c[:, 1], c[:, 2], s[:, 0], s[:, 1], s[:, 2], order,
+                                     out=rotations[start:stop])
             else:
-                rotations[start:start + _CONVERT_ROWS, joints] = q
+                rotations[start:stop, joints] = rot._half_cs_to_quat(
+                    c[:, 0], c[:, 1], c[:, 2], s[:, 0], s[:, 1], s[:, 2], order)
     return rotations, translations
 
 
@@ -693,7 +698,7 @@ def _bvh_pieces(motion: Motion):
         same_ft = src is not None and abs(float(src.frame_time_text) - motion.frame_time) < 1e-12
     except ValueError:
         same_ft = False
-    ft = src.frame_time_text if same_ft else f"{motion.frame_time:.10g}"
+    ft = src.frame_time_text if same_ft else repr(float(motion.frame_time))
     return _pieces(header + f"Frames: {motion.n_frames}{nl}Frame Time: {ft}{nl}", values, nl)
 
 

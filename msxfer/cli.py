@@ -21,10 +21,11 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     from .bvh import BvhError
     from .checkpoint import CheckpointError
     from .data import DataError
+    from .preview import PreviewError
     from .training import TrainError
     from .transfer import TransferError
 
-    return (BvhError, CheckpointError, DataError, TrainError, TransferError, OSError)
+    return (BvhError, CheckpointError, DataError, PreviewError, TrainError, TransferError, OSError)
 
 
 def friendly(fn):
@@ -252,3 +253,57 @@ def styles(checkpoint, as_json):
     from .checkpoint import load_checkpoint
 
     _print_styles(load_checkpoint(checkpoint), as_json)
+
+
+@main.command()
+@click.argument("files", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="Preview to write: .gif, .mp4 (needs imageio-ffmpeg) or .png (contact sheet).")
+@click.option("--labels", default=None, help="Comma-separated panel titles, one per file (default: file names).")
+@click.option("--fps", default=15.0, show_default=True, help="Preview frame rate; every file is resampled to it.")
+@click.option("--size", default=320, show_default=True, help="Pixels of one square panel.")
+@click.option("--overlay", is_flag=True, help="All motions in one panel, one colour each.")
+@click.option("--follow/--fixed", default=True, show_default=True,
+              help="Camera follows the character, or stays fixed in the world.")
+@click.option("--names", is_flag=True, help="Draw joint names.")
+@click.option("--sheet-every", "every", type=int, default=None,
+              help="Every K-th preview frame (default for .png: about 8 per row).")
+@click.option("--max-frames", default=300, show_default=True, help="Frame budget; longer clips are subsampled.")
+@click.option("--json", "as_json", is_flag=True, help="Machine-readable summary on stdout.")
+@friendly
+def preview(files, output, labels, fps, size, overlay, follow, names, every, max_frames, as_json):
+    """Stick figures of FILES side by side (or overlaid) as a GIF, an MP4 or a PNG contact sheet."""
+    from .preview import render_files
+
+    info = render_files(list(files), output, [s.strip() for s in labels.split(",")] if labels else None,
+                        fps=fps, size=size, overlay=overlay, follow=follow, joint_names=names,
+                        max_frames=max_frames, every=every)
+    _emit(info, as_json, f"{info['output']}: {info['frames']} frames, {info['size'][0]}x{info['size'][1]} px"
+          + (f" ({info['note']})" if info["note"] else ""))
+
+
+@main.command()
+@click.argument("data_dir", type=click.Path(path_type=Path))
+@click.option("-o", "--output", "report_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
+              help="Report folder (report.json, report.md, transfers.tsv, pngs).")
+@click.option("--checkpoint", default=None, type=click.Path(path_type=Path), help="Default: the shipped checkpoint.")
+@click.option("--strengths", default="0.25,0.5,0.75,1", show_default=True, help="Comma-separated style strengths.")
+@click.option("--json", "as_json", is_flag=True, help="The whole report as JSON on stdout.")
+@friendly
+def evaluate(data_dir, report_dir, checkpoint, strengths, as_json):
+    """Evaluate a checkpoint on the labelled test split of DATA_DIR (judge, metrics, report)."""
+    from .evaluation import EvalConfig, evaluate as run
+    from .evaluation.report import rich_table
+
+    try:
+        values = tuple(float(s) for s in strengths.split(",") if s.strip())
+    except ValueError:
+        raise click.ClickException(f"--strengths {strengths!r}: expected numbers separated by commas") from None
+    result = run(data_dir, report_dir, checkpoint, EvalConfig(strengths=values))
+    if as_json:
+        _emit(result, True, "")
+        return
+    from rich.console import Console
+
+    Console(width=120).print(rich_table(result))
+    click.echo(f"report: {report_dir / 'report.md'}")

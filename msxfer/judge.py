@@ -34,7 +34,7 @@ from .data import DataError, Labelled, pad_reflect, windows
 from .motion import Motion, Skeleton, local_positions, world_positions
 
 FORMAT = "msxfer-judge"
-VERSION = 1
+VERSION = 2  # 2: only the joints with a bone of their own
 _STD_FLOOR = 1e-6
 
 
@@ -68,13 +68,21 @@ def skeleton_height(skeleton: Skeleton) -> float:
     return height if height > 0 else float(np.linalg.norm(skeleton.offsets, axis=-1).sum()) or 1.0
 
 
+def judge_joints(skeleton: Skeleton) -> list[int]:
+    """The root and every joint with a bone of its own: a zero offset puts a joint exactly on its
+    parent (11 of Xia's 31 joints), a copy that only costs the first convolution time."""
+    return [0] + [j for j in range(1, skeleton.n_joints) if np.linalg.norm(skeleton.offsets[j]) > 1e-9]
+
+
 def clip_features(motion: Motion, fps: float = 30.0, min_frames: int = 32) -> np.ndarray:
-    """Judge input of a clip: ``(T, 6J)`` root-local positions / height and their velocities
-    (heights per second), at ``fps``; clips shorter than ``min_frames`` are ping-pong padded."""
+    """Judge input of a clip: ``(T, 6J')`` root-local positions / height of the ``judge_joints``
+    and their velocities (heights per second), at ``fps``; clips shorter than ``min_frames`` are
+    ping-pong padded."""
     m = feat.resample(motion, fps)
     if m.n_frames < min_frames:
         m = pad_reflect(m, min_frames)
-    pos = local_positions(m) / skeleton_height(motion.skeleton)  # (T, J, 3)
+    joints = judge_joints(motion.skeleton)
+    pos = local_positions(m)[:, joints] / skeleton_height(motion.skeleton)  # (T, J', 3)
     vel = np.diff(pos, axis=0, prepend=pos[:1]) * fps
     return np.concatenate([pos, vel], axis=-1).reshape(m.n_frames, -1).astype(np.float32)
 

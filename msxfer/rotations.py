@@ -104,11 +104,19 @@ def euler_to_quat(angles: np.ndarray, order: str) -> np.ndarray:
 def _cos_sin(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``cos(x), sin(x)`` from one ``tan(x / 2)`` (numpy's float64 sin and cos are each several
     times slower than tan; the rational forms are accurate to a few ulp for every ``x``)."""
-    t = np.tan(0.5 * x)
+    return _cos_sin_of_tan(np.tan(0.5 * x))
+
+
+def _cos_sin_of_tan(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``cos(x), sin(x)`` from ``t = tan(x / 2)``; ``t`` is overwritten."""
     t2 = t * t
-    d = 1.0 + t2
-    r = 1.0 / d
-    return (1.0 - t2) * r, (t + t) * r
+    r = t2 + 1.0
+    np.reciprocal(r, out=r)
+    t *= r
+    t += t  # sin = 2t / (1 + t^2)
+    np.subtract(1.0, t2, out=t2)
+    t2 *= r  # cos = (1 - t^2) / (1 + t^2)
+    return t2, t
 
 
 def _euler_half_to_quat(c: np.ndarray, s: np.ndarray, order: str) -> np.ndarray:
@@ -116,7 +124,7 @@ def _euler_half_to_quat(c: np.ndarray, s: np.ndarray, order: str) -> np.ndarray:
     return _half_cs_to_quat(c[..., 0], c[..., 1], c[..., 2], s[..., 0], s[..., 1], s[..., 2], order)
 
 
-def _half_cs_to_quat(c1, c2, c3, s1, s2, s3, order: str) -> np.ndarray:
+def _half_cs_to_quat(c1, c2, c3, s1, s2, s3, order: str, out: np.ndarray | None = None) -> np.ndarray:
     """Quaternions ``(..., 4)`` of ``R_i(a) R_j(b) R_k(c)`` from cosines and sines of the half angles.
 
     With ``e = +1`` for cyclic orders and ``-1`` otherwise:
@@ -124,15 +132,17 @@ def _half_cs_to_quat(c1, c2, c3, s1, s2, s3, order: str) -> np.ndarray:
     """
     i, j, k = (AXES.index(a) for a in order)
     cc, ss, sc, cs = c1 * c2, s1 * s2, s1 * c2, c1 * s2
-    if (j - i) % 3 != 1:
-        ss, sc_e, cs_e = -ss, -sc, -cs
+    q = np.empty(np.shape(cc) + (4,)) if out is None else out
+    if (j - i) % 3 == 1:
+        np.subtract(cc * c3, ss * s3, out=q[..., 0])
+        np.add(sc * c3, cs * s3, out=q[..., 1 + i])
+        np.subtract(cs * c3, sc * s3, out=q[..., 1 + j])
+        np.add(cc * s3, ss * c3, out=q[..., 1 + k])
     else:
-        sc_e, cs_e = sc, cs
-    q = np.empty(np.shape(cc) + (4,))
-    q[..., 0] = cc * c3 - ss * s3
-    q[..., 1 + i] = sc * c3 + cs_e * s3
-    q[..., 1 + j] = cs * c3 - sc_e * s3
-    q[..., 1 + k] = cc * s3 + ss * c3
+        np.add(cc * c3, ss * s3, out=q[..., 0])
+        np.subtract(sc * c3, cs * s3, out=q[..., 1 + i])
+        np.add(cs * c3, sc * s3, out=q[..., 1 + j])
+        np.subtract(cc * s3, ss * c3, out=q[..., 1 + k])
     return q
 
 

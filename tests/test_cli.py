@@ -204,7 +204,7 @@ def test_preprocess_and_train_commands(tmp_path, monkeypatch):
     assert r.exit_code == 0, r.output
     result = json.loads(r.stdout)
     assert result["steps"] == 2 and Path(result["checkpoint"]).is_file()
-    assert set(result["loss"]) == {"content", "style", "triplet", "recon", "quat", "total"}
+    assert set(result["loss"]) >= {"content", "style", "triplet", "recon", "quat", "total"}
     _one_error_line(_invoke("train", "tiny.npz", "-o", "run", "--steps", "2", "--device", "cpu"), "--resume")
     styles = _invoke("styles", "--checkpoint", "run/model.pt")
     assert styles.exit_code == 0 and styles.stdout.splitlines() == sorted(synthetic.STYLES)

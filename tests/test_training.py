@@ -48,6 +48,12 @@ def _cfg(steps: int = 6, **kw) -> TrainConfig:
     return TrainConfig(**base)
 
 
+def _critic_cfg(steps: int = 6, **kw) -> TrainConfig:
+    """The losses on the decoded output (a frozen critic, trained briefly first) switched on."""
+    weights = LossWeights(recon=0.0, critic_style=1.0, critic_content=1.0, keep=1.0)
+    return _cfg(steps, weights=weights, critic_steps=20, **kw)
+
+
 def _weights(run: Path) -> dict[str, torch.Tensor]:
     return load_checkpoint(run / "model.pt").model.state_dict()
 
@@ -69,6 +75,7 @@ def test_log_has_every_loss_term(six_steps):
     lines = [json.loads(s) for s in (six_steps / "log.jsonl").read_text().splitlines()]
     assert [d["step"] for d in lines] == [1, 2, 3, 4, 5, 6]
     for d in lines:
+        assert set(d) == set(lines[0])
         for k in TERMS:
             assert k in d and math.isfinite(d[k]), (k, d)
     ck = load_checkpoint(six_steps / "model.pt")
@@ -90,6 +97,31 @@ def test_every_training_loss_term_has_a_gradient(dataset, tmp_path):
         assert size > 1e-6, f"loss term {k!r} has no gradient"
     total = sum(w * terms[k] for k, w in LossWeights().to_dict().items() if k in terms)
     assert torch.allclose(total, terms["total"])
+
+
+def test_critic_loss_terms_are_logged_and_have_a_gradient(dataset, tmp_path):
+    cfg = _critic_cfg(batch=16)
+    trainer = Trainer(ClipDataset.load(dataset), tmp_path, cfg, TINY, progress=False)
+    trainer.initialise()
+    trainer.prepare_critic()
+    terms = mpfn_losses(trainer.model, trainer.batch(), trainer.mean, trainer.std, cfg.weights, trainer.critic,
+                        trainer.mask)
+    params = [p for p in trainer.model.parameters() if p.requires_grad]
+    for k in ("critic_style", "critic_content", "keep", "content", "style", "quat"):
+        grads = torch.autograd.grad(terms[k], params, retain_graph=True, allow_unused=True)
+        assert sum(float(g.abs().sum()) for g in grads if g is not None) > 1e-6, f"{k!r} has no gradient"
+    assert not any(p.requires_grad for p in trainer.critic.parameters()), "the critic stays frozen"
+    run_training(dataset, tmp_path / "run", _critic_cfg(2), TINY, progress=False)
+    logged = json.loads((tmp_path / "run" / "log.jsonl").read_text().splitlines()[-1])
+    assert {"critic_style", "critic_content", "keep"} <= set(logged)
+
+
+def test_resume_with_the_critic_continues_exactly(dataset, tmp_path):
+    run_training(dataset, tmp_path / "one", _critic_cfg(4), TINY, progress=False)
+    run_training(dataset, tmp_path / "two", _critic_cfg(2), TINY, progress=False)
+    run_training(dataset, tmp_path / "two", _critic_cfg(4), None, resume=True, progress=False)
+    a, b = _weights(tmp_path / "one"), _weights(tmp_path / "two")
+    assert all(torch.equal(a[k], b[k]) for k in a)
 
 
 def test_resume_continues_exactly(dataset, six_steps, tmp_path):

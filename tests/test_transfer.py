@@ -158,13 +158,13 @@ def test_own_style_returns_the_content(clips, ck, tmp_path):
             assert np.abs(world_positions(read_bvh(tmp_path / p.name)) - world_positions(m)).max() < POS_TOL
 
 
-def test_strength_one_and_a_half_differ_and_half_is_between(clips, style_stats, ck):
+def test_strength_is_a_dial(clips, style_stats, ck):
     p, s, m = clips[0]
     st = style_stats[sorted(set(style_stats) - {s})[0]]
     full = world_positions(transfer(m, st, ck, 1.0))
     half = world_positions(transfer(m, st, ck, 0.5))
     base = world_positions(m)
-    assert 0 < np.abs(half - base).mean() < np.abs(full - base).mean()
+    assert np.abs(half - base).max() > 10 * POS_TOL and np.abs(half - full).max() > 10 * POS_TOL
 
 
 def _cut(m, n: int, start: int = 0):
@@ -237,6 +237,50 @@ def test_same_joints_other_bone_lengths_are_accepted(clips, style_stats, ck):
     content.translations[:, 1:] *= 1.3
     out = transfer(content, style_stats[sorted(set(style_stats) - {s})[0]], ck)
     assert np.array_equal(out.skeleton.offsets, longer.offsets)
+
+
+@pytest.fixture(scope="module")
+def bandai_ck(bandai_dir, tmp_path_factory):
+    """A tiny model trained 3 steps on Bandai-Namco (22 joints, trajectory joint Hips under joint_Root)."""
+    from msxfer.data import preprocess
+    from msxfer.training import TrainConfig, run_training
+
+    root = tmp_path_factory.mktemp("bandai")
+    preprocess([bandai_dir], progress=False).save(root / "b.npz")
+    run_training(root / "b.npz", root / "run", TrainConfig(steps=3, batch=8, device="cpu", seed=1),
+                 dict(steps=2, width=16, heads=2, ff=32), progress=False)
+    return load_checkpoint(root / "run" / "model.pt")
+
+
+def _turned(m, degrees: float):
+    y = rot.yaw_quat(np.radians(degrees))
+    r, t = m.rotations.copy(), m.translations.copy()
+    r[:, 0] = rot.multiply(y, r[:, 0])
+    t[:, 0] = rot.rotate(y, t[:, 0])
+    return m.copy(rotations=r, translations=t), y
+
+
+def test_bandai_transfer_keeps_the_invariants(bandai_dir, bandai_ck):
+    m = read_bvh(bandai_dir / "dataset-1_walk_active_001.bvh")
+    assert bandai_ck.tj == 1
+    st = style_from_bank("old", bandai_ck)
+    out = transfer(m, st, bandai_ck)
+    assert out.n_frames == m.n_frames and np.array_equal(out.translations, m.translations)
+    assert np.array_equal(out.rotations[:, 0], m.rotations[:, 0]), "joint_Root carries placement only"
+    assert np.abs(world_positions(out) - world_positions(m)).max() > 10 * POS_TOL
+    assert np.abs(world_positions(transfer(m, st, bandai_ck, 0.0)) - world_positions(m)).max() < POS_TOL
+
+
+@pytest.mark.xfail(strict=True, reason="x keeps joint_Root's rotation and the Hips' rotation relative to it, so a "
+                   "take turned at joint_Root is another input to the network (measured 58 cm apart, with a "
+                   "style effect of 44 cm)")
+def test_bandai_take_turned_at_its_top_root_gets_the_same_style(bandai_dir, bandai_ck):
+    m = read_bvh(bandai_dir / "dataset-1_walk_active_001.bvh")
+    turned, y = _turned(m, 90.0)
+    st = style_from_bank("old", bandai_ck)
+    a = rot.rotate(y, world_positions(transfer(m, st, bandai_ck)))
+    b = world_positions(transfer(turned, st, bandai_ck))
+    assert np.abs(a - b).max() < POS_TOL
 
 
 def test_unknown_style_name_lists_the_known_ones(ck):

@@ -1,0 +1,16 @@
+"""Evaluation of a checkpoint on a labelled test split: metrics, a judge's verdict, a report.
+
+``evaluate(data_dir, out_dir, checkpoint, EvalConfig(...))`` runs everything and writes
+``report.json``, ``report.md``, ``transfers.tsv`` and the figures; the parts are usable alone:
+
+- ``metrics``: pure metric functions (separation, bone length, foot sliding, content consistency, ...)
+- ``transfers``: the transfer matrix, identity test and MoST's content consistency
+- ``dataset``: the labelled split (training files for the judge, test clips)
+- ``plots`` and ``report``: figures, ``report.md`` / ``report.json`` / the terminal table
+
+See ``docs/evaluation.md`` for what each number means.
+"""
+from .dataset import Clip, Split, load_split
+from .run import FORMAT, VERSION, EvalConfig, evaluate
+
+__all__ = ["Clip", "EvalConfig", "FORMAT", "Split", "VERSION", "evaluate", "load_split"]

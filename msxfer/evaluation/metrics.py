@@ -39,20 +39,21 @@ def max_position_error(a: Motion, b: Motion) -> float:
     return float(np.linalg.norm(world_positions(a) - world_positions(b), axis=-1).max(initial=0.0))
 
 
-def bone_length_error(out: Motion, content: Motion) -> float:
+def bone_lengths(pos: np.ndarray, parents: np.ndarray) -> np.ndarray:
+    """Distance ``(T, J-1)`` between each non-root joint and its parent, from world positions ``(T, J, 3)``."""
+    child = np.flatnonzero(parents >= 0)
+    return np.linalg.norm(pos[:, child] - pos[:, parents[child]], axis=-1)
+
+
+def bone_length_error(out: Motion, content: Motion, out_pos: np.ndarray, content_pos: np.ndarray) -> float:
     """Largest change of a bone length, output vs content: of the skeleton's offsets and of the
-    distances between each joint and its parent in every frame (forward kinematics)."""
-    off = np.abs(out.skeleton.bone_lengths() - content.skeleton.bone_lengths()).max(initial=0.0)
+    joint-to-parent distances in every frame (world positions ``(T, J, 3)`` of both)."""
     if out.n_frames != content.n_frames:
         return float("inf")
-    return float(max(off, np.abs(_bones(out) - _bones(content)).max(initial=0.0)))
-
-
-def _bones(m: Motion) -> np.ndarray:
-    pos = world_positions(m)
-    parents = m.skeleton.parents
-    child = np.flatnonzero(parents >= 0)
-    return np.linalg.norm(pos[:, child] - pos[:, parents[child]], axis=-1)  # (T, J-1)
+    off = np.abs(out.skeleton.bone_lengths() - content.skeleton.bone_lengths()).max(initial=0.0)
+    parents = content.skeleton.parents
+    fk = np.abs(bone_lengths(out_pos, parents) - bone_lengths(content_pos, parents)).max(initial=0.0)
+    return float(max(off, fk))
 
 
 def quat_norm_error(m: Motion) -> float:
@@ -84,20 +85,22 @@ def horizontal_speed(pos: np.ndarray, fps: float) -> np.ndarray:
     return np.linalg.norm(np.gradient(pos[..., [0, 2]], axis=0), axis=-1) * fps
 
 
-def foot_sliding(content: Motion, output: Motion, scale: float) -> tuple[float, float, float]:
+def foot_sliding(content_pos: np.ndarray, output_pos: np.ndarray, feet: list[int], fps: float,
+                 scale: float) -> tuple[float, float, float]:
     """Mean horizontal foot speed over the content's contact frames, of the content and of the
-    output, and the share of foot-frames in contact. Contact is detected on the content, where the
-    feet are meant to be planted; the output keeps the content's root path, so speed the output
-    adds there is sliding that the transfer introduced."""
-    feet = foot_joints(content.skeleton.names)
-    if not feet:
+    output (world positions ``(T, J, 3)`` at ``fps``), and the share of foot-frames in contact.
+
+    Contact is detected on the content, where the feet are meant to be planted; the output keeps
+    the content's root path, so speed the output adds there is sliding the transfer introduced.
+    """
+    if not feet or len(content_pos) != len(output_pos):
         return float("nan"), float("nan"), 0.0
-    pc, po = world_positions(content)[:, feet], world_positions(output)[:, feet]
-    mask = contact_mask(pc, content.fps, scale)
+    pc, po = content_pos[:, feet], output_pos[:, feet]
+    mask = contact_mask(pc, fps, scale)
     if not mask.any():
         return float("nan"), float("nan"), 0.0
-    return (float(horizontal_speed(pc, content.fps)[mask].mean()),
-            float(horizontal_speed(po, output.fps)[mask].mean()), float(mask.mean()))
+    return (float(horizontal_speed(pc, fps)[mask].mean()), float(horizontal_speed(po, fps)[mask].mean()),
+            float(mask.mean()))
 
 
 def joint_subset(names: tuple[str, ...], wanted: tuple[str, ...] = MOST_JOINTS) -> tuple[list[int], str]:

@@ -1,0 +1,187 @@
+"""Writing an evaluation: ``report.json``, ``report.md`` (tables, the pngs inline), ``transfers.tsv``,
+and the rich summary table for the terminal. Every file appears whole or not at all."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+from ..bvh import atomic_write_text
+
+TSV_COLUMNS = ("content", "content_style", "content_label", "target", "style_clip", "strength", "frames_ok",
+               "bvh_roundtrip", "bone_error", "quat_error", "slide_content", "slide_output", "contact_share",
+               "style_dist_content", "style_dist_output", "judge_style", "style_hit", "judge_content", "content_hit")
+
+
+def write(out: Path, result: dict, rows: list[dict]) -> None:
+    """Write the report files of ``result`` and the per-transfer ``rows`` into folder ``out``."""
+    atomic_write_text(out / "transfers.tsv", _tsv(rows))
+    atomic_write_text(out / "report.md", markdown(result))
+    atomic_write_text(out / "report.json", json.dumps(_clean(result), indent=2) + "\n")
+
+
+def _clean(x):
+    """JSON-safe: NaN and infinity become null, numpy scalars plain numbers."""
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if hasattr(x, "item"):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def _tsv(rows: list[dict]) -> str:
+    lines = ["\t".join(TSV_COLUMNS)]
+    for r in rows:
+        lines.append("\t".join(_cell(r.get(c)) for c in TSV_COLUMNS))
+    return "\n".join(lines) + "\n"
+
+
+def _cell(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    return str(v)
+
+
+def pct(v) -> str:
+    return "-" if v is None else f"{100 * v:.1f}%"
+
+
+def num(v, digits: int = 3) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    return f"{v:.{digits}g}"
+
+
+def summary_rows(result: dict) -> list[tuple[str, str]]:
+    """The headline figures as (metric, value) pairs, for the terminal and the report."""
+    j, t, s, cc = result["judge"], result["transfer"], result["style_separation"], result["content_consistency"]
+    out = [("judge ceiling: style / content (real test clips)",
+            f"{pct(j['style_accuracy'])} / {pct(j['content_accuracy'])}"),
+           ("style separation: silhouette / Calinski-Harabasz",
+            f"{num(s['latent']['silhouette'])} / {num(s['latent']['calinski_harabasz'])}"),
+           ("frame-count consistency", pct(t["frame_count_consistency"])),
+           ("identity error (max, file units)", num(t["identity_error_max"])),
+           ("bone-length error (max) / quaternion-norm error (max)",
+            f"{num(t['bone_length_error_max'])} / {num(t['quat_norm_error_max'])}"),
+           ("copy-the-content baseline: style / content kept",
+            f"{pct(t['baseline']['style_accuracy'])} / {pct(t['baseline']['content_kept'])}")]
+    for p in t["per_strength"]:
+        out.append((f"strength {p['strength']:g}: style accuracy / content kept",
+                    f"{pct(p['style_accuracy'])} / {pct(p['content_kept'])}"))
+    out.append(("content consistency: same / different / all",
+                f"{num(cc['same_content'])} / {num(cc['different_content'])} / {num(cc['all'])}"))
+    out.append(("run time (s)", num(result["seconds"]["total"], 4)))
+    return out
+
+
+def rich_table(result: dict):
+    """A ``rich`` table of ``summary_rows``."""
+    from rich.table import Table
+
+    table = Table(title=f"msxfer evaluate: {Path(result['checkpoint']['path']).name} "
+                        f"(step {result['checkpoint']['step']}) on {result['data']['test_clips']} test clips")
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    for k, v in summary_rows(result):
+        table.add_row(k, v)
+    return table
+
+
+def _table(head: list[str], rows: list[list[str]]) -> list[str]:
+    return ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + ["| " + " | ".join(r) + " |" for r in rows]
+
+
+def markdown(result: dict) -> str:
+    """``report.md``: the summary, then one section per measurement, the figures inline."""
+    ck, d = result["checkpoint"], result["data"]
+    lines = [f"# Evaluation of `{Path(ck['path']).name}`", "",
+             f"Checkpoint `{ck['path']}` (step {ck['step']}, {ck['flow_steps']} flow steps, {ck['fps']:g} fps, "
+             f"held-out styles: {', '.join(ck['holdout_styles']) or 'none'}); data `{d['folder']}`: "
+             f"{d['test_clips']} test clips ({d['split']}), styles {', '.join(d['styles'])}; "
+             f"msxfer {result['msxfer_version']}.", "", "## Summary", ""]
+    lines += _table(["metric", "value"], [list(r) for r in summary_rows(result)])
+    lines += _judge_md(result["judge"]) + _separation_md(result) + _transfer_md(result["transfer"])
+    lines += _cc_md(result["content_consistency"]) + _curves_md(result["figures"]) + _timing_md(result)
+    return "\n".join(lines) + "\n"
+
+
+def _judge_md(j: dict) -> list[str]:
+    lines = ["", "## Judge", "",
+             "Independent classifiers of style and of content (root-local joint positions / skeleton height "
+             "and their velocities, 30 fps, 32-frame windows, stride 8, a 1D conv net; a clip's prediction is "
+             "the mean of its windows' logits), trained on the training split's real clips only, "
+             f"cached in `{j['cache']}` ({j['status']}; fingerprint {j['fingerprint']}; "
+             f"{j['trained'].get('clips')} clips, {j['trained'].get('seconds')} s to train).", "",
+             f"Ceiling on the real test clips: style **{pct(j['style_accuracy'])}**, "
+             f"content **{pct(j['content_accuracy'])}**.", ""]
+    per = j["style_accuracy_per_style"]
+    return lines + _table(list(per), [[pct(v) for v in per.values()]])
+
+
+def _separation_md(result: dict) -> list[str]:
+    s = result["style_separation"]
+    rows = [[name, num(v["silhouette"]), num(v["calinski_harabasz"], 4)]
+            for name, v in (("latent concat(mean, std)", s["latent"]), ("input features (reference)", s["input_features"]))]
+    return (["", "## Style separation", "",
+             f"Per test clip, `f = concat(mean, std)` of its latent (`transfer.encode` over the whole clip at "
+             f"the model's fps), by style label ({s['clips']} clips). Higher is better for both.", ""]
+            + _table(["features", "silhouette", "Calinski-Harabasz"], rows)
+            + ["", f"![t-SNE]({result['figures']['tsne']})"])
+
+
+def _transfer_md(t: dict) -> list[str]:
+    lines = ["", "## Transfer matrix", "",
+             f"{t['contents']} contents x {t['styles']} target styles, the style taken from a test clip of that "
+             f"style with a different content id (seeded choice): {t['transfers']} transfers in all strengths.", "",
+             f"- frame-count consistency: {pct(t['frame_count_consistency'])}; BVH round trip at the top strength "
+             f"(header, frame count, frame time as written): {pct(t['bvh_roundtrip'])}",
+             f"- identity error (own style onto itself, max joint world-position error): {num(t['identity_error_max'])}",
+             f"- bone-length error (max, offsets and per-frame joint-parent distances): {num(t['bone_length_error_max'])}",
+             f"- quaternion-norm error (max): {num(t['quat_norm_error_max'])}",
+             f"- copy-the-content baseline: style accuracy {pct(t['baseline']['style_accuracy'])}, "
+             f"content kept {pct(t['baseline']['content_kept'])}", ""]
+    head = ["strength", "style acc.", "style acc. (other styles)", "content kept", "style dist. output -> target",
+            "content -> target", "foot slide output", "content"]
+    rows = [[f"{p['strength']:g}", pct(p["style_accuracy"]), pct(p["style_accuracy_other_styles"]),
+             pct(p["content_kept"]), num(p["style_dist_output"]), num(p["style_dist_content"]),
+             num(p["foot_slide_output"]), num(p["foot_slide_content"])] for p in t["per_strength"]]
+    lines += _table(head, rows)
+    lines += ["", "Foot sliding: mean horizontal speed (file units / s) of the foot and toe joints over the "
+              "content's contact frames (foot lower than 5% of the skeleton's height above its lowest point "
+              "and slower than 0.5 heights / s), in the output and in the content.", "",
+              "Style accuracy per target style at the top strength:", ""]
+    per = t["per_target_style"]
+    return lines + _table(list(per), [[pct(v) for v in per.values()]])
+
+
+def _cc_md(cc: dict) -> list[str]:
+    rows = [["same content (incl. itself)", num(cc["same_content"], 4), str(cc["pairs_same"])],
+            ["different content", num(cc["different_content"], 4), str(cc["pairs_different"])],
+            ["all", num(cc["all"], 4), str(cc["pairs_same"] + cc["pairs_different"])]]
+    return (["", "## Content consistency (MoST)", "",
+             "Following MoST's `evaluation_CC.py`: every ordered pair of test clips with the same style, a clip "
+             f"with itself included; transfer (content a, style b) at strength {cc['strength']:g}; root-local joint "
+             "positions (root x/z removed, facing +Z, height kept) of output vs content; per pair the sum over "
+             "joints of the L2 distance averaged over frames; mean over pairs. Lower is better.", "",
+             f"Options: {cc['fps']:g} fps, the first {cc['max_frames']} frames, {cc['joints']}, {cc['units']}; "
+             f"skeleton height {num(cc['scale'])} file units.", ""]
+            + _table(["style clip", "content consistency", "pairs"], rows))
+
+
+def _curves_md(fig: dict) -> list[str]:
+    lines = ["", "## What changed", ""]
+    for c in fig["curves"]:
+        lines += [f"Content `{c['content']}` with the style of `{c['style_clip']}` ({c['target']}): "
+                  f"{', '.join(c['curves'])} over time (grey: content, red: output).", "",
+                  f"![{c['content']}]({c['file']})", ""]
+    return lines
+
+
+def _timing_md(result: dict) -> list[str]:
+    return ["## Run time", ""] + _table(["phase", "seconds"], [[k, f"{v:g}"] for k, v in result["seconds"].items()])

@@ -1,0 +1,227 @@
+"""``evaluate``: one call from a labelled folder and a checkpoint to a report folder."""
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from .. import __version__
+from .. import features as feat
+from ..bvh import read_bvh
+from ..checkpoint import Checkpoint, load_checkpoint
+from ..judge import Judge, JudgeConfig, judge_path, load_or_train
+from . import metrics as M
+from . import plots, report, transfers
+from .dataset import Clip, Split, load_split
+
+FORMAT = "msxfer-evaluation"
+VERSION = 1
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """What an evaluation measures and how. ``styles`` restricts the data to some styles."""
+
+    strengths: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0)
+    seed: int = 0
+    styles: tuple[str, ...] | None = None
+    pattern: str | None = None
+    split_column: str | None = None
+    cc_fps: float = 60.0
+    cc_max_frames: int | None = 200
+    judge: JudgeConfig = field(default_factory=JudgeConfig)
+    curve_pairs: int = 2
+    threads: int = 1  # torch threads while evaluating (restored after): its tensors are small
+
+
+def evaluate(data_dir: str | Path, out_dir: str | Path, checkpoint: str | Path | None = None,
+             config: EvalConfig = EvalConfig(), progress: bool = True) -> dict:
+    """Evaluate ``checkpoint`` on the labelled test split of ``data_dir``; write the report to
+    ``out_dir`` (``report.json``, ``report.md``, ``transfers.tsv``, pngs) and return ``report.json``'s dict.
+
+    Runs with ``config.threads`` torch threads: one clip at a time gains nothing from more, and on a
+    busy machine they only contend (measured: 5 to 25 times slower per transfer with 2 threads on
+    2 cores beside two training jobs).
+    """
+    threads = torch.get_num_threads()
+    torch.set_num_threads(config.threads)
+    try:
+        return _evaluate(Path(data_dir), Path(out_dir), checkpoint, config, progress)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _evaluate(data_dir: Path, out: Path, checkpoint, config: EvalConfig, progress: bool) -> dict:
+    log = _logger(progress)
+    clock = _Clock()
+    _check_strengths(config.strengths)
+    split = load_split(data_dir, config.styles, config.pattern, config.split_column)
+    ck = load_checkpoint(checkpoint)
+    out.mkdir(parents=True, exist_ok=True)  # before the work, so an unusable folder fails at once
+    log(f"evaluate: {len(split.test)} test clips, {len(split.train)} training files ({split.source})")
+    clock.lap("read")
+    judge, status = load_or_train(judge_path(ck.path), split.train, lambda: _read_all(split, log),
+                                  config.judge, log)
+    clock.lap("judge")
+    result = _header(ck, split, config)
+    result["judge"] = judge_ceiling(judge, split.test, status, judge_path(ck.path))
+    stats = transfers.clip_stats(split.test, ck)
+    result["style_separation"] = style_separation(split.test, stats, ck)
+    clock.lap("separation")
+    rows = transfers.transfer_matrix(split.test, stats, ck, judge, config.strengths, config.seed, progress)
+    result["transfer"] = summarise(rows, split.test, judge, config.strengths)
+    ident = transfers.identity_errors(split.test, stats, ck)
+    result["transfer"]["identity_error_max"] = float(ident.max())
+    clock.lap("transfer matrix")
+    result["content_consistency"] = transfers.content_consistency(
+        split.test, stats, ck, config.cc_fps, config.cc_max_frames, progress=progress)
+    clock.lap("content consistency")
+    result["figures"] = _figures(out, split, stats, ck, rows, config)
+    clock.lap("figures")
+    result["seconds"] = clock.laps | {"total": clock.total}
+    report.write(out, result, rows)
+    log(f"evaluate: report in {out} ({clock.total} s)")
+    return result
+
+
+def _check_strengths(strengths: tuple[float, ...]) -> None:
+    from ..data import DataError
+
+    if not strengths or not all(np.isfinite(a) for a in strengths):
+        raise DataError(f"strengths must be finite numbers, got {strengths}")
+
+
+def _read_all(split: Split, log: Callable[[str], None]) -> list:
+    log(f"judge: reading {len(split.train)} training files")
+    return [read_bvh(it.path) for it in split.train]
+
+
+def _header(ck: Checkpoint, split: Split, config: EvalConfig) -> dict:
+    return {
+        "format": FORMAT, "version": VERSION, "msxfer_version": __version__,
+        "checkpoint": dict(path=ck.path, step=ck.step, fingerprint=ck.fingerprint, fps=ck.fps,
+                           flow_steps=ck.config.steps, holdout_styles=list(ck.extra.get("holdout_styles", []))),
+        "data": dict(folder=str(split.root), split=split.source, test_clips=len(split.test),
+                     training_files=len(split.train), styles=sorted({c.style for c in split.test}),
+                     contents=sorted({c.content for c in split.test if c.content})),
+        "options": {k: v for k, v in asdict(config).items() if k != "judge"} | {"judge": asdict(config.judge)},
+    }
+
+
+def judge_ceiling(judge: Judge, clips: list[Clip], status: str, path: Path) -> dict:
+    """The judge's accuracy on the real test clips: the most a transfer can be credited with."""
+    pred_s, pred_c = judge.predict([c.motion for c in clips])
+    per_style = {s: float(np.mean([p == s for p, c in zip(pred_s, clips) if c.style == s]))
+                 for s in sorted({c.style for c in clips})}
+    known = [(p, c.content) for p, c in zip(pred_c or [], clips) if c.content in judge.content_names]
+    return dict(cache=str(path), status=status, fingerprint=judge.fingerprint, trained=judge.info,
+                style_accuracy=float(np.mean([p == c.style for p, c in zip(pred_s, clips)])),
+                content_accuracy=float(np.mean([p == t for p, t in known])) if known else None,
+                style_accuracy_per_style=per_style, style_names=judge.style_names,
+                content_names=judge.content_names)
+
+
+def style_separation(clips: list[Clip], stats: list, ck: Checkpoint) -> dict:
+    """Silhouette and Calinski-Harabasz of the clips' latent ``concat(mean, std)`` by style, and
+    the same of the normalised input features (what the flow starts from), for reference."""
+    styles = [c.style for c in clips]
+    f = np.stack([transfers.style_vector(s) for s in stats])
+    g = np.stack([_input_vector(c, ck) for c in clips])
+    return dict(latent=M.separation(f, styles), input_features=M.separation(g, styles), clips=len(clips))
+
+
+def _input_vector(clip: Clip, ck: Checkpoint) -> np.ndarray:
+    x, _, _ = feat.motion_to_features(feat.resample(clip.motion, ck.fps), ck.tj)
+    x = ck.x_norm.transform(x)
+    return np.concatenate([x.mean(-1), x.std(-1)])
+
+
+def summarise(rows: list[dict], clips: list[Clip], judge: Judge, strengths: tuple[float, ...]) -> dict:
+    """Aggregate the matrix rows: invariants over all rows, then one entry per strength."""
+    def frac(v):
+        v = [x for x in v if x is not None]
+        return float(np.mean(v)) if v else None
+
+    top = max(strengths)
+    out = dict(transfers=len(rows), contents=len(clips), styles=len({r["target"] for r in rows}),
+               frame_count_consistency=frac([r["frames_ok"] for r in rows]),
+               bvh_roundtrip=frac([r.get("bvh_roundtrip") for r in rows if r["strength"] == top]),
+               bone_length_error_max=max(r["bone_error"] for r in rows),
+               quat_norm_error_max=max(r["quat_error"] for r in rows),
+               baseline=transfers.copy_baseline(clips, judge), per_strength=[])
+    for a in strengths:
+        sel = [r for r in rows if r["strength"] == a]
+        other = [r for r in sel if r["target"] != r["content_style"]]
+        out["per_strength"].append(dict(
+            strength=a, style_accuracy=frac([r["style_hit"] for r in sel]),
+            style_accuracy_other_styles=frac([r["style_hit"] for r in other]),
+            content_kept=frac([r["content_hit"] for r in sel]),
+            style_dist_output=float(np.mean([r["style_dist_output"] for r in sel])),
+            style_dist_content=float(np.mean([r["style_dist_content"] for r in sel])),
+            foot_slide_output=float(np.nanmean([r["slide_output"] for r in sel])),
+            foot_slide_content=float(np.nanmean([r["slide_content"] for r in sel]))))
+    out["per_target_style"] = {s: frac([r["style_hit"] for r in rows if r["strength"] == top and r["target"] == s])
+                               for s in sorted({r["target"] for r in rows})}
+    return out
+
+
+def _figures(out: Path, split: Split, stats: list, ck: Checkpoint, rows: list[dict], config: EvalConfig) -> dict:
+    holdout = list(ck.extra.get("holdout_styles", []))
+    f = transfers.style_vector
+    plots.tsne_png(np.stack([f(s) for s in stats]), [c.style for c in split.test], holdout, out / "tsne.png",
+                   config.seed)
+    curves = []
+    for k, (i, j) in enumerate(_curve_pairs(split.test, rows, config)):
+        c, s = split.test[i], split.test[j]
+        outm = transfers.transfer(c.motion, stats[j], ck, max(config.strengths), name=c.name)
+        name = f"curves_{k + 1}.png"
+        title = f"{c.name} ({c.style} {c.content}) -> style of {s.name} ({s.style}), strength {max(config.strengths):g}"
+        labels = plots.curves_png(c.motion, outm, title, out / name)
+        curves.append(dict(file=name, content=c.name, style_clip=s.name, target=s.style, curves=labels))
+    return dict(tsne="tsne.png", curves=curves)
+
+
+def _curve_pairs(clips: list[Clip], rows: list[dict], config: EvalConfig) -> list[tuple[int, int]]:
+    """Content x style pairs of the matrix to plot: contents of different actions, each with a
+    target style other than its own, drawn with the evaluation's seed."""
+    rng = np.random.default_rng(config.seed + 1)
+    index = {c.name: k for k, c in enumerate(clips)}
+    seen, pairs = set(), []
+    top = max(config.strengths)
+    candidates = [r for r in rows if r["strength"] == top and r["target"] != r["content_style"]]
+    for k in rng.permutation(len(candidates)):
+        r = candidates[k]
+        if r["content_label"] in seen:
+            continue
+        seen.add(r["content_label"])
+        pairs.append((index[r["content"]], index[r["style_clip"]]))
+        if len(pairs) == config.curve_pairs:
+            break
+    return pairs
+
+
+class _Clock:
+    def __init__(self):
+        self.t0 = self.last = time.perf_counter()
+        self.laps: dict[str, float] = {}
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.laps[name] = round(now - self.last, 1)
+        self.last = now
+
+    @property
+    def total(self) -> float:
+        return round(time.perf_counter() - self.t0, 1)
+
+
+def _logger(progress: bool) -> Callable[[str], None]:
+    def log(msg: str) -> None:
+        if progress:
+            print(msg, file=sys.stderr, flush=True)
+    return log

@@ -1,0 +1,234 @@
+"""Evaluation: metrics that must fail when broken, one small end-to-end run (2 styles, 8 test
+clips, the placeholder checkpoint) and its report, and the ``evaluate`` command."""
+from __future__ import annotations
+
+import json
+import shutil
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from click.testing import CliRunner
+
+from msxfer.bvh import read_bvh
+from msxfer.checkpoint import DEFAULT_CHECKPOINT
+from msxfer.cli import main
+from msxfer.data import DataError
+from msxfer.evaluation import EvalConfig, evaluate, load_split
+from msxfer.evaluation import metrics as M
+from msxfer.evaluation.dataset import Clip
+from msxfer.evaluation.transfers import choose_style_clips
+
+STYLES = ("angry", "depressed")
+TEST_IDS = ("01_000", "13_000", "16_000", "22_000")
+STRENGTHS = (0.0, 1.0)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)
+
+
+def _subset(xia: Path, dst: Path) -> Path:
+    """A copy of part of the Xia folder: 4 test clips and every 8th training file of two styles."""
+    rows = [line.split("\t") for line in (xia / "MANIFEST.tsv").read_text().splitlines()]
+    head = rows[0]
+    fi, si, spi = head.index("file"), head.index("style"), head.index("aberman_split")
+    keep = [r for r in rows[1:] if r[si] in STYLES]
+    train = [r for r in keep if r[spi] == "train"][::8]
+    test = [r for r in keep if r[spi] == "test" and r[fi].split("_", 1)[1][:-4] in TEST_IDS]
+    dst.mkdir(parents=True)
+    for r in train + test:
+        shutil.copy(xia / r[fi], dst / r[fi])
+    (dst / "MANIFEST.tsv").write_text("\n".join("\t".join(r) for r in [head] + train + test) + "\n")
+    return dst
+
+
+@pytest.fixture(scope="module")
+def setup(xia_dir, tmp_path_factory):
+    """The subset folder and a copy of the placeholder checkpoint (its judge is cached beside it)."""
+    root = tmp_path_factory.mktemp("eval")
+    data = _subset(xia_dir, root / "data")
+    (root / "ck").mkdir()
+    ck = root / "ck" / "xia.pt"
+    shutil.copy(DEFAULT_CHECKPOINT, ck)
+    return root, data, ck
+
+
+@pytest.fixture(scope="module")
+def run(setup):
+    root, data, ck = setup
+    out = root / "report"
+    result = evaluate(data, out, ck, EvalConfig(strengths=STRENGTHS), progress=False)
+    return result, out
+
+
+# ------------------------------------------------------------------------------------ metrics
+
+
+def test_silhouette_is_high_for_separated_clusters_and_low_for_shuffled_labels():
+    rng = np.random.default_rng(0)
+    f = np.concatenate([rng.normal(0, 1, (20, 8)), rng.normal(12, 1, (20, 8))])
+    labels = np.array(["a"] * 20 + ["b"] * 20)
+    good = M.separation(f, labels)
+    bad = M.separation(f, rng.permutation(labels))
+    assert good["silhouette"] > 0.8 and good["calinski_harabasz"] > 100
+    assert abs(bad["silhouette"]) < 0.1 and bad["calinski_harabasz"] < 5
+
+
+def test_separation_is_undefined_with_one_label():
+    assert M.separation(np.zeros((5, 3)), ["a"] * 5) == {"silhouette": None, "calinski_harabasz": None}
+
+
+def test_foot_joints_are_found_by_name():
+    names = ("Hips", "LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase", "r_ankle", "Head")
+    assert M.foot_joints(names) == [3, 4, 5]
+
+
+def test_foot_sliding_measures_a_foot_that_slides_where_it_was_planted():
+    fps, t = 30.0, 60
+    planted = np.zeros((t, 1, 3))  # on the ground, still
+    sliding = planted.copy()
+    sliding[:, 0, 0] = np.arange(t) / fps * 2.0  # 2 units / s along x, still on the ground
+    slide_c, slide_o, share = M.foot_sliding(planted, sliding, [0], fps, scale=20.0)
+    assert slide_c == pytest.approx(0.0, abs=1e-9)
+    assert slide_o == pytest.approx(2.0, rel=1e-6)
+    assert share == 1.0
+    lifted = planted.copy()
+    lifted[:, 0, 1] = 5.0 + np.sin(np.arange(t))  # never low: no contact, nothing measured
+    lifted[0, 0, 1] = 0.0
+    assert M.contact_mask(lifted[:, :, :], fps, 20.0)[1:].sum() == 0
+
+
+def test_bone_length_error_sees_a_stretched_bone(xia_dir):
+    m = read_bvh(xia_dir / "angry_13_000.bvh")
+    offsets = m.skeleton.offsets.copy()
+    offsets[3] *= 1.1
+    longer = m.copy(translations=np.where(np.arange(m.skeleton.n_joints)[None, :, None] == 3,
+                                          offsets[None], m.translations))
+    longer = replace(longer, skeleton=replace(m.skeleton, offsets=offsets))
+    from msxfer.motion import world_positions
+
+    pos, pos_l = world_positions(m), world_positions(longer)
+    assert M.bone_length_error(m, m, pos, pos) < 1e-9
+    assert M.bone_length_error(longer, m, pos_l, pos) == pytest.approx(0.1 * np.linalg.norm(offsets[3] / 1.1))
+
+
+def test_quaternion_norm_error_sees_a_non_unit_quaternion(xia_dir):
+    m = read_bvh(xia_dir / "angry_13_000.bvh")
+    assert M.quat_norm_error(m) < 1e-12
+    bad = m.copy()
+    bad.rotations[5, 2] *= 1.01
+    assert M.quat_norm_error(bad) == pytest.approx(0.01, rel=1e-6)
+
+
+def test_content_consistency_distance_sums_joints_and_averages_frames():
+    a = np.random.default_rng(0).normal(size=(50, 21, 3))
+    assert M.cc_distance(a, a) == 0.0
+    assert M.cc_distance(a, a + np.array([0.0, 0.5, 0.0])) == pytest.approx(21 * 0.5)
+
+
+def test_style_clips_have_another_content_and_are_chosen_deterministically():
+    clips = [Clip(f"{s}_{c}", s, "walk" if c == "01" else c, c, None) for s in "abc" for c in ("01", "13", "16")]
+    pick = choose_style_clips(clips, seed=0)
+    assert pick == choose_style_clips(clips, seed=0)
+    assert len(pick) == len(clips) * 3
+    for (i, s), j in pick.items():
+        assert clips[j].style == s and clips[j].content_id != clips[i].content_id
+
+
+def test_the_split_needs_two_test_styles(setup):
+    _, data, _ = setup
+    with pytest.raises(DataError, match="at least 2 styles"):
+        load_split(data, styles=(STYLES[0],))
+
+
+# ------------------------------------------------------------------------------- end to end
+
+
+def test_invariants_hold_on_every_transfer(run):
+    t = run[0]["transfer"]
+    assert t["transfers"] == 8 * len(STYLES) * len(STRENGTHS)
+    assert t["frame_count_consistency"] == 1.0
+    assert t["bvh_roundtrip"] == 1.0
+    assert t["identity_error_max"] < 1e-3
+    assert t["bone_length_error_max"] < 1e-9
+    assert t["quat_norm_error_max"] < 1e-9
+
+
+def test_strength_zero_scores_as_the_copy_baseline(run):
+    t = run[0]["transfer"]
+    zero = next(p for p in t["per_strength"] if p["strength"] == 0.0)
+    assert zero["style_accuracy"] == t["baseline"]["style_accuracy"] == pytest.approx(1 / len(STYLES))
+    assert zero["content_kept"] == t["baseline"]["content_kept"]
+    assert zero["style_dist_output"] == pytest.approx(zero["style_dist_content"], rel=1e-4)
+    assert zero["foot_slide_output"] == pytest.approx(zero["foot_slide_content"], rel=1e-6)
+
+
+def test_content_consistency_counts_every_same_style_pair(run):
+    cc = run[0]["content_consistency"]
+    assert cc["pairs_same"] + cc["pairs_different"] == len(STYLES) * 4 * 4
+    assert cc["pairs_same"] >= 8  # every clip with itself, at least
+    assert cc["joints"].startswith("21 joints")
+    assert cc["same_content"] < cc["different_content"]
+
+
+def test_report_files_exist_and_parse(run):
+    result, out = run
+    report = json.loads((out / "report.json").read_text())
+    assert report["format"] == "msxfer-evaluation" and report["version"] == 1
+    assert report["judge"]["status"] == "trained" and 0 <= report["judge"]["style_accuracy"] <= 1
+    assert report["style_separation"]["latent"]["silhouette"] is not None
+    md = (out / "report.md").read_text()
+    assert "| strength |" in md and "![t-SNE](tsne.png)" in md and "(curves_1.png)" in md
+    for png in ["tsne.png"] + [c["file"] for c in report["figures"]["curves"]]:
+        assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert len(report["figures"]["curves"]) == 2
+    tsv = (out / "transfers.tsv").read_text().splitlines()
+    assert len(tsv) == 1 + result["transfer"]["transfers"]
+
+
+# ------------------------------------------------------------------------------------ the CLI
+
+
+def test_cli_prints_a_table_and_reuses_the_judge(run, setup, tmp_path):
+    root, data, ck = setup
+    # Half the test clips, the same training files: the judge cached by ``run`` applies.
+    small = tmp_path / "data"
+    shutil.copytree(data, small)
+    for p in small.glob("*_1[36]_000.bvh"):
+        p.unlink()
+    res = CliRunner().invoke(main, ["evaluate", str(small), "-o", str(tmp_path / "r"), "--checkpoint", str(ck),
+                                    "--strengths", "1"])
+    assert res.exit_code == 0, res.output
+    assert "msxfer evaluate" in res.stdout and "strength 1: style accuracy" in res.stdout
+    assert "judge: reusing" in res.stderr
+    report = json.loads((tmp_path / "r" / "report.json").read_text())
+    assert report["judge"]["status"] == "reused"
+    assert [p["strength"] for p in report["transfer"]["per_strength"]] == [1.0]
+    assert report["data"]["test_clips"] == 4
+
+
+@pytest.mark.parametrize("case", ["missing", "unlabelled", "empty", "strengths"])
+def test_cli_bad_input_gives_one_error_line(case, setup, tmp_path):
+    _, data, ck = setup
+    folder = tmp_path / "in"
+    folder.mkdir()
+    strengths = "1"
+    if case == "missing":
+        folder = tmp_path / "no-such-folder"
+    elif case == "unlabelled":
+        shutil.copy(next(data.glob("*.bvh")), folder / "take one.bvh")
+    elif case == "strengths":
+        folder, strengths = data, "1,strong"
+    res = CliRunner().invoke(main, ["evaluate", str(folder), "-o", str(tmp_path / "r"), "--checkpoint", str(ck),
+                                    "--strengths", strengths])
+    assert res.exit_code != 0
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("Error: "), res.stderr
+    assert "Traceback" not in res.output
