@@ -59,8 +59,8 @@ _BOM = b"\xef\xbb\xbf"
 _HEADER_CACHE: dict[str, tuple[Skeleton, int]] = {}
 _HEADER_CACHE_SIZE = 64
 _CONVERT_ROWS = 1024  # frames per piece when converting rotations (bounds temporary memory)
-_FORMAT_ROWS = 1024
-_HEAD_BYTES = 1 << 20  # files up to this size are read whole; beyond, the frames stream from disk  # frames per piece when formatting text
+_FORMAT_ROWS = 1024  # frames per piece when formatting text
+_HEAD_BYTES = 1 << 20  # files up to this size are read whole; beyond, the frames stream from disk
 _QUARTER_DEG = np.pi / 720.0  # degrees -> quarter angle in radians
 
 
@@ -270,7 +270,10 @@ def _hierarchy(lines: _Lines) -> Skeleton:
             return _copy_skeleton(skeleton)
     skeleton = _parse_hierarchy(lines)
     if len(_HEADER_CACHE) >= _HEADER_CACHE_SIZE:
-        _HEADER_CACHE.pop(next(iter(_HEADER_CACHE)))
+        try:  # drop the oldest entry (tolerating another thread doing the same)
+            _HEADER_CACHE.pop(next(iter(_HEADER_CACHE)), None)
+        except (RuntimeError, StopIteration):
+            pass
     _HEADER_CACHE[lines.text[:lines.pos]] = (_copy_skeleton(skeleton), lines.i)
     return skeleton
 

@@ -152,6 +152,8 @@ def train(dataset, run_dir, preset, steps, batch, lr, seed, device, flow_steps, 
     overrides = dict(steps=flow_steps, width=width, heads=heads, layers=layers, coupling=coupling,
                      temporal=temporal, ff=2 * width)
     result = run_training(dataset, run_dir, cfg, overrides, resume=resume)
+    if result is None:  # not rank 0 under torchrun
+        return
     _emit(result, as_json, f"{result['checkpoint']}: {result['steps']} steps in {result['seconds']} s, "
           + ", ".join(f"{k} {v:.4g}" for k, v in result["loss"].items()))
 
@@ -236,6 +238,9 @@ def _report(results, as_json: bool, single: bool) -> None:
     con.print(table)
     counts = {s: sum(r.status == s for r in results) for s in ("done", "failed", "skipped")}
     con.print(f"{counts['done']} done, {counts['failed']} failed, {counts['skipped']} skipped")
+    for r in results:  # the table shortens long paths: each failure in full, one line each
+        if r.status == "failed":
+            click.echo(f"Error: {r.error if r.input in r.error else f'{r.input}: {r.error}'}", err=True)
 
 
 def _print_styles(ck, as_json: bool) -> None:
@@ -293,7 +298,7 @@ def preview(files, output, labels, fps, size, overlay, follow, names, every, max
 def evaluate(data_dir, report_dir, checkpoint, strengths, as_json):
     """Evaluate a checkpoint on the labelled test split of DATA_DIR (judge, metrics, report)."""
     from .evaluation import EvalConfig, evaluate as run
-    from .evaluation.report import rich_table
+    from .evaluation.report import json_safe, rich_table
 
     try:
         values = tuple(float(s) for s in strengths.split(",") if s.strip())
@@ -301,7 +306,7 @@ def evaluate(data_dir, report_dir, checkpoint, strengths, as_json):
         raise click.ClickException(f"--strengths {strengths!r}: expected numbers separated by commas") from None
     result = run(data_dir, report_dir, checkpoint, EvalConfig(strengths=values))
     if as_json:
-        _emit(result, True, "")
+        _emit(json_safe(result), True, "")
         return
     from rich.console import Console
 

@@ -165,13 +165,16 @@ def _assign_splits(items: list[Labelled], test_fraction: float, seed: int) -> li
 
 
 def _check_skeletons(motions: list[Motion], items: list[Labelled]) -> Skeleton:
-    ref = motions[0].skeleton
-    odd = [str(it.path) for m, it in zip(motions, items) if not m.skeleton.same_topology(ref)]
+    """The skeleton of most files; the odd ones out are named, whichever file comes first."""
+    keys = [(m.skeleton.names, tuple(m.skeleton.parents.tolist())) for m in motions]
+    common = max(dict.fromkeys(keys), key=keys.count)
+    k_ref = keys.index(common)
+    odd = [str(it.path) for k, it in zip(keys, items) if k != common]
     if odd:
         shown = ", ".join(odd[:5]) + (f" and {len(odd) - 5} more" if len(odd) > 5 else "")
-        raise DataError(f"mixed skeletons: {len(odd)} file(s) differ from {items[0].path} "
+        raise DataError(f"mixed skeletons: {len(odd)} file(s) differ from {items[k_ref].path} "
                         f"in joint names or hierarchy: {shown}")
-    return ref
+    return motions[k_ref].skeleton
 
 
 def windows(n: int, window: int, stride: int) -> list[int]:

@@ -112,26 +112,65 @@ def _world_translation(motion: Motion, j: int) -> np.ndarray:
     return pos
 
 
+def ancestors_of(parents: np.ndarray, j: int) -> list[int]:
+    """Indices of the ancestors of joint ``j``, nearest first."""
+    out, p = [], parents[j]
+    while p >= 0:
+        out.append(int(p))
+        p = parents[p]
+    return out
+
+
+def fold_ancestors(rotations: np.ndarray, parents: np.ndarray, tj: int) -> np.ndarray:
+    """Rotations ``(T, J, 4)`` with the ancestors of ``tj`` set to the identity and ``tj`` holding its
+    world rotation: every joint's world rotation is unchanged."""
+    out = rotations.copy()
+    out[:, tj] = rot.multiply(_ancestors_world(rotations, parents, tj), rotations[:, tj])
+    out[:, ancestors_of(parents, tj)] = np.array([1.0, 0.0, 0.0, 0.0])
+    return out
+
+
 def motion_to_features(motion: Motion, tj: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Features ``x (4J, T)``, control ``r (4, T)`` and the removed heading ``h (T, 4)``."""
-    local, h = remove_heading(motion.rotations, motion.skeleton.parents, tj)
+    """Features ``x (4J, T)``, control ``r (4, T)`` and the removed heading ``h (T, 4)``.
+
+    The ancestors of the trajectory joint are folded into it, so a take turned at a joint above
+    the pelvis (Bandai's ``joint_Root``) has the same features as one turned at the pelvis.
+    """
+    parents = motion.skeleton.parents
+    local, h = remove_heading(motion.rotations, parents, tj)
+    local = fold_ancestors(local, parents, tj)
     local = rot.make_continuous(local * np.where(local[:1, :, :1] < 0, -1.0, 1.0), axis=0)
     x = local.reshape(motion.n_frames, -1).T
     return x, control_signal(motion, tj), h
 
 
-def features_to_rotations(x: np.ndarray, parents: np.ndarray, tj: int, h: np.ndarray) -> np.ndarray:
-    """Rotations ``(T, J, 4)`` from features ``x (4J, T)`` and heading ``h (T, 4)``."""
+def features_to_rotations(x: np.ndarray, parents: np.ndarray, tj: int, h: np.ndarray,
+                          ancestors: np.ndarray | None = None) -> np.ndarray:
+    """Rotations ``(T, J, 4)`` from features ``x (4J, T)`` and heading ``h (T, 4)``.
+
+    ``ancestors (T, J, 4)``: rotations to take the trajectory joint's ancestors from (the content's
+    own; they are not features); identity when None.
+    """
     q = rot.normalize(np.ascontiguousarray(x.T).reshape(x.shape[1], -1, 4))
-    return apply_heading(q, parents, tj, h)
+    up = ancestors_of(parents, tj)
+    q[:, up] = np.array([1.0, 0.0, 0.0, 0.0])
+    q = apply_heading(q, parents, tj, h)  # q[:, tj] is now the trajectory joint's world rotation
+    if ancestors is not None and up:
+        q[:, up] = ancestors[:, up]
+        q[:, tj] = rot.multiply(rot.conjugate(_ancestors_world(q, parents, tj)), q[:, tj])
+    return q
 
 
 def resample(motion: Motion, fps: float) -> Motion:
     """``motion`` resampled to ``fps`` over its own duration (slerp rotations, lerp translations)."""
-    # a thousandth of a model frame of slack, so 0.0333333 s files at 30 fps keep their last frame
-    times = np.arange(0.0, (motion.n_frames - 1) * motion.frame_time + 1e-3 / fps, 1.0 / fps)
     if motion.n_frames == 0:
         times = np.zeros(0)
+    elif abs(motion.frame_time * fps - 1.0) < 1e-4:
+        # the same rate written with few digits (0.0333333 s for 30 fps): every frame, however long
+        times = np.arange(motion.n_frames) * motion.frame_time
+    else:
+        # a thousandth of a model frame of slack for a last frame that falls on the grid
+        times = np.arange(0.0, (motion.n_frames - 1) * motion.frame_time + 1e-3 / fps, 1.0 / fps)
     rots, trans = sample_at(motion, times)
     return Motion(motion.skeleton, rots, trans, 1.0 / fps, None)
 

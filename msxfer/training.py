@@ -193,6 +193,8 @@ class Trainer:
                 if terms is None:
                     bad += 1
                     if bad > self.cfg.max_bad_steps:
+                        if self.rank == 0:  # skipped steps never stepped: these are the last good weights
+                            self._save_last()
                         raise TrainError(f"loss non-finite for {bad} consecutive steps at step {self.step}; "
                                          f"stopped (last good weights are in {self.run_dir / 'last.pt'})")
                     continue
@@ -320,6 +322,8 @@ def run_training(dataset: Path, run_dir: Path, cfg: TrainConfig, model_overrides
     if trainer.world > 1:
         dist.barrier()
         dist.destroy_process_group()
+    if trainer.rank != 0:  # one result, from the process that wrote the checkpoint
+        return None
     return dict(steps=trainer.step, seconds=round(seconds, 1), loss=last, run_dir=str(run_dir),
                 checkpoint=str(run_dir / "model.pt"))
 

@@ -122,7 +122,12 @@ def transfer(content: Motion, style: StyleStats, ck: Checkpoint, strength: float
     delta[:, _fixed_joints(parents, ck.tj)] = np.array([1.0, 0.0, 0.0, 0.0])
     times = np.arange(content.n_frames) * content.frame_time
     delta_c, _ = feat.sample_arrays(delta, np.zeros(delta.shape[:2] + (3,)), m.frame_time, times)
+    up = feat.ancestors_of(parents, ck.tj)
+    if up:  # the trajectory joint's delta is in the world frame (its ancestors are folded into it)
+        p = feat._ancestors_world(content.rotations, parents, ck.tj)
+        delta_c[:, ck.tj] = rot.multiply(rot.conjugate(p), rot.multiply(delta_c[:, ck.tj], p))
     rotations = rot.normalize(rot.multiply(delta_c, content.rotations))
+    rotations = _keep_heading(rotations, content.rotations, parents, ck.tj)
     out = content.copy(rotations=rotations)
     if not np.all(np.isfinite(out.rotations)):
         raise TransferError(f"{name}: the model produced non-finite rotations; nothing was written")
@@ -141,9 +146,19 @@ def style_channel_mask(ck: Checkpoint) -> torch.Tensor | None:
 
 def _decoded_rotations(x: np.ndarray, parents: np.ndarray, tj: int, h: np.ndarray) -> np.ndarray:
     """Rotations from decoded features with any yaw the network put on the trajectory joint
-    removed, then the content's heading ``h`` put back (the heading is the content's, always)."""
+    removed, then the content's heading ``h`` put back (the heading is the content's, always).
+    The ancestors are folded into the trajectory joint, as in the features."""
     q = rot.normalize(np.ascontiguousarray(x.T).reshape(x.shape[1], -1, 4))
+    q[:, feat.ancestors_of(parents, tj)] = np.array([1.0, 0.0, 0.0, 0.0])
     q, _ = feat.remove_heading(q, parents, tj)
+    return feat.apply_heading(q, parents, tj, h)
+
+
+def _keep_heading(q: np.ndarray, q_content: np.ndarray, parents: np.ndarray, tj: int) -> np.ndarray:
+    """``q (T, J, 4)`` with the trajectory joint's heading replaced by the content's own, exactly:
+    composing two heading-free rotations (the delta and the content's pose) can still turn it."""
+    q, _ = feat.remove_heading(q, parents, tj)
+    _, h = feat.remove_heading(q_content, parents, tj)
     return feat.apply_heading(q, parents, tj, h)
 
 

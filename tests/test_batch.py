@@ -76,8 +76,6 @@ def test_one_bad_file_does_not_stop_the_rest(work):
     assert rep["done"] == 4 and rep["failed"] == 1
 
 
-@pytest.mark.xfail(strict=True, reason="the rich summary table truncates long paths with '...': the failing "
-                   "file of a folder given by absolute path is named nowhere in the human output")
 def test_failure_is_named_with_long_absolute_paths(work):
     deep = work / "a_rather_long_folder_name_for_mocap_takes" / "session_2024_11_03" / "performer_01"
     shutil.copytree(work / "in", deep)

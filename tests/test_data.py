@@ -138,8 +138,6 @@ def test_mixed_skeletons_are_refused_naming_the_odd_file(tmp_path):
     assert "1 file(s)" in str(e.value)
 
 
-@pytest.mark.xfail(strict=True, reason="the first file is the reference skeleton: when the odd file sorts first, "
-                   "the error says every OTHER file differs and lists those")
 def test_mixed_skeletons_odd_file_sorting_first(tmp_path):
     synthetic.write_dataset(tmp_path)
     (tmp_path / "aaa_09_000.bvh").write_text(synthetic.other_skeleton_text())

@@ -110,8 +110,6 @@ def test_heading_frame_invariance_synthetic_north_vs_east():
     assert np.allclose(ra[1], 4.0, atol=1e-2) and np.allclose(ra[0], 0.0, atol=1e-2)
 
 
-@pytest.mark.xfail(strict=True, reason="heading removed on the trajectory joint's local rotation only: a "
-                   "yaw on an ancestor (Bandai's joint_Root) stays in x (measured 0.71 on joint_Root, 0.53 on Hips)")
 def test_heading_frame_invariance_bandai_turned_at_top_root(bandai_walk):
     m = bandai_walk
     tj = feat.trajectory_joint(m.skeleton)
@@ -172,16 +170,12 @@ def test_resample_keeps_last_frame_of_0_0333333_files(tmp_path, frames):
     assert _same_rotation(out.rotations[-1], m.rotations[-1], 1e-6)
 
 
-@pytest.mark.xfail(strict=True, reason="resample's slack is absolute (1e-3 model frame): a 0.0333333 s file "
-                   "of more than 1001 frames loses its last frame (Bandai's 1901-frame take gives 1900)")
 @pytest.mark.parametrize("frames", [1901, 6000])
 def test_resample_keeps_last_frame_of_long_0_0333333_files(tmp_path, frames):
     m = read_bvh(synthetic.write_clip(tmp_path / "c.bvh", "calm", frames, 30.0, frame_time_text="0.0333333"))
     assert feat.resample(m, 30.0).n_frames == frames
 
 
-@pytest.mark.xfail(strict=True, reason="same as test_resample_keeps_last_frame_of_long_0_0333333_files, on the "
-                   "real 1901-frame Bandai take")
 def test_resample_keeps_last_frame_of_long_bandai_take(bandai_dir):
     m = read_bvh(bandai_dir / LONG_BANDAI)
     assert m.n_frames == 1901

@@ -191,8 +191,6 @@ def test_too_many_nan_losses_stop_cleanly(dataset, tmp_path, monkeypatch):
         assert _all_finite_file(f), f
 
 
-@pytest.mark.xfail(strict=True, reason="the TrainError says 'last good weights are in last.pt', but last.pt is "
-                   "only written every save_every steps, so a run that stops before that has none")
 def test_too_many_nan_losses_leave_the_last_good_weights_they_promise(dataset, tmp_path, monkeypatch):
     _patched_losses(monkeypatch, lambda n: n > 2)
     run = tmp_path / "run"
@@ -291,8 +289,6 @@ def test_ddp_two_processes_finish_and_write_model(ddp_run):
     assert all(torch.isfinite(t).all() for t in ck.model.state_dict().values() if t.is_floating_point())
 
 
-@pytest.mark.xfail(strict=True, reason="every rank prints its own result: under torchrun, --json gives two JSON "
-                   "documents on stdout (and rank 1 claims to have written model.pt)")
 def test_ddp_prints_one_result(ddp_run):
     run, proc = ddp_run
     assert proc.returncode == 0, proc.stderr[-3000:]

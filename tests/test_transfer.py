@@ -115,8 +115,6 @@ def test_root_translations_are_the_contents(transferred):
         assert np.abs(again.root_positions - m.root_positions).max() < 1e-5, p.name
 
 
-@pytest.mark.xfail(strict=True, reason="the per-joint delta q_out q_rec^-1 composed onto the content's own 120 fps "
-                   "rotation leaks yaw onto the trajectory joint (measured 0.41 deg with the 10-step checkpoint)")
 def test_trajectory_heading_is_the_contents(transferred, ck):
     worst = {p.name: _yaw_error(out, m, ck.tj) for p, m, out, _ in transferred}
     bad = {k: v for k, v in worst.items() if v > 1e-6}
@@ -271,9 +269,6 @@ def test_bandai_transfer_keeps_the_invariants(bandai_dir, bandai_ck):
     assert np.abs(world_positions(transfer(m, st, bandai_ck, 0.0)) - world_positions(m)).max() < POS_TOL
 
 
-@pytest.mark.xfail(strict=True, reason="x keeps joint_Root's rotation and the Hips' rotation relative to it, so a "
-                   "take turned at joint_Root is another input to the network (measured 58 cm apart, with a "
-                   "style effect of 44 cm)")
 def test_bandai_take_turned_at_its_top_root_gets_the_same_style(bandai_dir, bandai_ck):
     m = read_bvh(bandai_dir / "dataset-1_walk_active_001.bvh")
     turned, y = _turned(m, 90.0)

@@ -56,7 +56,7 @@ def tsne_png(f: np.ndarray, styles: list[str], holdout: list[str], path: Path, s
 def _save(fig, path: Path) -> None:
     tmp = path.with_name(f".{path.name}.tmp.png")
     fig.tight_layout()
-    fig.savefig(tmp, dpi=110)
+    fig.savefig(tmp, dpi=90)
     _plt().close(fig)
     tmp.replace(path)
 

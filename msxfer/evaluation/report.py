@@ -17,15 +17,15 @@ def write(out: Path, result: dict, rows: list[dict]) -> None:
     """Write the report files of ``result`` and the per-transfer ``rows`` into folder ``out``."""
     atomic_write_text(out / "transfers.tsv", _tsv(rows))
     atomic_write_text(out / "report.md", markdown(result))
-    atomic_write_text(out / "report.json", json.dumps(_clean(result), indent=2) + "\n")
+    atomic_write_text(out / "report.json", json.dumps(json_safe(result), indent=2) + "\n")
 
 
-def _clean(x):
-    """JSON-safe: NaN and infinity become null, numpy scalars plain numbers."""
+def json_safe(x):
+    """A copy that strict JSON can hold: NaN and infinity become null, numpy scalars plain numbers."""
     if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
+        return {k: json_safe(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
+        return [json_safe(v) for v in x]
     if hasattr(x, "item"):
         x = x.item()
     if isinstance(x, float) and not math.isfinite(x):
