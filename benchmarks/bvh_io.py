@@ -1,6 +1,6 @@
 """BVH read/write speed: msxfer.bvh against bvhio, and a 10-minute 120 fps take.
 
-    python benchmarks/bvh_io.py [--files N] [--rounds R] [--skip-bvhio] [--skip-long]
+    python benchmarks/bvh_io.py [--files N] [--rounds R] [--dir D] [--skip-bvhio] [--skip-long]
 
 * Xia (all 572 files unless ``--files``): ours and bvhio read every file and write back what they
   read, in the same run. The machine may be shared, so the files are split into batches and the
@@ -8,13 +8,18 @@
   passes is kept for each. Reading includes opening the file; writing includes creating it.
   bvhio reads with ``bvhio.readAsBvh`` (its raw parser; ``readAsHierarchy`` adds a much slower
   conversion) and writes with ``bvhio.writeBvh`` on the container it read. Targets: our read
-  >= 15x and our write >= 10x bvhio's frames per second.
+  >= 15x and our write >= 10x bvhio's frames per second. "no header cache" reads every file as if
+  its skeleton were new (msxfer caches parsed hierarchies by their exact text; all Xia files share
+  one). Files are written to /dev/shm (tmpfs) when there is one (``--dir`` to choose): on a disk
+  mounted with ``discard``, replacing a file costs milliseconds of TRIM that would swamp both
+  libraries' own times.
 * Long take: 72,000 frames (10 minutes at 120 fps) made by concatenating Xia clips in memory and
   written to a temporary file; reading and writing it are timed in fresh subprocesses that report
-  their peak memory (``VmHWM`` of the whole process, which includes the Python interpreter and
-  numpy, and for writing the motion being written, loaded from .npy; and the ``tracemalloc`` peak
-  of a second run of the operation alone). The time is that of the first run in the fresh process
-  (so it pays for first-touch page faults). Targets: < 2 s and < 500 MB each.
+  their peak memory: ``VmHWM`` of the whole process, which includes the interpreter and everything
+  ``import msxfer`` loads (shown separately, "after imports"), and for writing also the motion
+  being written (loaded from .npy); and the ``tracemalloc`` peak of a second run of the operation
+  alone. The time is that of the first run in the fresh process (so it pays for first-touch page
+  faults). Targets: < 2 s and < 500 MB each.
 
 This is not a test; it prints a table. It needs ../shared/data/xia.
 """
@@ -44,17 +49,23 @@ def _batches(items: list, size: int) -> list[list]:
     return [items[i:i + size] for i in range(0, len(items), size)]
 
 
-def bench_xia(files: list[Path], rounds: int, with_bvhio: bool) -> dict:
+def bench_xia(files: list[Path], rounds: int, with_bvhio: bool, where: str | None) -> dict:
     if with_bvhio:
         import bvhio
-    tmp = Path(tempfile.mkdtemp(prefix="bvh_bench_"))
+    tmp = Path(tempfile.mkdtemp(prefix="bvh_bench_", dir=where))
     batches = _batches(files, 16)
     best = {}
     frames = 0
     for _ in range(rounds):
-        t = {"ours_read": 0.0, "ours_write": 0.0, "bvhio_read": 0.0, "bvhio_write": 0.0}
+        t = {"ours_read": 0.0, "ours_cold": 0.0, "ours_write": 0.0, "bvhio_read": 0.0,
+             "bvhio_write": 0.0}
         frames = 0
         for batch in batches:
+            start = time.perf_counter()
+            for f in batch:  # every file as if its skeleton were new: header cache emptied
+                bvh._HEADER_CACHE.clear()
+                bvh.read_bvh(f)
+            t["ours_cold"] += time.perf_counter() - start
             start = time.perf_counter()
             motions = [bvh.read_bvh(f) for f in batch]
             t["ours_read"] += time.perf_counter() - start
@@ -142,6 +153,7 @@ def run(motion):
         bvh.write_bvh(path.with_name("out.bvh"), motion)
     return time.perf_counter() - start, motion
 
+base = peak_rss()                                # the interpreter with numpy and msxfer imported
 motion = build() if mode == "write" else None   # setup, not measured
 seconds, result = run(motion)                    # first run: peak RSS of this process
 rss = peak_rss()
@@ -154,7 +166,7 @@ _, peak = tracemalloc.get_traced_memory()
 tracemalloc.stop()
 del result
 print(json.dumps(dict(seconds=seconds, traced_seconds=traced, traced_peak=peak, rss=rss,
-                      frames=frames)))
+                      base=base, frames=frames)))
 """
 
 
@@ -172,14 +184,18 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=2, help="passes over the files; the best is kept")
     ap.add_argument("--skip-bvhio", action="store_true")
     ap.add_argument("--skip-long", action="store_true")
+    ap.add_argument("--dir", default=None,
+                    help="where to write (default: /dev/shm when it exists, else the temp folder)")
     args = ap.parse_args()
+    where = args.dir or ("/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK)
+                         else None)
     files = sorted(XIA.glob("*.bvh"))
     if not files:
         sys.exit(f"no Xia files in {XIA}")
     if args.files:
         files = files[:args.files]
 
-    r = bench_xia(files, args.rounds, not args.skip_bvhio)
+    r = bench_xia(files, args.rounds, not args.skip_bvhio, where)
     n = r["frames"]
     rows = [("library / operation", "seconds", "frames/s", "vs bvhio", "target")]
     for op, target in (("read", 15), ("write", 10)):
@@ -191,20 +207,26 @@ def main() -> None:
         rows.append((f"msxfer {op}", f"{r[f'ours_{op}']:.2f}", f"{ours:,.0f}", f"{ours / theirs:.1f}x",
                      f">= {target}x " + ("ok" if ours / theirs >= target else "MISSED")))
         rows.append((f"bvhio {op}", f"{r[f'bvhio_{op}']:.2f}", f"{theirs:,.0f}", "1.0x", ""))
-    print(f"\n{r['files']} Xia files, {n:,} frames, best of {args.rounds} interleaved passes\n")
+        if op == "read":
+            cold = n / r["ours_cold"]
+            rows.insert(-1, ("msxfer read, no header cache", f"{r['ours_cold']:.2f}", f"{cold:,.0f}",
+                             f"{cold / theirs:.1f}x", "(information)"))
+    print(f"\n{r['files']} Xia files, {n:,} frames, best of {args.rounds} interleaved passes, "
+          f"files written to {where or tempfile.gettempdir()}\n")
     _table(rows)
 
     if not args.skip_long:
-        with tempfile.TemporaryDirectory(prefix="bvh_long_") as d:
+        with tempfile.TemporaryDirectory(prefix="bvh_long_", dir=where) as d:
             path, frames = make_long_take(files, Path(d))
             size = path.stat().st_size
-            rows = [("long take", "seconds", "frames/s", "peak RSS", "traced peak", "target")]
+            rows = [("long take", "seconds", "frames/s", "peak RSS", "after imports", "traced peak",
+                     "target")]
             for mode in ("read", "write"):
                 res = bench_long(path, mode)
                 ok = res["seconds"] < 2 and res["rss"] < 500e6
                 rows.append((f"{mode} {frames:,} frames ({size / 1e6:.0f} MB)", f"{res['seconds']:.2f}",
                              f"{frames / res['seconds']:,.0f}", f"{res['rss'] / 1e6:.0f} MB",
-                             f"{res['traced_peak'] / 1e6:.0f} MB",
+                             f"{res['base'] / 1e6:.0f} MB", f"{res['traced_peak'] / 1e6:.0f} MB",
                              "< 2 s, < 500 MB " + ("ok" if ok else "MISSED")))
             print()
             _table(rows)

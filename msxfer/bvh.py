@@ -15,18 +15,23 @@ lines with fewer or more values than the channels declare, fewer frames than dec
 one extra, NaN / infinite / non-numeric values, unknown channel names, duplicate joint names,
 ``Frame Time`` not a positive number, more than one ``ROOT``, and files that cannot be read.
 
-Position channels replace the joint's OFFSET (as in bvhio, Blender and most readers); a joint
-without them is translated by its OFFSET. Rotation channels are applied in the order the
-``CHANNELS`` line lists them (intrinsic, ``R = R_first @ R_second @ R_third``).
+Position channels replace the joint's OFFSET (as bvhio reads them); a joint without them is
+translated by its OFFSET. Rotation channels are applied in the order the ``CHANNELS`` line lists
+them (intrinsic, ``R = R_first @ R_second @ R_third``).
 
 The writer puts each joint's Euler angles in its own channel order, continuous from frame to frame
 (``rotations.continuous_euler``: no 360-degree or branch jumps) and exact next to gimbal lock, and
-formats every value like ``'%.6f'`` (a vectorised formatter producing the same text, ``-0.000000``
-included). ``write_bvh`` is atomic: the file appears whole or not at all.
+formats every value as ``'%.6f'`` does (``format_fixed6``, a vectorised formatter producing the
+same text, ``-0.000000`` included). It reuses the source header only while the motion's skeleton
+is the one that header describes, otherwise it writes a fresh hierarchy; a changed frame time is
+written in full (``repr``). ``write_bvh`` is atomic: the file appears whole or not at all.
 
-Speed: the frame block is parsed by numpy's C reader straight from the file's bytes; the parsed
-hierarchy is cached by its exact text (datasets share one skeleton), and Euler angles are converted
-for all joints of one rotation order at once.
+Speed and memory: numpy's C reader parses the frame lines straight from the bytes (for files over
+1 MB straight from the file), a few thousand rows at a time, each piece converted at once, so a
+long take's text or values are never held whole; the writer converts and formats in pieces too.
+The parsed hierarchy is cached by its exact text (datasets share one skeleton), and Euler angles
+are converted for all joints of one rotation order at once. A ``Frames:`` count larger than the
+file's bytes can hold allocates nothing.
 
 bvhio (https://github.com/Wasserwecken/bvhio) is used only in the tests, as an independent oracle.
 """
@@ -34,6 +39,7 @@ from __future__ import annotations
 
 import functools
 import io
+import math
 import os
 import re
 import tempfile
@@ -60,6 +66,7 @@ _HEADER_CACHE: dict[str, tuple[Skeleton, int]] = {}
 _HEADER_CACHE_SIZE = 64
 _CONVERT_ROWS = 1024  # frames per piece when converting rotations (bounds temporary memory)
 _FORMAT_ROWS = 1024  # frames per piece when formatting text
+_READ_ROWS = 4096  # frame lines per piece handed to numpy's reader
 _HEAD_BYTES = 1 << 20  # files up to this size are read whole; beyond, the frames stream from disk
 _QUARTER_DEG = np.pi / 720.0  # degrees -> quarter angle in radians
 
@@ -94,6 +101,9 @@ class _Lines:
         self.path = path
         self.pos = 0  # character offset of the next unread line
         self.i = 0  # number of lines consumed
+        # without a lone CR every line ends at "\n" (a CR before it is whitespace to split())
+        n_cr = text.count("\r")
+        self.lf_only = n_cr == 0 or n_cr == text.count("\r\n")
 
     def error(self, msg: str, line: int | None = None) -> BvhError:
         n = self.i if line is None else line
@@ -102,10 +112,15 @@ class _Lines:
 
     def next_tokens(self) -> list[str]:
         """Tokens of the next non-blank line; raises at end of file."""
-        while self.pos < len(self.text):
-            m = _NEWLINE.search(self.text, self.pos)
-            end, nxt = (m.start(), m.end()) if m else (len(self.text), len(self.text))
-            toks = self.text[self.pos:end].split()
+        text, n = self.text, len(self.text)
+        while self.pos < n:
+            if self.lf_only:
+                end = text.find("\n", self.pos)
+                end, nxt = (end, end + 1) if end >= 0 else (n, n)
+            else:
+                m = _NEWLINE.search(text, self.pos)
+                end, nxt = (m.start(), m.end()) if m else (n, n)
+            toks = text[self.pos:end].split()
             self.pos = nxt
             self.i += 1
             if toks:
@@ -156,6 +171,9 @@ class _MemoryBlock:
     def data(self) -> bytes:
         return self.raw[self.offset:]
 
+    def size(self) -> int:
+        return len(self.raw) - self.offset
+
 
 class _FileBlock:
     """The frame block of an open file, from byte ``offset`` to its end."""
@@ -170,6 +188,9 @@ class _FileBlock:
     def data(self) -> bytes:
         self.f.seek(self.offset)
         return self.f.read()
+
+    def size(self) -> int:
+        return os.fstat(self.f.fileno()).st_size - self.offset
 
 
 def _parse(box: list, path: str) -> Motion:
@@ -238,10 +259,7 @@ def _parse_header(lines: _Lines) -> _Header:
 
 
 def _finish(h: _Header, block, path: str) -> Motion:
-    values = _parse_frames(block, path, h.start_line, h.n_frames,
-                           sum(len(c) for c in h.skeleton.channels))
-    rotations, translations = channels_to_pose(h.skeleton, values)
-    del values
+    rotations, translations = _read_frames(block, path, h)
     source = BvhSource(h.header_text, h.frame_time_text, h.newline, path, h.skeleton)
     return Motion(h.skeleton, rotations, translations, h.frame_time, source)
 
@@ -373,10 +391,11 @@ def _expect_brace(lines: _Lines) -> None:
 def _parse_offset(lines: _Lines, toks: list[str]) -> list[float]:
     if len(toks) != 4:
         raise lines.error(f"OFFSET needs 3 numbers, found {len(toks) - 1}")
-    if not all(_NUMBER.match(t) for t in toks[1:]):
+    match = _NUMBER.match
+    if not (match(toks[1]) and match(toks[2]) and match(toks[3])):
         raise lines.error(f"OFFSET values are not finite numbers: {' '.join(toks[1:])[:60]!r}")
-    values = [float(t) for t in toks[1:]]
-    if not all(np.isfinite(values)):
+    values = [float(toks[1]), float(toks[2]), float(toks[3])]
+    if not (math.isfinite(values[0]) and math.isfinite(values[1]) and math.isfinite(values[2])):
         raise lines.error("OFFSET contains NaN or infinity")
     return values
 
@@ -446,42 +465,63 @@ def _header_field(lines: _Lines, label: str) -> str:
     return value
 
 
-def _parse_frames(block, path: str, start_line: int, n_frames: int, n_channels: int) -> np.ndarray:
-    """Frame values ``(T, C)`` from the lines after ``Frame Time``.
+def _read_frames(block, path: str, h: _Header) -> tuple[np.ndarray, np.ndarray]:
+    """Rotations and translations of the frame lines after ``Frame Time``.
 
-    numpy's C reader parses the bytes where they are (in memory or in the file); when it fails, or
-    the result is not a ``(T, n_channels)`` block of finite numbers, a slow pass over the lines
-    names the bad line.
+    numpy's C reader parses the bytes where they are (in memory, or straight from the file) a
+    piece of rows at a time, and each piece is converted at once, so the values of a long take are
+    never all held. The output is sized by the declared count, but never beyond what the bytes can
+    hold (a frame line takes at least two bytes per channel), so an absurd ``Frames:`` costs
+    nothing. When a piece does not parse, or is not a block of finite numbers with one value per
+    channel, a slow pass over the text names the bad line.
     """
-    values = _load_values(block.stream(), n_frames, n_channels)
-    data = None
-    if values is None:
-        data = block.data()
-        if b"\r" in data:  # numpy's reader ends lines at "\n" only
-            data = data.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
-            values = _load_values(io.BytesIO(data), n_frames, n_channels)
+    sk, n_frames = h.skeleton, h.n_frames
+    n_channels = sum(len(c) for c in sk.channels)
+    capacity = min(n_frames, block.size() // max(1, 2 * n_channels) + 1)
+    rotations = np.empty((capacity, sk.n_joints, 4))
+    translations = np.empty((capacity, sk.n_joints, 3))
+    stream = block.stream()
+    got = 0  # frame lines read (including any beyond the declared count)
+    while got < n_frames + 2:  # two beyond are enough to tell "too many"
+        want = min(_READ_ROWS, n_frames + 2 - got)
+        values = _load_values(stream, want, n_channels)
         if values is None:
-            _locate_bad_line(data, path, start_line, n_channels)
-    if values.shape[0] < n_frames:
-        data = block.data() if data is None else data
-        end_line = start_line + len(_NEWLINE.findall(data.decode("latin-1"))) + 1
+            return _read_frames_slow(block, path, h)
+        k = values.shape[0]
+        use = min(k, n_frames - got, capacity - got)
+        if use > 0:
+            _convert_into(sk, values[:use], rotations[got:got + use], translations[got:got + use])
+        got += k
+        if k < want:
+            break
+    if got < n_frames:
+        data = block.data()
+        end_line = h.start_line + len(_NEWLINE.findall(data.decode("latin-1"))) + 1
         raise BvhError(f"{path}, line {end_line}: declares {n_frames} frames but the file ends "
-                       f"after {values.shape[0]} frame lines")
-    if values.shape[0] > n_frames + 1:
-        line = _frame_line_number(block.data() if data is None else data, start_line, n_frames + 1)
+                       f"after {got} frame lines")
+    if got > n_frames + 1:
+        line = _frame_line_number(block.data(), h.start_line, n_frames + 1)
         raise BvhError(f"{path}, line {line}: declares {n_frames} frames but has more than "
                        f"{n_frames + 1} frame lines (one extra is tolerated)")
-    return values[:n_frames]
+    return rotations, translations
 
 
-def _load_values(stream, n_frames: int, n_channels: int) -> np.ndarray | None:
-    """``(T, n_channels)`` finite values (T <= n_frames + 2), or None when the block is not that."""
+def _read_frames_slow(block, path: str, h: _Header) -> tuple[np.ndarray, np.ndarray]:
+    """numpy's reader failed: CR line ends (it splits at "\n" only), or a bad line to name."""
+    data = block.data()
+    if b"\r" in data:  # again, with "\n" line ends (the line numbers stay the same)
+        return _read_frames(_MemoryBlock(data.replace(b"\r\n", b"\n").replace(b"\r", b"\n"), 0),
+                            path, h)
+    _locate_bad_line(data, path, h.start_line, sum(len(c) for c in h.skeleton.channels))
+
+
+def _load_values(stream, max_rows: int, n_channels: int) -> np.ndarray | None:
+    """Up to ``max_rows`` rows of ``n_channels`` finite values, or None when the rows are not that."""
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # "input contained no data"
-            # max_rows: numpy sizes its buffer once; two extra rows are enough to tell "too many"
             values = np.loadtxt(stream, dtype=np.float64, ndmin=2, comments=None,
-                                encoding="latin-1", quotechar=None, max_rows=n_frames + 2)
+                                encoding="latin-1", quotechar=None, max_rows=max_rows)
     except ValueError:
         return None
     if values.shape[0] == 0:
@@ -573,15 +613,20 @@ def _layout(channels: tuple[tuple[str, ...], ...]):
 def channels_to_pose(skeleton: Skeleton, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Channel values ``(T, C)`` (degrees, file units) -> rotations ``(T, J, 4)``, translations ``(T, J, 3)``."""
     values = np.asarray(values, dtype=np.float64)
+    t, j = values.shape[0], skeleton.n_joints
+    rotations, translations = np.empty((t, j, 4)), np.empty((t, j, 3))
+    _convert_into(skeleton, values, rotations, translations)
+    return rotations, translations
+
+
+def _convert_into(skeleton: Skeleton, values: np.ndarray, rotations: np.ndarray,
+                  translations: np.ndarray) -> None:
     n_channels, groups, pos_dst, pos_src = _layout(tuple(skeleton.channels))
     t, j = values.shape[0], skeleton.n_joints
     if values.ndim != 2 or values.shape[1] != n_channels:
         raise ValueError(f"values have shape {values.shape}, the channels need (T, {n_channels})")
-    rotations = np.empty((t, j, 4))
-    covered = sum(len(g[1]) for g in groups)
-    if covered < j:
+    if sum(len(g[1]) for g in groups) < j:
         rotations[:] = (1.0, 0.0, 0.0, 0.0)
-    translations = np.empty((t, j, 3))
     translations[:] = skeleton.offsets
     if len(pos_dst):
         translations.reshape(t, j * 3)[:, pos_dst] = values[:, pos_src]
@@ -602,28 +647,40 @@ def channels_to_pose(skeleton: Skeleton, values: np.ndarray) -> tuple[np.ndarray
             else:
                 rotations[start:stop, joints] = rot._half_cs_to_quat(
                     c[:, 0], c[:, 1], c[:, 2], s[:, 0], s[:, 1], s[:, 2], order)
-    return rotations, translations
 
 
 def pose_to_channels(skeleton: Skeleton, rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:
     """Inverse of ``channels_to_pose``: channel values ``(T, C)``, Euler angles continuous in time."""
+    pieces = list(_channel_pieces(skeleton, rotations, translations, _CONVERT_ROWS))
+    if len(pieces) == 1:
+        return pieces[0][1]
+    return np.concatenate([p for _, p in pieces]) if pieces else \
+        np.empty((0, _layout(tuple(skeleton.channels))[0]))
+
+
+def _channel_pieces(skeleton: Skeleton, rotations, translations, rows: int):
+    """``(start, values)`` for consecutive pieces of ``rows`` frames; continuous across pieces."""
     rotations = np.asarray(rotations, dtype=np.float64)
     translations = np.asarray(translations, dtype=np.float64)
     n_channels, groups, pos_dst, pos_src = _layout(tuple(skeleton.channels))
     t, j = rotations.shape[0], skeleton.n_joints
-    out = np.empty((t, n_channels))
-    if len(pos_dst):
-        out[:, pos_src] = translations.reshape(t, j * 3)[:, pos_dst]
+    if rotations.shape != (t, j, 4) or translations.shape != (t, j, 3):
+        raise ValueError(f"rotations {rotations.shape} and translations {translations.shape} do not "
+                         f"fit {t} frames of {j} joints")
     previous: dict[str, np.ndarray] = {}
-    for start in range(0, t, _CONVERT_ROWS):
-        stop = min(start + _CONVERT_ROWS, t)
+    for start in range(0, t, rows):
+        stop = min(start + rows, t)
+        out = np.empty((stop - start, n_channels))
+        if len(pos_dst):
+            out[:, pos_src] = translations[start:stop].reshape(stop - start, j * 3)[:, pos_dst]
         for order, joints, cols in groups:
             q = rotations[start:stop] if len(joints) == j else rotations[start:stop, joints]
             euler = rot.continuous_euler(rot.quat_to_euler(q, order), axis=0,
                                          previous=previous.get(order))
-            previous[order] = euler[-1]
-            out[start:stop, cols] = np.degrees(euler)
-    return out
+            previous[order] = euler[-1].copy()
+            euler *= 180.0 / np.pi
+            out[:, cols] = euler
+        yield start, out
 
 
 # ---------------------------------------------------------------------------------------- writing
@@ -686,28 +743,34 @@ _UMASK = _current_umask()
 
 
 def _bvh_pieces(motion: Motion):
-    """Generator of the file's bytes: the header first (all checks done before it is yielded)."""
-    values = pose_to_channels(motion.skeleton, motion.rotations, motion.translations)
-    if not np.isfinite(values).all():
-        raise BvhError(f"{_source_path(motion) or 'motion'}: refusing to write NaN or infinite values")
+    """Generator of the file's bytes, header first; the checks that can be made up front are made
+    before it is returned, so that a refused motion never creates a file."""
+    label = _source_path(motion) or "motion"
+    if not (np.isfinite(motion.rotations).all() and np.isfinite(motion.translations).all()):
+        raise BvhError(f"{label}: refusing to write NaN or infinite values")
+    if not (math.isfinite(motion.frame_time) and motion.frame_time > 0):
+        raise BvhError(f"{label}: frame time {motion.frame_time!r} is not a positive number of seconds")
     src = motion.source if isinstance(motion.source, BvhSource) else None
+    nl = src.newline if src else "\n"
     if src is not None and src.skeleton is not None and not _same_skeleton(src.skeleton, motion.skeleton):
-        src_nl, src = src.newline, None
-    else:
-        src_nl = src.newline if src else "\n"
-    nl = src_nl
+        src = None  # the header no longer describes the skeleton: write a fresh one
     header = src.header if src else _hierarchy_text(motion.skeleton, nl) + "MOTION" + nl
     try:
         same_ft = src is not None and abs(float(src.frame_time_text) - motion.frame_time) < 1e-12
     except ValueError:
         same_ft = False
     ft = src.frame_time_text if same_ft else repr(float(motion.frame_time))
-    return _pieces(header + f"Frames: {motion.n_frames}{nl}Frame Time: {ft}{nl}", values, nl)
+    pieces = _channel_pieces(motion.skeleton, motion.rotations, motion.translations, _FORMAT_ROWS)
+    return _pieces(header + f"Frames: {motion.n_frames}{nl}Frame Time: {ft}{nl}", pieces, nl, label)
 
 
-def _pieces(head: str, values: np.ndarray, nl: str):
+def _pieces(head: str, pieces, nl: str, label: str):
     yield head.encode("utf-8")
-    yield from _format_rows(values, nl)
+    nl_b = nl.encode("ascii")
+    for _, values in pieces:
+        if not np.isfinite(values).all():  # e.g. quaternions so large that their squares overflow
+            raise BvhError(f"{label}: refusing to write NaN or infinite values")
+        yield _format_piece(values, nl, nl_b)
 
 
 def _source_path(motion: Motion) -> str:
@@ -726,9 +789,12 @@ def _format_rows(values: np.ndarray, nl: str):
         return
     nl_b = nl.encode("ascii")
     for start in range(0, values.shape[0], _FORMAT_ROWS):
-        piece = values[start:start + _FORMAT_ROWS]
-        out = format_fixed6(piece, nl_b)
-        yield out if out is not None else _format_rows_slow(piece, nl).encode("ascii")
+        yield _format_piece(values[start:start + _FORMAT_ROWS], nl, nl_b)
+
+
+def _format_piece(values: np.ndarray, nl: str, nl_b: bytes) -> bytes:
+    out = format_fixed6(values, nl_b)
+    return out if out is not None else _format_rows_slow(values, nl).encode("ascii")
 
 
 def _format_rows_slow(values: np.ndarray, nl: str) -> str:
@@ -736,38 +802,44 @@ def _format_rows_slow(values: np.ndarray, nl: str) -> str:
     return (row * values.shape[0]) % tuple(values.ravel().tolist())
 
 
-def _digit_table(shift: int, dtype) -> np.ndarray:
-    """``table[d]``: the 3 ASCII digits of ``d < 1000`` as bytes of an integer (first digit lowest)."""
-    d = np.arange(1000)
-    t = (48 + d // 100) | (48 + d // 10 % 10) << 8 | (48 + d % 10) << 16
-    return (t << shift).astype(dtype)
+def _word_table(texts: list[bytes], width: int, dtype) -> np.ndarray:
+    """Each text right-aligned in ``width`` bytes (0 bytes on the left, deleted later), as words."""
+    raw = b"".join(t.rjust(width, b"\0") for t in texts)
+    return np.frombuffer(raw, dtype=np.dtype(dtype).newbyteorder("<")).astype(dtype)
 
 
-_D3_U32 = _digit_table(0, np.uint32)
-_D3_U32_8 = _digit_table(8, np.uint32)
-_D3_U64 = _digit_table(0, np.uint64)
-_MILLIONS = (10, 100, 1000, 10000, 100000, 1000000)
+# integer part < 1000 with its sign: [0.., '-'?, digits]; index ip + 1000 * negative
+_INT3 = _word_table([b"%d" % i for i in range(1000)] + [b"-%d" % i for i in range(1000)], 4, np.uint32)
+# '.', then the first three decimals; the last three decimals, then the separator
+_FRAC_HI = _word_table([b".%03d" % i for i in range(1000)], 4, np.uint32)
+_FRAC_LO_SP = _word_table([b"%03d " % i for i in range(1000)], 4, np.uint32)
+_NL_XOR = np.uint32((0x20 ^ 0x0A) << 24)  # turns the last value's ' ' into '\n'
+# integer part >= 1000: its part above the last three digits, with the sign; and those three
+_INT_HI = _word_table([b"%d" % i for i in range(10000)] + [b"-%d" % i for i in range(10000)], 8,
+                      np.uint64)
+_INT_LO3 = _word_table([b"%03d" % i for i in range(1000)], 4, np.uint32)
 
 
 def format_fixed6(values: np.ndarray, newline: bytes = b"\n") -> bytes | None:
     """Rows of ``values (T, C)`` as text, each value exactly as ``'%.6f' % v`` writes it.
 
     Values are separated by one space and each row ends with ``newline``. Vectorised: ``|v| * 1e6``
-    is rounded to an integer whose digits are looked up three at a time and packed into
-    machine words, one fixed-width slot per value whose unused leading bytes are then deleted.
-    Returns None (the caller then uses ``%``) where that could differ from ``'%.6f'``: a scaled
-    value within rounding error of a half (where the exact binary value decides the rounding),
-    ``|v| >= 1e7``, or a non-finite value. The sign is that of ``'%.6f'``: ``-0.0`` and negatives
-    that round to zero give ``-0.000000``.
+    is rounded to an integer, whose digits (with the sign) are looked up three at a time as whole
+    machine words, one fixed-width slot per value; the unused leading bytes of the slots are
+    then deleted. Returns None (the caller then uses ``%``) where that could differ from
+    ``'%.6f'``: a scaled value within rounding error of a half (where the exact binary value
+    decides the rounding), ``|v| >= 1e7``, or a non-finite value. The sign is that of ``'%.6f'``:
+    ``-0.0`` and negatives that round to zero give ``-0.000000``.
     """
     v = np.asarray(values, dtype=np.float64)
     if v.ndim != 2:
         return None
     if v.size == 0:
         return newline * v.shape[0]
-    scaled = np.abs(v) * 1e6
+    scaled = np.abs(v)
+    scaled *= 1e6
     top = scaled.max()
-    if not top < 1e13:  # also catches NaN
+    if not top < 9999999999999.5:  # the integer part must round below 10**7; also catches NaN
         return None
     rounded = np.rint(scaled)
     tol = top * 2.0 ** -52  # |exact product - scaled| <= ulp / 2 <= this
@@ -778,44 +850,29 @@ def format_fixed6(values: np.ndarray, newline: bytes = b"\n") -> bytes | None:
     r = rounded.astype(np.int64)
     ip = r // 1000000
     fp = r - ip * 1000000
-    neg = np.signbit(v)
     fh = fp // 1000
     fl = fp - fh * 1000
+    neg = np.signbit(v)
     n, c = v.shape
-    if top < 999999999.5:  # integer part <= 999: 12-byte slots [pad/sign, 3 digits | '.', 6 | sep]
+    if top < 999999999.5:  # every integer part < 1000: 12-byte slots
         slots = np.empty((n, c, 3), np.uint32)
-        nd_1 = (ip >= 10).astype(np.uint32)  # digits - 1
-        nd_1 += ip >= 100
-        lead = 3 - nd_1  # byte of the first digit
-        a = _D3_U32_8.take(ip) | np.uint32(0x30)
-        a ^= neg.astype(np.uint32) * np.left_shift(np.uint32(0x1D), (lead - 1) << 3)
-        start = lead - neg
-        a &= np.left_shift(np.uint32(0xFFFFFFFF), start << 3)
-        slots[..., 0] = a
-        slots[..., 1] = _D3_U32_8.take(fh) | np.uint32(0x2E)
-        slots[..., 2] = _D3_U32.take(fl) | np.uint32(0x20 << 24)
-        slots[:, -1, 2] ^= np.uint32((0x20 ^ 0x0A) << 24)
-    else:  # integer part < 10**7: 16-byte slots [pad/sign, 7 digits | '.', 6, sep]
-        slots = np.empty((n, c, 2), np.uint64)
-        nd_1 = np.zeros(ip.shape, np.uint64)  # digits - 1
-        for p10 in _MILLIONS:
-            nd_1 += ip >= p10
-        lead = 7 - nd_1
-        hi = ip // 1000000
-        mid = (ip // 1000) % 1000
-        lo = ip % 1000
-        a = (np.uint64(0x30) | (hi + 48).astype(np.uint64) << np.uint64(8)
-             | _D3_U64.take(mid) << np.uint64(16) | _D3_U64.take(lo) << np.uint64(40))
-        a ^= neg.astype(np.uint64) * np.left_shift(np.uint64(0x1D), (lead - np.uint64(1)) << np.uint64(3))
-        start = lead - neg
-        a &= np.left_shift(np.uint64(0xFFFFFFFFFFFFFFFF), start << np.uint64(3))
-        slots[..., 0] = a
-        slots[..., 1] = (np.uint64(0x2E) | _D3_U64.take(fh) << np.uint64(8)
-                         | _D3_U64.take(fl) << np.uint64(32) | np.uint64(0x20 << 56))
-        slots[:, -1, 1] ^= np.uint64((0x20 ^ 0x0A) << 56)
-    if slots.dtype.byteorder == ">" or (slots.dtype.byteorder == "=" and np.little_endian is False):
+        ip += neg * 1000
+        _INT3.take(ip, out=slots[..., 0])
+    else:  # < 10**7: 20-byte slots [high part with sign | last 3 integer digits | ...]
+        slots = np.empty((n, c, 5), np.uint32)
+        hi = ip // 1000
+        lo = ip - hi * 1000
+        small = hi == 0
+        wide = slots[..., :2].view(np.uint64)[..., 0]
+        np.copyto(wide, _INT_HI.take(hi + neg * 10000))
+        wide[small] = 0
+        np.copyto(slots[..., 2], np.where(small, _INT3.take(lo + neg * 1000), _INT_LO3.take(lo)))
+    _FRAC_HI.take(fh, out=slots[..., -2])
+    _FRAC_LO_SP.take(fl, out=slots[..., -1])
+    slots[:, -1, -1] ^= _NL_XOR
+    if not np.little_endian:
         slots = slots.byteswap()
-    text = slots.tobytes().translate(None, b"\x00")
+    text = slots.tobytes().translate(None, b"\0")
     if newline != b"\n":
         text = text.replace(b"\n", newline)
     return text

@@ -127,6 +127,9 @@ class Judge:
 
     def logits(self, motions: list[Motion]) -> tuple[np.ndarray, np.ndarray | None]:
         """Clip logits ``(N, styles)`` and ``(N, contents)`` (None without a content net)."""
+        if not motions:
+            return np.zeros((0, len(self.style_names))), (np.zeros((0, len(self.content_names)))
+                                                          if self.content_net else None)
         wins, owner = [], []
         for k, m in enumerate(motions):
             if m.skeleton.names != self.joint_names:

@@ -331,6 +331,20 @@ def test_large_file_streams_from_disk(tmp_path):
     assert np.array_equal(m.translations[:40], small.translations)
 
 
+@pytest.mark.parametrize("frames", [30, 5000])  # in memory, and streamed from the file (> 1 MB)
+def test_non_ascii_names_and_bom_keep_the_frame_offset(frames, tmp_path):
+    joints = [J("Hüfte", -1, (0.0, 1.0, 0.0), POS + rot_channels("ZYX")),
+              J("Wirbelsäule:Brust", 0, (0.0, 5.0, 0.0), rot_channels("YXZ"))]
+    rows = _frames_for(joints, frames, seed=11)
+    data = b"\xef\xbb\xbf" + bvh_text(joints, rows).replace("\n", "\r\n").encode("utf-8")
+    m = read_bvh(write(tmp_path / "umlaut.bvh", data))
+    if frames == 30:
+        _assert_matches(m, joints, rows)
+    assert m.skeleton.names == ("Hüfte", "Wirbelsäule:Brust") and m.n_frames == frames
+    assert np.array_equal(m.translations[:, 0], np.array(rows)[:, :3])
+    assert format_bvh(m).encode("utf-8").startswith(data[3:data.index(b"MOTION") + 8])
+
+
 def test_hierarchy_cache_returns_private_arrays(tmp_path):
     joints = mixed_skeleton()
     text = bvh_text(joints, _frames_for(joints, 2))
@@ -359,12 +373,6 @@ def _replace_line(n: int, new: str) -> str:
     return "\n".join(lines)
 
 
-def _insert_after(n: int, new: str) -> str:
-    lines = list(LINES)
-    lines.insert(n, new)
-    return "\n".join(lines)
-
-
 BAD = [
     ("empty", b"", None, "empty"),
     ("whitespace_only", b" \n\t \r\n  \n", None, "empty"),
@@ -376,6 +384,8 @@ BAD = [
     ("more_values", _replace_line(19, "0 1 2 10 20 30 1 2 3 4"), 19, "10 values"),
     ("frame_split_over_two_lines", _replace_line(20, "1 2 3 11\n21 31 2 3 4"), 20, "values"),
     ("fewer_frames_than_declared", GOOD.replace("Frames: 3", "Frames: 5"), 22, "declares 5"),
+    ("absurd_frame_count", GOOD.replace("Frames: 3", "Frames: 1000000000000"), 22,
+     "declares 1000000000000"),
     ("two_extra_frames", GOOD + "5 5 5 5 5 5 5 5 5\n6 6 6 6 6 6 6 6 6\n", 23, "declares 3"),
     ("nan", _replace_line(20, "1 2 3 nan 21 31 2 3 4"), 20, "NaN"),
     ("NaN_mixed_case", _replace_line(19, "0 1 2 10 NaN 30 1 2 3"), 19, "NaN"),
@@ -564,6 +574,10 @@ def test_pose_to_channels_continuous_across_conversion_pieces(monkeypatch):
     pieces = bvh.pose_to_channels(sk, q, np.zeros((len(q), 1, 3)))
     assert np.abs(whole - pieces).max() < 1e-9
     assert np.abs(np.diff(pieces, axis=0)).max() < 0.7 + 1e-6
+    # the writer converts and formats in pieces too
+    monkeypatch.setattr(bvh, "_FORMAT_ROWS", 61)
+    written = _written_rows(format_bvh(Motion(sk, q, np.zeros((len(q), 1, 3)), 0.01)))
+    assert np.abs(written - whole).max() < 1e-6
 
 
 def test_writer_refuses_nan_and_leaves_no_file(tmp_path):
@@ -572,8 +586,10 @@ def test_writer_refuses_nan_and_leaves_no_file(tmp_path):
     bad_rot.rotations[1, 2] = np.nan
     bad_pos = m.copy()
     bad_pos.translations[2, 0, 1] = np.inf
-    for bad in (bad_rot, bad_pos):
-        with pytest.raises(BvhError, match="NaN or infinite"):
+    bad_time = m.copy()
+    bad_time.frame_time = 0.0
+    for bad in (bad_rot, bad_pos, bad_time):
+        with pytest.raises(BvhError, match="NaN or infinite|frame time"):
             write_bvh(tmp_path / "out.bvh", bad)
         with pytest.raises(BvhError):
             format_bvh(bad)
@@ -678,7 +694,8 @@ def test_writer_fresh_hierarchy_when_skeleton_changes():
 
 EDGE = [0.0, -0.0, 1e-7, -1e-7, 4e-7, -4e-7, 5e-7, -5e-7, 6e-7, 0.0078125, -0.0078125, 1 / 64,
         0.5, -0.5, 999.9999994, 999.9999996, -999.9999996, 999.9999995, 1000.0, 9999999.4999,
-        -9999999.4999, 12345.678901, 1e-300, -1e-300, 2.5e-6, 123.4565, 0.1234565]
+        -9999999.4999, 9999999.9999996, -9999999.9999996, 9999999.999999, 12345.678901, 1e-300,
+        -1e-300, 2.5e-6, 123.4565, 0.1234565]
 
 
 def _percent(values: np.ndarray, nl: str = "\n") -> bytes:

@@ -21,6 +21,8 @@ import pytest
 from msxfer.bvh import read_bvh
 from msxfer.motion import world_positions
 
+pytest.importorskip("bvhio")
+
 WINDOW = 40
 XIA_SAMPLE = 40
 BANDAI_SAMPLE = 20

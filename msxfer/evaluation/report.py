@@ -126,8 +126,8 @@ def _judge_md(j: dict) -> list[str]:
 
 def _separation_md(result: dict) -> list[str]:
     s = result["style_separation"]
-    rows = [[name, num(v["silhouette"]), num(v["calinski_harabasz"], 4)]
-            for name, v in (("latent concat(mean, std)", s["latent"]), ("input features (reference)", s["input_features"]))]
+    kinds = (("latent concat(mean, std)", s["latent"]), ("input features (reference)", s["input_features"]))
+    rows = [[name, num(v["silhouette"]), num(v["calinski_harabasz"], 4)] for name, v in kinds]
     return (["", "## Style separation", "",
              f"Per test clip, `f = concat(mean, std)` of its latent (`transfer.encode` over the whole clip at "
              f"the model's fps), by style label ({s['clips']} clips). Higher is better for both.", ""]
@@ -141,8 +141,10 @@ def _transfer_md(t: dict) -> list[str]:
              f"style with a different content id (seeded choice): {t['transfers']} transfers in all strengths.", "",
              f"- frame-count consistency: {pct(t['frame_count_consistency'])}; BVH round trip at the top strength "
              f"(header, frame count, frame time as written): {pct(t['bvh_roundtrip'])}",
-             f"- identity error (own style onto itself, max joint world-position error): {num(t['identity_error_max'])}",
-             f"- bone-length error (max, offsets and per-frame joint-parent distances): {num(t['bone_length_error_max'])}",
+             "- identity error (own style onto itself, max joint world-position error): "
+             f"{num(t['identity_error_max'])}",
+             "- bone-length error (max, offsets and per-frame joint-parent distances): "
+             f"{num(t['bone_length_error_max'])}",
              f"- quaternion-norm error (max): {num(t['quat_norm_error_max'])}",
              f"- copy-the-content baseline: style accuracy {pct(t['baseline']['style_accuracy'])}, "
              f"content kept {pct(t['baseline']['content_kept'])}", ""]

@@ -14,7 +14,9 @@ from .. import __version__
 from .. import features as feat
 from ..bvh import read_bvh
 from ..checkpoint import Checkpoint, load_checkpoint
+from ..data import DataError
 from ..judge import Judge, JudgeConfig, judge_path, load_or_train
+from ..transfer import min_frames
 from . import metrics as M
 from . import plots, report, transfers
 from .dataset import Clip, Split, load_split
@@ -45,7 +47,7 @@ def evaluate(data_dir: str | Path, out_dir: str | Path, checkpoint: str | Path |
     ``out_dir`` (``report.json``, ``report.md``, ``transfers.tsv``, pngs) and return ``report.json``'s dict.
 
     Runs with ``config.threads`` torch threads: one clip at a time gains nothing from more, and on a
-    busy machine they only contend (measured: 5 to 25 times slower per transfer with 2 threads on
+    busy machine they only contend (measured: 5 to 28 times slower per transfer with 2 threads on
     2 cores beside two training jobs).
     """
     threads = torch.get_num_threads()
@@ -62,6 +64,7 @@ def _evaluate(data_dir: Path, out: Path, checkpoint, config: EvalConfig, progres
     _check_strengths(config.strengths)
     split = load_split(data_dir, config.styles, config.pattern, config.split_column)
     ck = load_checkpoint(checkpoint)
+    skipped = _drop_short(split, ck, log)
     out.mkdir(parents=True, exist_ok=True)  # before the work, so an unusable folder fails at once
     log(f"evaluate: {len(split.test)} test clips, {len(split.train)} training files ({split.source})")
     clock.lap("read")
@@ -69,6 +72,7 @@ def _evaluate(data_dir: Path, out: Path, checkpoint, config: EvalConfig, progres
                                   config.judge, log)
     clock.lap("judge")
     result = _header(ck, split, config)
+    result["data"]["skipped_short"] = skipped
     result["judge"] = judge_ceiling(judge, split.test, status, judge_path(ck.path))
     stats = transfers.clip_stats(split.test, ck)
     result["style_separation"] = style_separation(split.test, stats, ck)
@@ -90,10 +94,20 @@ def _evaluate(data_dir: Path, out: Path, checkpoint, config: EvalConfig, progres
 
 
 def _check_strengths(strengths: tuple[float, ...]) -> None:
-    from ..data import DataError
-
     if not strengths or not all(np.isfinite(a) for a in strengths):
         raise DataError(f"strengths must be finite numbers, got {strengths}")
+
+
+def _drop_short(split: Split, ck: Checkpoint, log: Callable[[str], None]) -> list[str]:
+    """Leave out test clips too short for the model (``transfer`` refuses them); their names."""
+    short = [feat.resample(c.motion, ck.fps).n_frames < min_frames(ck) for c in split.test]
+    if any(short):
+        log(f"evaluate: leaving out {sum(short)} test clip(s) shorter than {min_frames(ck)} model frames")
+    names = [c.name for c, s in zip(split.test, short) if s]
+    split.test = [c for c, s in zip(split.test, short) if not s]
+    if len({c.style for c in split.test}) < 2:
+        raise DataError(f"{split.root}: fewer than 2 styles left in the test split after leaving out short clips")
+    return names
 
 
 def _read_all(split: Split, log: Callable[[str], None]) -> list:
@@ -123,7 +137,9 @@ def judge_ceiling(judge: Judge, clips: list[Clip], status: str, path: Path) -> d
                 style_accuracy=float(np.mean([p == c.style for p, c in zip(pred_s, clips)])),
                 content_accuracy=float(np.mean([p == t for p, t in known])) if known else None,
                 style_accuracy_per_style=per_style, style_names=judge.style_names,
-                content_names=judge.content_names)
+                content_names=judge.content_names,
+                # a test style the judge never saw can never be credited: say so
+                unknown_styles=sorted({c.style for c in clips} - set(judge.style_names)))
 
 
 def style_separation(clips: list[Clip], stats: list, ck: Checkpoint) -> dict:
@@ -187,8 +203,8 @@ def _figures(out: Path, split: Split, stats: list, ck: Checkpoint, rows: list[di
 
 
 def _curve_pairs(clips: list[Clip], rows: list[dict], config: EvalConfig) -> list[tuple[int, int]]:
-    """Content x style pairs of the matrix to plot: contents of different actions, each with a
-    target style other than its own, drawn with the evaluation's seed."""
+    """Content x style pairs of the matrix to plot: different actions and different target styles,
+    each target other than the content's own style, drawn with the evaluation's seed."""
     rng = np.random.default_rng(config.seed + 1)
     index = {c.name: k for k, c in enumerate(clips)}
     seen, pairs = set(), []
@@ -196,9 +212,9 @@ def _curve_pairs(clips: list[Clip], rows: list[dict], config: EvalConfig) -> lis
     candidates = [r for r in rows if r["strength"] == top and r["target"] != r["content_style"]]
     for k in rng.permutation(len(candidates)):
         r = candidates[k]
-        if r["content_label"] in seen:
+        if r["content_label"] in seen or r["target"] in seen:
             continue
-        seen.add(r["content_label"])
+        seen |= {r["content_label"], r["target"]}
         pairs.append((index[r["content"]], index[r["style_clip"]]))
         if len(pairs) == config.curve_pairs:
             break
