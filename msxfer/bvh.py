@@ -708,7 +708,7 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
 
 def _atomic_write(path: str | os.PathLike, pieces) -> None:
     path = Path(path)
-    first = next(pieces)  # validates and computes everything that can fail before a file exists
+    first = next(pieces)  # the header: what can be refused up front is refused before a file exists
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
