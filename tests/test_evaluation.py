@@ -186,8 +186,14 @@ def test_report_files_exist_and_parse(run):
     assert report["style_separation"]["latent"]["silhouette"] is not None
     md = (out / "report.md").read_text()
     assert "| strength |" in md and "![t-SNE](tsne.png)" in md and "(curves_1.png)" in md
-    for png in ["tsne.png"] + [c["file"] for c in report["figures"]["curves"]]:
+    assert "(sheet_1.png)" in md
+    sheets = [c["sheet"] for c in report["figures"]["curves"]]
+    for png in ["tsne.png"] + [c["file"] for c in report["figures"]["curves"]] + sheets:
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    from PIL import Image
+
+    with Image.open(out / sheets[0]) as im:  # three rows: content, output, style clip
+        assert im.size[1] == 3 * 200
     assert len(report["figures"]["curves"]) == 2
     tsv = (out / "transfers.tsv").read_text().splitlines()
     assert len(tsv) == 1 + result["transfer"]["transfers"]

@@ -182,6 +182,9 @@ def _curves_md(fig: dict) -> list[str]:
         lines += [f"Content `{c['content']}` with the style of `{c['style_clip']}` ({c['target']}): "
                   f"{', '.join(c['curves'])} over time (grey: content, red: output).", "",
                   f"![{c['content']}]({c['file']})", ""]
+        if c.get("sheet"):
+            lines += ["Contact sheet (every 4th preview frame; content, output, style clip):", "",
+                      f"![sheet {c['content']}]({c['sheet']})", ""]
     return lines
 
 

@@ -8,6 +8,8 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+
+from ..preview import render
 import torch
 
 from .. import __version__
@@ -198,7 +200,11 @@ def _figures(out: Path, split: Split, stats: list, ck: Checkpoint, rows: list[di
         name = f"curves_{k + 1}.png"
         title = f"{c.name} ({c.style} {c.content}) -> style of {s.name} ({s.style}), strength {max(config.strengths):g}"
         labels = plots.curves_png(c.motion, outm, title, out / name)
-        curves.append(dict(file=name, content=c.name, style_clip=s.name, target=s.style, curves=labels))
+        sheet = f"sheet_{k + 1}.png"  # what an animator would look at: content, output, style
+        render([c.motion, outm, s.motion], ["content", f"output ({s.style})", f"style clip ({s.style})"],
+               out / sheet, size=200, every=4)
+        curves.append(dict(file=name, sheet=sheet, content=c.name, style_clip=s.name, target=s.style,
+                           curves=labels))
     return dict(tsne="tsne.png", curves=curves)
 
 
