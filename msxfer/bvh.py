@@ -42,14 +42,13 @@ import io
 import math
 import os
 import re
-import tempfile
 import warnings
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from . import rotations as rot
+from .fileio import atomic_path
 from .motion import POSITION_CHANNELS, ROTATION_CHANNELS, Motion, Skeleton
 
 _CANONICAL = {c.lower(): c for c in POSITION_CHANNELS + ROTATION_CHANNELS}
@@ -707,39 +706,13 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
 
 
 def _atomic_write(path: str | os.PathLike, pieces) -> None:
-    path = Path(path)
     first = next(pieces)  # the header: what can be refused up front is refused before a file exists
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(first)
-            for piece in pieces:
-                f.write(piece)
-        os.chmod(tmp, _target_mode(path))
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        f.write(first)
+        for piece in pieces:
+            f.write(piece)
 
 
-def _target_mode(path: Path) -> int:
-    """The existing file's permissions, else the usual ones for a new file (mkstemp uses 0600)."""
-    try:
-        return path.stat().st_mode & 0o7777
-    except OSError:
-        return 0o666 & ~_UMASK
-
-
-def _current_umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-_UMASK = _current_umask()
 
 
 def _bvh_pieces(motion: Motion):

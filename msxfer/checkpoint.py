@@ -6,8 +6,6 @@ joint, style names with a style bank (latent mean/std per named style), step and
 """
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -17,6 +15,7 @@ import torch
 from . import __version__
 from .data import skeleton_from_dict, skeleton_to_dict
 from .features import Normaliser
+from .fileio import atomic_path
 from .model import FlowConfig, MPFN
 from .motion import Skeleton
 
@@ -72,14 +71,8 @@ def save_checkpoint(ck: Checkpoint, path: str | Path) -> None:
             raise CheckpointError(f"{path}: refusing to save non-finite weights ({name})")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         torch.save(to_payload(ck), tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def load_checkpoint(path: str | Path | None = None, device: str = "cpu") -> Checkpoint:

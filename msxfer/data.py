@@ -19,6 +19,7 @@ from tqdm import tqdm
 from . import features as feat
 from .bvh import BvhError, read_bvh
 from .motion import Motion, Skeleton
+from .fileio import atomic_path
 
 DEFAULT_PATTERN = r"(?P<style>[A-Za-z]+)_(?P<content>[0-9]+)_"
 SPLIT_COLUMNS = ("split", "aberman_split")
@@ -62,10 +63,8 @@ class ClipDataset:
                     skeleton=skeleton_to_dict(self.skeleton), meta=self.meta,
                     x_norm=self.x_norm.to_dict(), r_norm=self.r_norm.to_dict())
         arrays["info"] = np.array(json.dumps(info))
-        path = Path(path)
-        tmp = path.with_name(f".{path.name}.tmp.npz")
-        np.savez_compressed(tmp, **arrays)
-        tmp.replace(path)
+        with atomic_path(path, suffix=".npz") as tmp:  # numpy adds .npz to a name without it
+            np.savez_compressed(tmp, **arrays)
 
     @classmethod
     def load(cls, path: str | Path) -> "ClipDataset":

@@ -17,9 +17,7 @@ memory.
 from __future__ import annotations
 
 import hashlib
-import os
 import sys
-import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -32,6 +30,7 @@ from torch import nn
 from . import features as feat
 from .data import DataError, Labelled, pad_reflect, windows
 from .motion import Motion, Skeleton, local_positions, world_positions
+from .fileio import atomic_path
 
 FORMAT = "msxfer-judge"
 VERSION = 2  # 2: only the joints with a bone of their own
@@ -282,14 +281,8 @@ def load_cached(path: Path, expected: str) -> Judge | None:
 
 def save_judge(judge: Judge, path: Path) -> None:
     """Write atomically (a temporary file in the same folder, then a rename)."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         torch.save(judge.to_payload(), tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def load_or_train(path: Path | None, items: list[Labelled], motions: Callable[[], list[Motion]],

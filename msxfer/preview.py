@@ -41,7 +41,6 @@ from __future__ import annotations
 import math
 import os
 import re
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator, Sequence
@@ -51,6 +50,7 @@ import numpy as np
 from . import rotations as rot
 from .features import sample_at, trajectory_joint
 from .motion import Motion, world_positions
+from .fileio import atomic_path
 
 FORMATS = (".gif", ".mp4", ".png")
 AZIMUTH = 35.0  # degrees the camera is turned about +Y from straight in front of the character
@@ -619,25 +619,8 @@ def _sheet(scene: _Scene) -> np.ndarray:
 
 def _atomic_save(out: Path, write) -> None:
     """``write(tmp_path)`` into a temporary file beside ``out``, then rename it into place."""
-    parent = out.parent if str(out.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=out.suffix, dir=parent)
-    os.close(fd)
-    try:
-        write(tmp)
-        try:
-            mode = out.stat().st_mode & 0o7777
-        except OSError:
-            umask = os.umask(0)
-            os.umask(umask)
-            mode = 0o666 & ~umask
-        os.chmod(tmp, mode)
-        os.replace(tmp, out)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    with atomic_path(out, suffix=out.suffix) as tmp:
+        write(str(tmp))
 
 
 def _save_png(img: np.ndarray, tmp: str) -> None:

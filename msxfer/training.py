@@ -23,6 +23,7 @@ from .model import FlowConfig, MPFN
 from .model.adain import style_stats
 from .model.critic import Critic, critic_accuracy, train_critic
 from .model.losses import LossWeights, mpfn_losses
+from .fileio import atomic_path
 
 
 class TrainError(RuntimeError):
@@ -134,9 +135,8 @@ class Trainer:
         state = dict(model=self.model.state_dict(), opt=self.opt.state_dict(), step=self.step,
                      torch_rng=torch.get_rng_state(), np_rng=self.rng.bit_generator.state,
                      config=self.cfg.to_dict())
-        tmp = self.run_dir / ".last.pt.tmp"
-        torch.save(state, tmp)
-        tmp.replace(self.run_dir / "last.pt")
+        with atomic_path(self.run_dir / "last.pt") as tmp:
+            torch.save(state, tmp)
 
     # -- loop -------------------------------------------------------------------------------
     def batch(self) -> dict[str, torch.Tensor]:

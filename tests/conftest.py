@@ -47,3 +47,15 @@ def xia_test_files() -> list[Path]:
     head = rows[0]
     fi, si = head.index("file"), head.index("aberman_split")
     return [SHARED / "xia" / r[fi] for r in rows[1:] if len(r) > si and r[si] == "test"]
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _one_torch_thread():
+    """Tests run torch on one thread: the suite's timing does not depend on what else the machine
+    runs (two threads next to another job were measured 5 to 28 times slower)."""
+    import torch
+
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)

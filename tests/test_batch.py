@@ -6,7 +6,6 @@ import shutil
 from pathlib import Path
 
 import pytest
-import torch
 from click.testing import CliRunner
 
 from msxfer import batch, read_bvh
@@ -16,14 +15,6 @@ from msxfer.cli import main
 CONTENTS = {"angry_18_000.bvh": "a", "childlike_18_000.bvh": "b/c", "neutral_18_000.bvh": "", "sexy_18_000.bvh": "b"}
 STYLE = "old_22_000.bvh"
 REPORT_KEYS = {"input", "output", "frames", "seconds", "status", "error"}
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
 
 
 @pytest.fixture

@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 
 from bvh_fixtures import (J, ORDERS, POS, bvh_text, euler_matrix, fk_positions, mixed_skeleton,
                           quat_matrix, rot_channels, write)
+from msxfer import fileio  # noqa: E402
 from msxfer import bvh
 from msxfer import rotations as rot
 from msxfer.bvh import BvhError, format_bvh, parse_bvh, read_bvh, write_bvh
@@ -656,7 +657,7 @@ def test_written_file_permissions(tmp_path):
     m = _motion(mixed_skeleton(), _frames_for(mixed_skeleton(), 2))
     new = tmp_path / "new.bvh"
     write_bvh(new, m)
-    assert stat.S_IMODE(new.stat().st_mode) == 0o666 & ~bvh._UMASK
+    assert stat.S_IMODE(new.stat().st_mode) == 0o666 & ~fileio._UMASK
     old = tmp_path / "old.bvh"
     old.write_text("x")
     os.chmod(old, 0o640)

@@ -12,14 +12,6 @@ KEYS = ("format", "version", "msxfer_version", "model_config", "train_config", "
         "skeleton", "fps", "window", "trajectory_joint", "style_names", "style_bank", "step", "data_fingerprint")
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
-
-
 @pytest.fixture(scope="module")
 def payload():
     return torch.load(DEFAULT_CHECKPOINT, map_location="cpu", weights_only=True)

@@ -8,7 +8,6 @@ import sys
 from pathlib import Path
 
 import pytest
-import torch
 from click.testing import CliRunner
 
 import msxfer
@@ -18,14 +17,6 @@ from msxfer.cli import main
 
 CONTENT = "neutral_18_000.bvh"  # 79 frames
 STYLE = "old_22_000.bvh"
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
 
 
 @pytest.fixture

@@ -5,20 +5,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
 import synthetic
 from msxfer import features as feat
 from msxfer import read_bvh
 from msxfer.data import HELDOUT, TEST, TRAIN, ClipDataset, DataError, pad_reflect, preprocess, windows
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 from click.testing import CliRunner
 
 from msxfer.bvh import read_bvh
@@ -24,14 +23,6 @@ from msxfer.evaluation.transfers import choose_style_clips
 STYLES = ("angry", "depressed")
 TEST_IDS = ("01_000", "13_000", "16_000", "22_000")
 STRENGTHS = (0.0, 1.0)
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
 
 
 def _subset(xia: Path, dst: Path) -> Path:

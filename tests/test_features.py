@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 
 import synthetic
 from msxfer import features as feat
@@ -12,14 +11,6 @@ from msxfer import rotations as rot
 from msxfer.motion import forward_kinematics, world_positions
 
 LONG_BANDAI = "dataset-1_dance-short_normal_001.bvh"  # 1901 frames at 0.0333333 s
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
 
 
 @pytest.fixture(scope="module")

@@ -18,14 +18,6 @@ STYLES = ("angry", "depressed")
 SMALL = JudgeConfig(epochs=25)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
-
-
 @pytest.fixture(scope="module")
 def subset(xia_dir):
     """Every third training file and every test file of two styles, read."""

@@ -24,14 +24,6 @@ TINY = dict(steps=2, width=16, heads=2, ff=32)  # FlowConfig overrides
 TERMS = ("content", "style", "triplet", "recon", "quat", "total")
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
-
-
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory) -> Path:
     """3 styles x 2 contents x 2 takes of 64 frames at 30 fps: 60 clips of 32 frames."""

@@ -10,7 +10,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
 import synthetic
 from msxfer import features as feat
@@ -20,14 +19,6 @@ from msxfer.motion import forward_kinematics, world_positions
 from msxfer.transfer import TransferError, min_frames, style_from_bank, style_from_motions, transfer
 
 POS_TOL = 1e-3  # file units
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
 
 
 @pytest.fixture(scope="module")

@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 
 from ..motion import Motion, world_positions
+from ..fileio import atomic_path
 
 # Joint curves a reader can follow: heights of a few end effectors and the bend of a few joints.
 # Each entry: label, kind, joint names to try in order (case-insensitive substring match).
@@ -54,11 +55,10 @@ def tsne_png(f: np.ndarray, styles: list[str], holdout: list[str], path: Path, s
 
 
 def _save(fig, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp.png")
     fig.tight_layout()
-    fig.savefig(tmp, dpi=90)
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=90)
     _plt().close(fig)
-    tmp.replace(path)
 
 
 def _find(names: tuple[str, ...], keys: tuple[str, ...]) -> int | None:
