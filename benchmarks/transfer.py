@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -110,7 +111,7 @@ def main() -> None:
         inp = tmp / "xia_test"
         inp.mkdir()
         for f in files:
-            (inp / f.name).symlink_to(f)
+            shutil.copyfile(f, inp / f.name)  # copies in a temporary folder (links out of it are not followed)
         frames = sum(int(l.split()[1]) for f in files for l in f.read_text().splitlines()[:400] if l.startswith("Frames:"))
         print(f"(3) folder throughput, {len(files)} Xia test clips, {frames} frames")
         for jobs in (1, 2):

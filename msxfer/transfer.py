@@ -19,7 +19,7 @@ from .checkpoint import Checkpoint
 from .model import adain, style_stats
 from .motion import Motion, Skeleton
 
-CHUNK = 512  # model frames per chunk for long clips; results equal one pass (local attention)
+CHUNK = 1024  # model frames per chunk for long clips; results equal one pass (local attention)
 
 
 class TransferError(ValueError):
@@ -81,9 +81,10 @@ def encode(ck: Checkpoint, x: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
 
 @torch.no_grad()
 def decode(ck: Checkpoint, z: torch.Tensor, r: torch.Tensor, frames: int) -> np.ndarray:
+    """Raw features ``(B, C, frames)`` of latents ``z (B, C', T')`` decoded under condition ``r (1, 4, T)``."""
     if ck.config.temporal == "squeeze" and r.shape[-1] % 2:
         r = torch.cat([r, r[..., -1:]], -1)
-    x = ck.model.decode_chunked(z, r, CHUNK)[0, :, :frames]
+    x = ck.model.decode_chunked(z, r.expand(z.shape[0], -1, -1), CHUNK)[:, :, :frames]
     return ck.x_norm.inverse(x.double().numpy())
 
 
@@ -116,8 +117,10 @@ def transfer(content: Motion, style: StyleStats, ck: Checkpoint, strength: float
     z = adain(z_c, torch.as_tensor(style.mean, dtype=dtype), torch.as_tensor(style.std, dtype=dtype), strength,
               channels=style_channel_mask(ck))
     parents = content.skeleton.parents
-    q_out = _decoded_rotations(decode(ck, z, r, m.n_frames), parents, ck.tj, h)
-    q_rec = _decoded_rotations(decode(ck, z_c, r, m.n_frames), parents, ck.tj, h)
+    # the styled latent and the unchanged one in one batch: q_rec is the flow's own decoding
+    x_out, x_rec = decode(ck, torch.cat([z, z_c]), r, m.n_frames)
+    q_out = _decoded_rotations(x_out, parents, ck.tj, h)
+    q_rec = _decoded_rotations(x_rec, parents, ck.tj, h)
     delta = rot.multiply(q_out, rot.conjugate(q_rec))
     delta[:, _fixed_joints(parents, ck.tj)] = np.array([1.0, 0.0, 0.0, 0.0])
     times = np.arange(content.n_frames) * content.frame_time

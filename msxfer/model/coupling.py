@@ -35,9 +35,22 @@ class LocalSelfAttention(nn.Module):
         self.proj = nn.Linear(width, width)
         # One bias per head per offset j - i in [-half, half].
         self.rel_bias = nn.Parameter(torch.zeros(heads, 2 * self.half + 1))
+        self._cache: tuple | None = None  # (key, mask) for inference without gradients
 
     def mask(self, frames: int, like: Tensor) -> Tensor:
-        """Additive float mask (1, H, T, T): relative bias in the band, -inf outside."""
+        """Additive float mask (1, H, T, T): relative bias in the band, -inf outside.
+
+        Building it dominated inference on long clips (every chunk of every step rebuilt the same
+        T x T mask), so without gradients it is kept for the next call of the same size.
+        """
+        if torch.is_grad_enabled():
+            return self._build_mask(frames, like)
+        key = (frames, like.dtype, like.device, self.rel_bias._version, self.rel_bias.data_ptr())
+        if self._cache is None or self._cache[0] != key:
+            self._cache = (key, self._build_mask(frames, like))
+        return self._cache[1]
+
+    def _build_mask(self, frames: int, like: Tensor) -> Tensor:
         pos = torch.arange(frames, device=like.device)
         offset = pos[None, :] - pos[:, None]  # (T, T), key minus query
         inside = offset.abs() <= self.half
