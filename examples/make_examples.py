@@ -58,7 +58,6 @@ def gait(ck, seconds: float, fps: float, period: float, speed: float, stride: fl
         set_(f"{side}HipJoint", z=0.7 * np.sin(ph), y=sgn * 0.7 * np.sin(2 * ph))
     for side, sgn in (("Left", -1.0), ("Right", 1.0)):
         set_(f"{side}Shoulder", z=sgn * 1.0 * np.sin(2 * ph), y=sgn * 1.5 * np.sin(ph))
-        set_(f"{side}Hand", z=2.0 * np.sin(ph + 0.8), x=2.0 * np.sin(ph))
     set_("LowerBack", x=-lean + 1.0 * np.sin(2 * ph), y=2.0 * np.sin(ph), z=1.0 * np.sin(ph))
     set_("Spine", x=0.7 * np.sin(2 * ph + 0.5), y=-1.5 * np.sin(ph))
     set_("Spine1", y=-2.0 * np.sin(ph), z=-0.7 * np.sin(ph))

@@ -12,6 +12,7 @@ import multiprocessing as mp
 import os
 import sys
 import time
+import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -34,6 +35,7 @@ class Result:
     frames: int = 0
     seconds: float = 0.0
     error: str = ""
+    warning: str = ""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -141,10 +143,13 @@ def _run_job(job: Job) -> Result:
     t0 = time.time()
     try:
         content = read_bvh(job.input)
-        out = transfer(content, _WORKER["style"], _WORKER["ck"], _WORKER["strength"], job.input)
+        with warnings.catch_warnings(record=True) as caught:  # kept with the file's result
+            warnings.simplefilter("always")
+            out = transfer(content, _WORKER["style"], _WORKER["ck"], _WORKER["strength"], job.input)
         Path(job.output).parent.mkdir(parents=True, exist_ok=True)
         write_bvh(job.output, out)
-        return Result(job.input, job.output, "done", content.n_frames, round(time.time() - t0, 3))
+        note = " ".join(str(w.message) for w in caught)
+        return Result(job.input, job.output, "done", content.n_frames, round(time.time() - t0, 3), warning=note)
     except (BvhError, TransferError, OSError, ValueError) as e:
         msg = " ".join(str(e).split())
         return Result(job.input, job.output, "failed", seconds=round(time.time() - t0, 3), error=msg)

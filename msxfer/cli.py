@@ -61,6 +61,10 @@ def _emit(result: dict, as_json: bool, human: str) -> None:
 @click.option("--debug", is_flag=True, help="Show tracebacks instead of one-line errors.")
 def main(debug: bool) -> None:
     """Transfer the style of one motion-capture clip onto the content of another (BVH files)."""
+    import warnings
+
+    # library warnings (an unusual input) as one plain line on stderr
+    warnings.showwarning = lambda message, category, *args, **kw: click.echo(f"Warning: {message}", err=True)
 
 
 @main.command()
@@ -215,6 +219,9 @@ def transfer(content, style_path, style_name, output, strength, checkpoint, jobs
 
 
 def _report(results, as_json: bool, single: bool) -> None:
+    for r in results:
+        if r.warning:
+            click.echo(f"Warning: {r.warning}", err=True)
     if as_json:
         counts = {s: sum(r.status == s for r in results) for s in ("done", "failed", "skipped")}
         click.echo(json.dumps(dict(files=[r.to_dict() for r in results], **counts), indent=2))
@@ -233,7 +240,8 @@ def _report(results, as_json: bool, single: bool) -> None:
     for col in ("input", "status", "frames", "seconds", "note"):
         table.add_column(col)
     for r in results:
-        table.add_row(r.input, r.status, str(r.frames) if r.frames else "", f"{r.seconds:.2f}", r.error)
+        table.add_row(r.input, r.status, str(r.frames) if r.frames else "", f"{r.seconds:.2f}",
+                      r.error or ("unusual input, see the warning" if r.warning else ""))
     con = Console(width=160)
     con.print(table)
     counts = {s: sum(r.status == s for r in results) for s in ("done", "failed", "skipped")}

@@ -8,6 +8,7 @@ heading and bone lengths, and strength 0 (or the clip's own style) returns it ex
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,6 +25,13 @@ CHUNK = 1024  # model frames per chunk for long clips; results equal one pass (l
 
 class TransferError(ValueError):
     """A transfer that cannot be done; the message names the file."""
+
+
+class OutOfDistributionWarning(UserWarning):
+    """A clip whose joint rotations lie far outside what the checkpoint was trained on."""
+
+
+OOD_SIGMA = 16.0  # normalised units; real Xia test clips reach about 10 (heavy tails)
 
 
 @dataclass
@@ -67,7 +75,9 @@ def _prepare(motion: Motion, ck: Checkpoint, name: str):
                             f"({min_frames(ck) / ck.fps:.2f} s)")
     x, r, h = feat.motion_to_features(m, ck.tj)
     dtype = next(ck.model.parameters()).dtype
-    xt = torch.as_tensor(ck.x_norm.transform(x)[None], dtype=dtype)
+    xn = ck.x_norm.transform(x)
+    _warn_if_unusual(xn, ck, name)
+    xt = torch.as_tensor(xn[None], dtype=dtype)
     rt = torch.as_tensor(ck.r_norm.transform(r)[None], dtype=dtype)
     return xt, rt, h, m
 
@@ -86,6 +96,18 @@ def decode(ck: Checkpoint, z: torch.Tensor, r: torch.Tensor, frames: int) -> np.
         r = torch.cat([r, r[..., -1:]], -1)
     x = ck.model.decode_chunked(z, r.expand(z.shape[0], -1, -1), CHUNK)[:, :, :frames]
     return ck.x_norm.inverse(x.double().numpy())
+
+
+def _warn_if_unusual(xn: np.ndarray, ck: Checkpoint, name: str) -> None:
+    """Warn when a joint moves where the training data never did (e.g. a keyframed hand rotating
+    about an axis the captured hands never use): the flow has not learnt such input and the output
+    can be distorted."""
+    per_joint = np.abs(xn).max(axis=1).reshape(-1, 4).max(axis=1)
+    far = np.flatnonzero(per_joint > OOD_SIGMA)
+    if far.size:
+        joints = ", ".join(f"{ck.skeleton.names[j]} ({per_joint[j]:.0f} sd)" for j in far[:5])
+        warnings.warn(f"{name}: joint rotations far outside the training data: {joints}; "
+                      "the result may be distorted", OutOfDistributionWarning, stacklevel=3)
 
 
 def style_from_motions(motions: list[tuple[Motion, str]], ck: Checkpoint) -> StyleStats:

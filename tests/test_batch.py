@@ -14,7 +14,7 @@ from msxfer.cli import main
 # short test-split clips (80-90 frames at 120 fps) keep every run quick
 CONTENTS = {"angry_18_000.bvh": "a", "childlike_18_000.bvh": "b/c", "neutral_18_000.bvh": "", "sexy_18_000.bvh": "b"}
 STYLE = "old_22_000.bvh"
-REPORT_KEYS = {"input", "output", "frames", "seconds", "status", "error"}
+REPORT_KEYS = {"input", "output", "frames", "seconds", "status", "error", "warning"}
 
 
 @pytest.fixture
@@ -204,3 +204,25 @@ def test_no_temporary_files_are_left(work):
     _run("in", "style.bvh", "-o", "out")
     leftovers = [p for p in work.rglob("*") if p.name.endswith(".tmp") or p.name.startswith(".")]
     assert not leftovers
+
+
+def test_unusual_input_is_written_with_a_warning(work, xia_dir):
+    """A joint turned about an axis the training data never uses: transferred, but flagged."""
+    import numpy as np
+
+    from msxfer import rotations as rot
+    from msxfer import write_bvh
+
+    m = read_bvh(xia_dir / "neutral_18_000.bvh")
+    j = m.skeleton.index("RightHand")
+    t = np.arange(m.n_frames)
+    twist = rot.euler_to_quat(np.stack([0 * t, 0 * t, np.radians(15.0) * np.sin(t / 10)], -1), "ZYX")
+    m.rotations[:, j] = rot.multiply(m.rotations[:, j], twist)
+    write_bvh(work / "odd.bvh", m)
+    res = _run("odd.bvh", "style.bvh", "-o", "odd_out.bvh", "--json")
+    assert res.exit_code == 0, res.output
+    row = _report(res)["files"][0]
+    assert row["status"] == "done" and "RightHand" in row["warning"]
+    assert "Warning:" in res.stderr and (work / "odd_out.bvh").exists()
+    plain = _run("in/neutral_18_000.bvh", "style.bvh", "-o", "plain.bvh", "--json")
+    assert _report(plain)["files"][0]["warning"] == ""
