@@ -252,9 +252,12 @@ def _report(results, as_json: bool, single: bool) -> None:
 
 
 def _print_styles(ck, as_json: bool) -> None:
-    info = dict(checkpoint=ck.path, styles=ck.style_names, fps=ck.fps, joints=len(ck.skeleton.names),
-                step=ck.step, holdout_styles=ck.extra.get("holdout_styles", []))
-    _emit(info, as_json, "\n".join(ck.style_names))
+    held = list(ck.extra.get("holdout_styles", []))
+    named = sorted(ck.style_bank)  # the names --style takes: styles with training clips
+    info = dict(checkpoint=ck.path, styles=named, fps=ck.fps, joints=len(ck.skeleton.names),
+                step=ck.step, holdout_styles=held)
+    lines = named + [f"({h}: held out of training; give a clip of it as STYLE)" for h in held]
+    _emit(info, as_json, "\n".join(lines))
 
 
 @main.command()

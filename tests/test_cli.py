@@ -199,3 +199,19 @@ def test_preprocess_and_train_commands(tmp_path, monkeypatch):
     _one_error_line(_invoke("train", "tiny.npz", "-o", "run", "--steps", "2", "--device", "cpu"), "--resume")
     styles = _invoke("styles", "--checkpoint", "run/model.pt")
     assert styles.exit_code == 0 and styles.stdout.splitlines() == sorted(synthetic.STYLES)
+
+
+def test_unseen_style_checkpoint_has_no_bank_entry_for_its_held_out_style(tmp_path, xia_dir):
+    ckpt = Path(__file__).resolve().parents[1] / "checkpoints" / "xia-unseen-strutting.pt"
+    res = CliRunner().invoke(main, ["styles", "--checkpoint", str(ckpt), "--json"])
+    info = json.loads(res.stdout)
+    assert info["holdout_styles"] == ["strutting"] and "strutting" not in info["styles"]
+    assert len(info["styles"]) == 7
+    bad = CliRunner().invoke(main, ["transfer", str(xia_dir / "neutral_18_000.bvh"), "--style", "strutting",
+                                    "-o", str(tmp_path / "o.bvh"), "--checkpoint", str(ckpt)])
+    assert bad.exit_code != 0 and "unknown style 'strutting'" in bad.output and "old" in bad.output
+    ok = CliRunner().invoke(main, ["transfer", str(xia_dir / "neutral_18_000.bvh"),
+                                   str(xia_dir / "strutting_18_000.bvh"), "-o", str(tmp_path / "o.bvh"),
+                                   "--checkpoint", str(ckpt)])
+    assert ok.exit_code == 0, ok.output
+    assert read_bvh(tmp_path / "o.bvh").n_frames == read_bvh(xia_dir / "neutral_18_000.bvh").n_frames
