@@ -41,14 +41,15 @@ class LocalSelfAttention(nn.Module):
         """Additive float mask (1, H, T, T): relative bias in the band, -inf outside.
 
         Building it dominated inference on long clips (every chunk of every step rebuilt the same
-        T x T mask), so without gradients it is kept for the next call of the same size.
+        T x T mask), so without gradients it is kept for the next calls of the same or a smaller size.
         """
         if torch.is_grad_enabled():
             return self._build_mask(frames, like)
-        key = (frames, like.dtype, like.device, self.rel_bias._version, self.rel_bias.data_ptr())
-        if self._cache is None or self._cache[0] != key:
+        key = (like.dtype, like.device, self.rel_bias._version, self.rel_bias.data_ptr())
+        if self._cache is None or self._cache[0] != key or self._cache[1].shape[-1] < frames:
             self._cache = (key, self._build_mask(frames, like))
-        return self._cache[1]
+        # the mask depends on j - i only, so a smaller clip's mask is the top-left block of a larger one
+        return self._cache[1][..., :frames, :frames]
 
     def _build_mask(self, frames: int, like: Tensor) -> Tensor:
         pos = torch.arange(frames, device=like.device)
