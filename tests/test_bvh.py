@@ -16,6 +16,8 @@ from bvh_fixtures import (J, ORDERS, POS, bvh_text, euler_matrix, fk_positions, 
                           quat_matrix, rot_channels, write)
 from msxfer import fileio  # noqa: E402
 from msxfer import bvh
+from msxfer.bvh import channels as bvh_channels
+from msxfer.bvh import writer as bvh_writer
 from msxfer import rotations as rot
 from msxfer.bvh import BvhError, format_bvh, parse_bvh, read_bvh, write_bvh
 from msxfer.motion import Motion, Skeleton, world_positions
@@ -571,12 +573,12 @@ def test_pose_to_channels_continuous_across_conversion_pieces(monkeypatch):
     q = rot.from_axis_angle(np.broadcast_to([0.0, 1.0, 0.0], (len(turn), 3)), turn)[:, None]
     sk = Skeleton(("r",), np.array([-1]), np.zeros((1, 3)), (rot_channels("XYZ"),))
     whole = bvh.pose_to_channels(sk, q, np.zeros((len(q), 1, 3)))
-    monkeypatch.setattr(bvh, "_CONVERT_ROWS", 97)
+    monkeypatch.setattr(bvh_channels, "_CONVERT_ROWS", 97)
     pieces = bvh.pose_to_channels(sk, q, np.zeros((len(q), 1, 3)))
     assert np.abs(whole - pieces).max() < 1e-9
     assert np.abs(np.diff(pieces, axis=0)).max() < 0.7 + 1e-6
     # the writer converts and formats in pieces too
-    monkeypatch.setattr(bvh, "_FORMAT_ROWS", 61)
+    monkeypatch.setattr(bvh_writer, "_FORMAT_ROWS", 61)
     written = _written_rows(format_bvh(Motion(sk, q, np.zeros((len(q), 1, 3)), 0.01)))
     assert np.abs(written - whole).max() < 1e-6
 
@@ -613,7 +615,7 @@ def test_write_is_atomic_when_formatting_fails(tmp_path, monkeypatch):
             raise RuntimeError("disk on fire")
         return real(values, newline)
 
-    monkeypatch.setattr(bvh, "format_fixed6", failing)
+    monkeypatch.setattr(bvh_writer, "format_fixed6", failing)
     target = tmp_path / "new.bvh"
     with pytest.raises(RuntimeError, match="disk on fire"):
         write_bvh(target, m)
@@ -624,7 +626,7 @@ def test_write_is_atomic_when_formatting_fails(tmp_path, monkeypatch):
     with pytest.raises(RuntimeError):
         write_bvh(target, m)
     assert target.read_text() == "OLD" and list(tmp_path.iterdir()) == [target]
-    monkeypatch.setattr(bvh, "format_fixed6", real)
+    monkeypatch.setattr(bvh_writer, "format_fixed6", real)
     write_bvh(target, m)
     assert list(tmp_path.iterdir()) == [target]
     assert read_bvh(target).n_frames == m.n_frames
@@ -638,7 +640,7 @@ def test_write_is_atomic_on_interrupt_and_rename_failure(tmp_path, monkeypatch):
     def interrupted(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(bvh, "format_fixed6", interrupted)
+    monkeypatch.setattr(bvh_writer, "format_fixed6", interrupted)
     with pytest.raises(KeyboardInterrupt):
         write_bvh(target, m)
     assert target.read_text() == "OLD" and list(tmp_path.iterdir()) == [target]
@@ -647,7 +649,7 @@ def test_write_is_atomic_on_interrupt_and_rename_failure(tmp_path, monkeypatch):
     def no_rename(src, dst):
         raise OSError("read-only")
 
-    monkeypatch.setattr(bvh.os, "replace", no_rename)
+    monkeypatch.setattr(fileio.os, "replace", no_rename)
     with pytest.raises(OSError):
         write_bvh(target, m)
     assert target.read_text() == "OLD" and list(tmp_path.iterdir()) == [target]
