@@ -42,6 +42,7 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 
 from msxfer import bvh  # noqa: E402
+from msxfer.bvh import reader as bvh_reader  # noqa: E402
 from msxfer.motion import Motion  # noqa: E402
 
 
@@ -63,7 +64,7 @@ def bench_xia(files: list[Path], rounds: int, with_bvhio: bool, where: str | Non
         for batch in batches:
             start = time.perf_counter()
             for f in batch:  # every file as if its skeleton were new: header cache emptied
-                bvh._HEADER_CACHE.clear()
+                bvh_reader._HEADER_CACHE.clear()
                 bvh.read_bvh(f)
             t["ours_cold"] += time.perf_counter() - start
             start = time.perf_counter()
