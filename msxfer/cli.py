@@ -14,9 +14,6 @@ import click
 
 from . import __version__
 
-USER_ERRORS: tuple[type[BaseException], ...] = ()
-
-
 def _user_errors() -> tuple[type[BaseException], ...]:
     from .bvh import BvhError
     from .checkpoint import CheckpointError

@@ -17,7 +17,7 @@ import numpy as np
 from tqdm import tqdm
 
 from . import features as feat
-from .bvh import BvhError, read_bvh
+from .bvh import read_bvh
 from .motion import Motion, Skeleton
 from .fileio import atomic_path
 
@@ -257,4 +257,4 @@ def _fingerprint(items: list[Labelled], *params) -> str:
     return h.hexdigest()[:16]
 
 
-__all__ = ["ClipDataset", "DataError", "preprocess", "label_files", "find_bvh_files", "BvhError"]
+__all__ = ["ClipDataset", "DataError", "preprocess", "label_files", "find_bvh_files"]

@@ -144,10 +144,11 @@ def transfer(content: Motion, style: StyleStats, ck: Checkpoint, strength: float
     q_out = _decoded_rotations(x_out, parents, ck.tj, h)
     q_rec = _decoded_rotations(x_rec, parents, ck.tj, h)
     delta = rot.multiply(q_out, rot.conjugate(q_rec))
-    delta[:, _fixed_joints(parents, ck.tj)] = np.array([1.0, 0.0, 0.0, 0.0])
+    # the trajectory joint's ancestors carry placement, not style: they stay the content's
+    up = feat.ancestors_of(parents, ck.tj)
+    delta[:, up] = np.array([1.0, 0.0, 0.0, 0.0])
     times = np.arange(content.n_frames) * content.frame_time
     delta_c, _ = feat.sample_arrays(delta, np.zeros(delta.shape[:2] + (3,)), m.frame_time, times)
-    up = feat.ancestors_of(parents, ck.tj)
     if up:  # the trajectory joint's delta is in the world frame (its ancestors are folded into it)
         p = feat._ancestors_world(content.rotations, parents, ck.tj)
         delta_c[:, ck.tj] = rot.multiply(rot.conjugate(p), rot.multiply(delta_c[:, ck.tj], p))
@@ -185,12 +186,3 @@ def _keep_heading(q: np.ndarray, q_content: np.ndarray, parents: np.ndarray, tj:
     q, _ = feat.remove_heading(q, parents, tj)
     _, h = feat.remove_heading(q_content, parents, tj)
     return feat.apply_heading(q, parents, tj, h)
-
-
-def _fixed_joints(parents: np.ndarray, tj: int) -> list[int]:
-    """Ancestors of the trajectory joint: they carry placement, not style, and stay the content's."""
-    out, p = [], parents[tj]
-    while p >= 0:
-        out.append(p)
-        p = parents[p]
-    return out
