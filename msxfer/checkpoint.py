@@ -2,7 +2,8 @@
 
 It carries everything a transfer needs: format name and version, msxfer version, model and
 training configs, weights, normaliser statistics, the skeleton, fps and window, the trajectory
-joint, style names with a style bank (latent mean/std per named style), step and data fingerprint.
+joint, style names with a style bank (latent mean/std per named style), the style offsets (when the
+model was trained for them), step and data fingerprint.
 """
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ from .features import Normaliser
 from .fileio import atomic_path
 from .model import FlowConfig, MPFN
 from .motion import Skeleton
+from .style_offsets import StyleMap
 
 FORMAT = "msxfer-checkpoint"
 VERSION = 1
@@ -47,6 +49,7 @@ class Checkpoint:
     fingerprint: str = ""
     extra: dict = field(default_factory=dict)
     path: str = ""
+    style_map: StyleMap | None = None  # style offsets (msxfer preset); None: plain AdaIN (the paper)
 
 
 def to_payload(ck: Checkpoint) -> dict:
@@ -61,6 +64,7 @@ def to_payload(ck: Checkpoint) -> dict:
         "skeleton": skeleton_to_dict(ck.skeleton), "fps": float(ck.fps), "window": int(ck.window),
         "trajectory_joint": int(ck.tj), "style_names": list(ck.style_names), "style_bank": bank,
         "step": int(ck.step), "data_fingerprint": ck.fingerprint, "extra": ck.extra,
+        "style_map": ck.style_map.to_payload() if ck.style_map is not None else None,
     }
 
 
@@ -104,4 +108,5 @@ def from_payload(p: dict, path: str = "") -> Checkpoint:
     return Checkpoint(model, cfg, Normaliser.from_dict(p["x_norm"]), Normaliser.from_dict(p["r_norm"]),
                       skeleton_from_dict(p["skeleton"]), p["fps"], p["window"], p["trajectory_joint"],
                       list(p["style_names"]), bank, p.get("train_config", {}), p.get("step", 0),
-                      p.get("data_fingerprint", ""), p.get("extra", {}), path)
+                      p.get("data_fingerprint", ""), p.get("extra", {}), path,
+                      StyleMap.from_payload(p["style_map"]) if p.get("style_map") else None)

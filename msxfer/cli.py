@@ -98,11 +98,11 @@ def preprocess(data_dirs, output, fps, window, stride, holdout_style, pattern, s
 PRESETS = {
     # The paper's configuration (eq. 4-9 with its weights), kept reproducible.
     "paper": dict(w_content=3.0, w_style=3.0, w_triplet=0.1, w_recon=4.0, w_quat=1.0, w_critic_style=0.0,
-                  w_critic_content=0.0, w_keep=0.0, style_channels=0),
-    # The paper's losses plus losses on the decoded output (a frozen critic) and a style/content
-    # split of the latent channels; see docs/results.md for what it changes.
+                  w_critic_content=0.0, w_keep=0.0, style_channels=0, style_target="clip"),
+    # The paper's losses plus losses on the decoded output (a frozen critic), with AdaIN moving only
+    # the style offsets of the statistics (msxfer.style_offsets); see docs/results.md.
     "msxfer": dict(w_content=3.0, w_style=3.0, w_triplet=0.1, w_recon=0.0, w_quat=1.0, w_critic_style=1.0,
-                   w_critic_content=1.0, w_keep=1.0, style_channels=0),
+                   w_critic_content=1.0, w_keep=1.0, style_channels=0, style_target="offset"),
 }
 
 
@@ -133,6 +133,8 @@ PRESETS = {
 @click.option("--w-critic-content", type=float, help="Decoded output read as the content's motion by the critic.")
 @click.option("--w-keep", type=float, help="L1 between decoded output and content features.")
 @click.option("--style-channels", type=int, help="Latent channels that carry style (AdaIN there only); 0 = all.")
+@click.option("--style-target", type=click.Choice(["clip", "offset"]),
+              help="AdaIN target: the style clip's statistics (paper), or the content's with the style offset swapped.")
 @click.option("--save-every", default=250, show_default=True)
 @click.option("--resume", is_flag=True, help="Continue the run in the run directory exactly.")
 @click.option("--json", "as_json", is_flag=True)
@@ -149,7 +151,7 @@ def train(dataset, run_dir, preset, steps, batch, lr, seed, device, flow_steps, 
                           critic_style=opts["w_critic_style"], critic_content=opts["w_critic_content"],
                           keep=opts["w_keep"])
     cfg = TrainConfig(steps=steps, batch=batch, lr=lr, seed=seed, device=device, save_every=save_every,
-                      weights=weights, style_channels=opts["style_channels"])
+                      weights=weights, style_channels=opts["style_channels"], style_target=opts["style_target"])
     overrides = dict(steps=flow_steps, width=width, heads=heads, layers=layers, coupling=coupling,
                      temporal=temporal, ff=2 * width)
     result = run_training(dataset, run_dir, cfg, overrides, resume=resume)

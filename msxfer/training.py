@@ -24,6 +24,7 @@ from .model.adain import style_stats
 from .model.critic import Critic, critic_accuracy, train_critic
 from .model.losses import LossWeights, mpfn_losses
 from .fileio import atomic_path
+from .style_offsets import fit_offsets, fit_style_map, stat_vector
 
 
 class TrainError(RuntimeError):
@@ -43,6 +44,8 @@ class TrainConfig:
     max_bad_steps: int = 20
     style_channels: int = 0  # latent channels that carry style (AdaIN acts there only); 0 = all
     critic_steps: int = 600
+    style_target: str = "clip"  # AdaIN target in training: the style clip's statistics, or "offset"
+    offset_every: int = 100  # steps between refits of the style offsets (style_target "offset")
     weights: LossWeights = field(default_factory=LossWeights)
 
     @property
@@ -121,6 +124,9 @@ class Trainer:
         self.step = 0
         self.mask = style_mask(self.model.cfg, cfg.style_channels, self.device)
         self.critic = None
+        if cfg.style_target not in ("clip", "offset"):
+            raise TrainError(f"style target {cfg.style_target!r}: expected clip or offset")
+        self.offsets: torch.Tensor | None = None  # (styles, 2C'), refitted every offset_every steps
 
     # -- state ------------------------------------------------------------------------------
     def resume(self) -> None:
@@ -130,11 +136,13 @@ class Trainer:
         self.step = state["step"]
         torch.set_rng_state(state["torch_rng"])
         self.rng.bit_generator.state = state["np_rng"]
+        if state.get("offsets") is not None:  # the offsets in use, so that resuming is exact
+            self.offsets = state["offsets"].to(self.device)
 
     def _save_last(self) -> None:
         state = dict(model=self.model.state_dict(), opt=self.opt.state_dict(), step=self.step,
                      torch_rng=torch.get_rng_state(), np_rng=self.rng.bit_generator.state,
-                     config=self.cfg.to_dict())
+                     config=self.cfg.to_dict(), offsets=self.offsets)
         with atomic_path(self.run_dir / "last.pt") as tmp:
             torch.save(state, tmp)
 
@@ -143,9 +151,20 @@ class Trainer:
         a, p, n = self.sampler.draw(self.cfg.batch)
         pick = lambda t, i: t[torch.from_numpy(i)].to(self.device)  # noqa: E731
         labels = lambda v, i: torch.from_numpy(v[i]).long().to(self.device)  # noqa: E731
-        return dict(x=pick(self.x, a), r=pick(self.r, a), x_pos=pick(self.x, p), r_pos=pick(self.r, p),
-                    x_sty=pick(self.x, n), r_sty=pick(self.r, n), style=labels(self.ds.style, a),
-                    style_sty=labels(self.ds.style, n), content=labels(self.ds.content, a))
+        b = dict(x=pick(self.x, a), r=pick(self.r, a), x_pos=pick(self.x, p), r_pos=pick(self.r, p),
+                 x_sty=pick(self.x, n), r_sty=pick(self.r, n), style=labels(self.ds.style, a),
+                 style_sty=labels(self.ds.style, n), content=labels(self.ds.content, a))
+        if self.offsets is not None:
+            b["delta"] = self.offsets[b["style_sty"]] - self.offsets[b["style"]]
+        return b
+
+    def refit_offsets(self) -> None:
+        """Style offsets of the current latent, by least squares over all training clips."""
+        train = self.ds.split == TRAIN
+        mean, std = encode_stats(self.model, self.ds, train)
+        A = fit_offsets(stat_vector(mean, std), self.ds.style[train], self.ds.content[train],
+                        len(self.ds.style_names))
+        self.offsets = torch.as_tensor(A, dtype=torch.float32, device=self.device)
 
     def prepare_critic(self) -> None:
         """Train the frozen critic on real training clips once (saved in the run directory)."""
@@ -217,6 +236,8 @@ class Trainer:
         return last
 
     def _one_step(self, net) -> dict | None:
+        if self.cfg.style_target == "offset" and (self.offsets is None or self.step % self.cfg.offset_every == 0):
+            self.refit_offsets()
         self.model.train()
         b = self.batch()
         terms = mpfn_losses(net, b, self.mean, self.std, self.cfg.weights, self.critic, self.mask)
@@ -242,7 +263,8 @@ class Trainer:
 
     # -- export -----------------------------------------------------------------------------
     def checkpoint(self) -> Checkpoint:
-        return make_checkpoint(self.model, self.ds, self.cfg.to_dict(), self.step, self.cfg.style_channels)
+        return make_checkpoint(self.model, self.ds, self.cfg.to_dict(), self.step, self.cfg.style_channels,
+                               self.cfg.style_target == "offset")
 
 
 def style_mask(cfg: FlowConfig, style_channels: int, device=None) -> torch.Tensor | None:
@@ -258,15 +280,19 @@ def style_mask(cfg: FlowConfig, style_channels: int, device=None) -> torch.Tenso
 
 
 def make_checkpoint(model: MPFN, ds: ClipDataset, train_config: dict, step: int,
-                    style_channels: int = 0) -> Checkpoint:
+                    style_channels: int = 0, offsets: bool = False) -> Checkpoint:
     """A Checkpoint with a style bank: per style, the mean over its training clips of the latent
-    per-channel mean and std."""
+    per-channel mean and std; with ``offsets`` also the fitted ``StyleMap`` that transfers use."""
     model.eval()
-    bank = style_bank(model, ds)
+    train = ds.split == TRAIN
+    mean, std = encode_stats(model, ds, train)
+    bank = style_bank(mean, std, ds.style[train], ds.style_names)
+    style_map = fit_style_map(mean, std, ds.style[train], ds.content[train], list(ds.style_names)) if offsets else None
     return Checkpoint(model, model.cfg, ds.x_norm, ds.r_norm, ds.skeleton, float(ds.meta["fps"]),
                       int(ds.meta["window"]), int(ds.meta["tj"]), list(ds.style_names), bank,
                       train_config, step, ds.meta.get("fingerprint", ""),
-                      {"holdout_styles": ds.meta.get("holdout_styles", []), "style_channels": int(style_channels)})
+                      {"holdout_styles": ds.meta.get("holdout_styles", []), "style_channels": int(style_channels)},
+                      style_map=style_map)
 
 
 @torch.no_grad()
@@ -285,12 +311,11 @@ def encode_stats(model: MPFN, ds: ClipDataset, mask: np.ndarray, batch: int = 25
     return np.concatenate(means), np.concatenate(stds)
 
 
-def style_bank(model: MPFN, ds: ClipDataset) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    train = ds.split == TRAIN
-    mean, std = encode_stats(model, ds, train)
-    styles = ds.style[train]
+def style_bank(mean: np.ndarray, std: np.ndarray, styles: np.ndarray,
+               names: list[str]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Per named style, the mean over its clips of the latent per-channel mean and std ``(N, C')``."""
     return {name: (mean[styles == k].mean(0), std[styles == k].mean(0))
-            for k, name in enumerate(ds.style_names) if (styles == k).any()}
+            for k, name in enumerate(names) if (styles == k).any()}
 
 
 def run_training(dataset: Path, run_dir: Path, cfg: TrainConfig, model_overrides: dict | None = None,

@@ -41,6 +41,7 @@ class StyleStats:
     mean: np.ndarray
     std: np.ndarray
     source: str
+    offset: np.ndarray | None = None  # its style offset (2C',), for a checkpoint with a style map
 
 
 def min_frames(ck: Checkpoint) -> int:
@@ -117,15 +118,29 @@ def style_from_motions(motions: list[tuple[Motion, str]], ck: Checkpoint) -> Sty
         x, r, _, _ = _prepare(motion, ck, name)
         zs.append(encode(ck, x, r))
     mean, std = style_stats(torch.cat(zs, dim=-1))
+    mean, std = mean[0, :, 0].double().numpy(), std[0, :, 0].double().numpy()
     src = motions[0][1] if len(motions) == 1 else f"{len(motions)} clips"
-    return StyleStats(mean[0, :, 0].double().numpy(), std[0, :, 0].double().numpy(), src)
+    offset = ck.style_map.offset(mean, std) if ck.style_map is not None else None
+    return StyleStats(mean, std, src, offset)
 
 
 def style_from_bank(name: str, ck: Checkpoint) -> StyleStats:
     if name not in ck.style_bank:
         raise TransferError(f"unknown style {name!r}; this checkpoint knows: {', '.join(sorted(ck.style_bank))}")
     mean, std = ck.style_bank[name]
-    return StyleStats(np.asarray(mean), np.asarray(std), f"style bank: {name}")
+    offset = ck.style_map.offsets.get(name) if ck.style_map is not None else None
+    return StyleStats(np.asarray(mean), np.asarray(std), f"style bank: {name}", offset)
+
+
+def target_stats(z_c: torch.Tensor, style: StyleStats, ck: Checkpoint) -> tuple[torch.Tensor, torch.Tensor]:
+    """The statistics AdaIN gives the content latent ``z_c (1, C', T')``: the style's own (plain
+    AdaIN, the paper), or, with a style map, the content's with only their style offset swapped."""
+    dtype = z_c.dtype
+    if ck.style_map is None or style.offset is None:
+        return torch.as_tensor(style.mean, dtype=dtype), torch.as_tensor(style.std, dtype=dtype)
+    mean_c, std_c = style_stats(z_c)
+    mean, std = ck.style_map.target(mean_c[0, :, 0].double().numpy(), std_c[0, :, 0].double().numpy(), style.offset)
+    return torch.as_tensor(mean, dtype=dtype), torch.as_tensor(std, dtype=dtype)
 
 
 def transfer(content: Motion, style: StyleStats, ck: Checkpoint, strength: float = 1.0,
@@ -135,9 +150,7 @@ def transfer(content: Motion, style: StyleStats, ck: Checkpoint, strength: float
         raise TransferError(f"strength must be a number, got {strength}")
     x, r, h, m = _prepare(content, ck, name)
     z_c = encode(ck, x, r)
-    dtype = z_c.dtype
-    z = adain(z_c, torch.as_tensor(style.mean, dtype=dtype), torch.as_tensor(style.std, dtype=dtype), strength,
-              channels=style_channel_mask(ck))
+    z = adain(z_c, *target_stats(z_c, style, ck), strength, channels=style_channel_mask(ck))
     parents = content.skeleton.parents
     # the styled latent and the unchanged one in one batch: q_rec is the flow's own decoding
     x_out, x_rec = decode(ck, torch.cat([z, z_c]), r, m.n_frames)

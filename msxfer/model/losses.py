@@ -19,6 +19,7 @@ from torch import Tensor
 
 from .adain import adain, style_feature, style_stats
 from .critic import critic_losses
+from ..style_offsets import shifted_stats
 
 
 @dataclass
@@ -58,14 +59,19 @@ def mpfn_losses(model, batch: dict[str, Tensor], mean: Tensor, std: Tensor, w: L
 
     batch: ``x``, ``r`` (anchor content clips, (B, C, T), (B, 4, T)); ``x_pos``, ``r_pos`` (another
     clip of the anchor's style); ``x_sty``, ``r_sty`` (a clip of another style: the style input of
-    the transfer and the triplet's negative); with a critic also ``style_sty`` (B,) and ``content`` (B,).
+    the transfer and the triplet's negative); with a critic also ``style_sty`` (B,) and ``content`` (B,);
+    optionally ``delta`` (B, 2C'): the AdaIN target is then the content's own statistics shifted by
+    the style offsets ``A[style_sty] - A[style]`` (``msxfer.style_offsets``), not the style clip's.
     ``mask`` (C',) bool: the latent channels that carry style (AdaIN and the triplet act on them
     only); None for all.
     """
     z_c = model(batch["x"], batch["r"])
     z_p = model(batch["x_pos"], batch["r_pos"])
     z_s = model(batch["x_sty"], batch["r_sty"])
-    mu_s, sd_s = style_stats(z_s)
+    if "delta" in batch:  # style offsets: the content's own statistics with only their style part moved
+        mu_s, sd_s = shifted_stats(*style_stats(z_c), batch["delta"])
+    else:  # the paper: the style clip's statistics
+        mu_s, sd_s = style_stats(z_s)
     p = adain(z_c, mu_s, sd_s, channels=mask)
     y_raw = model.inverse(p, batch["r"])
     z_y = model(project_valid(y_raw, mean, std), batch["r"])

@@ -1,0 +1,144 @@
+"""Style offsets: the additive fit, the label-free estimator, the checkpoint field and the training
+target (``msxfer.style_offsets``)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+import synthetic
+from msxfer.checkpoint import load_checkpoint, save_checkpoint
+from msxfer.data import ClipDataset, preprocess
+from msxfer.model.losses import mpfn_losses
+from msxfer.motion import world_positions
+from msxfer.style_offsets import fit_offsets, fit_style_map, shifted_stats, split_vector, stat_vector
+from msxfer.training import TrainConfig, Trainer, run_training
+from msxfer.transfer import style_from_bank, style_from_motions, transfer
+
+TINY = dict(steps=2, width=16, heads=2, ff=32)
+
+
+def _additive(n_per_cell: int = 6, d: int = 12, noise: float = 0.05, seed: int = 0, confound: bool = True):
+    """Clips ``f = mu + A[s] + B[c] + noise`` with 4 styles x 3 contents; with ``confound`` the
+    cells are unbalanced (style 0 is mostly content 0), so per-style means mix in content."""
+    rng = np.random.default_rng(seed)
+    A, B, mu = rng.normal(size=(4, d)), 3 * rng.normal(size=(3, d)), rng.normal(size=d)
+    A -= A.mean(0)
+    style, content = [], []
+    for s in range(4):
+        for c in range(3):
+            n = n_per_cell * (4 if confound and s == c else 1)
+            style += [s] * n
+            content += [c] * n
+    style, content = np.array(style), np.array(content)
+    f = mu + A[style] + B[content] + noise * rng.normal(size=(len(style), d))
+    return f, style, content, A, B, mu
+
+
+def test_fit_offsets_recovers_the_style_part_where_per_style_means_do_not():
+    f, style, content, A, _, _ = _additive()
+    got = fit_offsets(f, style, content, 4)
+    assert np.abs(got - A).max() < 0.1
+    naive = np.stack([f[style == s].mean(0) for s in range(4)])
+    naive -= naive.mean(0)
+    assert np.abs(naive - A).max() > 0.5, "the confounded design should defeat plain per-style means"
+
+
+def test_a_style_absent_from_the_clips_gets_a_zero_offset():
+    f, style, content, _, _, _ = _additive()
+    keep = style != 2
+    got = fit_offsets(f[keep], style[keep], content[keep], 5)
+    assert np.all(got[2] == 0) and np.all(got[4] == 0) and np.abs(got[[0, 1, 3]].sum(0)).max() < 1e-9
+
+
+def _as_stats(f):
+    mean, std = split_vector(f)
+    return mean, std
+
+
+def test_style_map_target_swaps_the_style_and_keeps_the_content():
+    f, style, content, A, B, mu = _additive(n_per_cell=20, d=16, confound=False)
+    names = ["a", "b", "c", "d"]
+    sm = fit_style_map(*_as_stats(f), style, content, names)
+    # a fresh clip of style 0 and content 1, restyled as style 3 (named, and from a clip of style 3, content 2)
+    rng = np.random.default_rng(1)
+    clip = mu + A[0] + B[1] + 0.05 * rng.normal(size=16)
+    other = mu + A[3] + B[2] + 0.05 * rng.normal(size=16)
+    want = mu + A[3] + B[1]
+    for offset in (sm.offsets["d"], sm.offset(*_as_stats(other))):
+        got = stat_vector(*sm.target(*_as_stats(clip), offset))
+        assert np.abs(got - want).max() < 0.3
+        assert np.abs(got - other).max() > 1.0, "the style clip's content must not come across"
+    # the clip's own offset returns its statistics
+    got = stat_vector(*sm.target(*_as_stats(clip), sm.offset(*_as_stats(clip))))
+    assert np.abs(got - clip).max() < 1e-12
+
+
+def test_shifted_stats_moves_mean_and_log_std():
+    mean, std = torch.zeros(2, 3, 1), torch.ones(2, 3, 1) * 2
+    delta = torch.tensor([[1.0, 2, 3, 0, float(np.log(2)), 0]] * 2)
+    m, s = shifted_stats(mean, std, delta)
+    assert torch.allclose(m[0, :, 0], torch.tensor([1.0, 2, 3]))
+    assert torch.allclose(s[0, :, 0], torch.tensor([2.0, 4, 2]))
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("tiny_off")
+    synthetic.write_dataset(root / "bvh", frames=64)
+    preprocess([root / "bvh"], progress=False).save(root / "tiny.npz")
+    return root
+
+
+def _cfg(steps, **kw):
+    return TrainConfig(steps=steps, batch=8, device="cpu", log_every=1, seed=3, style_target="offset",
+                       offset_every=2, **kw)
+
+
+def test_offset_training_uses_the_offsets_as_adain_target(dataset, tmp_path):
+    ds = ClipDataset.load(dataset / "tiny.npz")
+    trainer = Trainer(ds, tmp_path, _cfg(2), TINY, progress=False)
+    trainer.initialise()
+    trainer.refit_offsets()
+    b = trainer.batch()
+    assert "delta" in b and b["delta"].shape == (8, 2 * trainer.model.cfg.flow_channels)
+    with_delta = mpfn_losses(trainer.model, b, trainer.mean, trainer.std, trainer.cfg.weights)
+    b.pop("delta")
+    without = mpfn_losses(trainer.model, b, trainer.mean, trainer.std, trainer.cfg.weights)
+    assert not torch.isclose(with_delta["style"], without["style"])
+
+
+def test_offset_training_resumes_exactly_and_ships_a_style_map(dataset, tmp_path):
+    run_training(dataset / "tiny.npz", tmp_path / "one", _cfg(5), TINY, progress=False)
+    run_training(dataset / "tiny.npz", tmp_path / "two", _cfg(3), TINY, progress=False)
+    run_training(dataset / "tiny.npz", tmp_path / "two", _cfg(5), None, resume=True, progress=False)
+    a, b = (load_checkpoint(tmp_path / n / "model.pt") for n in ("one", "two"))
+    sa, sb = a.model.state_dict(), b.model.state_dict()
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
+    assert a.style_map is not None and set(a.style_map.offsets) == set(a.style_names)
+    save_checkpoint(a, tmp_path / "again.pt")
+    c = load_checkpoint(tmp_path / "again.pt")
+    assert np.array_equal(c.style_map.weight, a.style_map.weight)
+
+
+def test_paper_target_ships_no_style_map(dataset, tmp_path):
+    cfg = TrainConfig(steps=2, batch=8, device="cpu", seed=3)
+    run_training(dataset / "tiny.npz", tmp_path / "p", cfg, TINY, progress=False)
+    assert load_checkpoint(tmp_path / "p" / "model.pt").style_map is None
+
+
+def test_transfer_with_a_style_map_keeps_identity_and_changes_the_motion(dataset, tmp_path):
+    run_training(dataset / "tiny.npz", tmp_path / "r", _cfg(4), TINY, progress=False)
+    ck = load_checkpoint(tmp_path / "r" / "model.pt")
+    from msxfer.bvh import read_bvh
+    files = sorted((dataset / "bvh").rglob("*.bvh"))
+    content, style = read_bvh(files[0]), read_bvh(files[-1])
+    st = style_from_motions([(style, "style")], ck)
+    assert st.offset is not None
+    base = world_positions(content)
+    assert np.abs(world_positions(transfer(content, st, ck, 0.0)) - base).max() < 1e-9
+    own = style_from_motions([(content, "content")], ck)
+    assert np.abs(world_positions(transfer(content, own, ck, 1.0)) - base).max() < 1e-3
+    bank = style_from_bank(ck.style_names[-1], ck)
+    assert bank.offset is not None
+    assert np.abs(world_positions(transfer(content, bank, ck, 1.0)) - base).max() > 1e-3
