@@ -24,7 +24,7 @@ from .model.adain import style_stats
 from .model.critic import Critic, critic_accuracy, train_critic
 from .model.losses import LossWeights, mpfn_losses
 from .fileio import atomic_path
-from .style_offsets import fit_offsets, fit_style_map, stat_vector
+from .style_offsets import fit_offsets, fit_style_map, pool_by_file, stat_vector
 
 
 class TrainError(RuntimeError):
@@ -287,7 +287,10 @@ def make_checkpoint(model: MPFN, ds: ClipDataset, train_config: dict, step: int,
     train = ds.split == TRAIN
     mean, std = encode_stats(model, ds, train)
     bank = style_bank(mean, std, ds.style[train], ds.style_names)
-    style_map = fit_style_map(mean, std, ds.style[train], ds.content[train], list(ds.style_names)) if offsets else None
+    style_map = None
+    if offsets:  # fitted on whole-file statistics, like those a transfer computes
+        fm, fs, first = pool_by_file(mean, std, ds.clip_file[train])
+        style_map = fit_style_map(fm, fs, ds.style[train][first], ds.content[train][first], list(ds.style_names))
     return Checkpoint(model, model.cfg, ds.x_norm, ds.r_norm, ds.skeleton, float(ds.meta["fps"]),
                       int(ds.meta["window"]), int(ds.meta["tj"]), list(ds.style_names), bank,
                       train_config, step, ds.meta.get("fingerprint", ""),

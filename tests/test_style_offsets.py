@@ -11,7 +11,7 @@ from msxfer.checkpoint import load_checkpoint, save_checkpoint
 from msxfer.data import ClipDataset, preprocess
 from msxfer.model.losses import mpfn_losses
 from msxfer.motion import world_positions
-from msxfer.style_offsets import fit_offsets, fit_style_map, shifted_stats, split_vector, stat_vector
+from msxfer.style_offsets import fit_offsets, fit_style_map, pool_by_file, shifted_stats, split_vector, stat_vector
 from msxfer.training import TrainConfig, Trainer, run_training
 from msxfer.transfer import style_from_bank, style_from_motions, transfer
 
@@ -74,6 +74,25 @@ def test_style_map_target_swaps_the_style_and_keeps_the_content():
     assert np.abs(got - clip).max() < 1e-12
 
 
+def test_two_styles_are_enough():
+    f, style, content, _, _, _ = _additive(confound=False)
+    keep = style < 2
+    sm = fit_style_map(*_as_stats(f[keep]), style[keep], content[keep], ["a", "b"])
+    assert sm.coef.shape == (2, f.shape[1])
+    p = [sm.probabilities(x) for x in f[keep]]
+    assert np.mean([q.argmax() == s for q, s in zip(p, style[keep])]) > 0.9
+
+
+def test_pooled_window_statistics_are_the_statistics_of_the_whole_file():
+    rng = np.random.default_rng(0)
+    z = rng.normal(size=(3, 5, 40)) * rng.uniform(0.5, 2, size=(3, 5, 1)) + rng.normal(size=(3, 5, 1))
+    w = z.reshape(3, 5, 4, 10).transpose(0, 2, 1, 3).reshape(12, 5, 10)  # 4 windows per file
+    m, sd, first = pool_by_file(w.mean(-1), w.std(-1), np.repeat([2, 0, 1], 4))
+    order = [1, 2, 0]  # files sorted by index: file 0 is the second block
+    assert np.allclose(m, z.mean(-1)[order]) and np.allclose(sd, z.std(-1)[order])
+    assert list(first) == [4, 8, 0]
+
+
 def test_shifted_stats_moves_mean_and_log_std():
     mean, std = torch.zeros(2, 3, 1), torch.ones(2, 3, 1) * 2
     delta = torch.tensor([[1.0, 2, 3, 0, float(np.log(2)), 0]] * 2)
@@ -118,7 +137,7 @@ def test_offset_training_resumes_exactly_and_ships_a_style_map(dataset, tmp_path
     assert a.style_map is not None and set(a.style_map.offsets) == set(a.style_names)
     save_checkpoint(a, tmp_path / "again.pt")
     c = load_checkpoint(tmp_path / "again.pt")
-    assert np.array_equal(c.style_map.weight, a.style_map.weight)
+    assert np.array_equal(c.style_map.coef, a.style_map.coef) and c.style_map.classes == a.style_map.classes
 
 
 def test_paper_target_ships_no_style_map(dataset, tmp_path):

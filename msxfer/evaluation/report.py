@@ -126,7 +126,9 @@ def _judge_md(j: dict) -> list[str]:
 
 def _separation_md(result: dict) -> list[str]:
     s = result["style_separation"]
-    kinds = (("latent concat(mean, std)", s["latent"]), ("input features (reference)", s["input_features"]))
+    kinds = [("latent concat(mean, std)", s["latent"]), ("input features (reference)", s["input_features"])]
+    if "style_offsets" in s:
+        kinds.insert(1, ("estimated style offsets a(f) (what a transfer moves)", s["style_offsets"]))
     rows = [[name, num(v["silhouette"]), num(v["calinski_harabasz"], 4)] for name, v in kinds]
     return (["", "## Style separation", "",
              f"Per test clip, `f = concat(mean, std)` of its latent (`transfer.encode` over the whole clip at "

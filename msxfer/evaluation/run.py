@@ -145,12 +145,17 @@ def judge_ceiling(judge: Judge, clips: list[Clip], status: str, path: Path) -> d
 
 
 def style_separation(clips: list[Clip], stats: list, ck: Checkpoint) -> dict:
-    """Silhouette and Calinski-Harabasz of the clips' latent ``concat(mean, std)`` by style, and
-    the same of the normalised input features (what the flow starts from), for reference."""
+    """Silhouette and Calinski-Harabasz of the clips' latent ``concat(mean, std)`` by style (the
+    paper's measure), the same of the normalised input features (what the flow starts from), and,
+    with a style map, of the clips' estimated style offsets."""
     styles = [c.style for c in clips]
     f = np.stack([transfers.style_vector(s) for s in stats])
     g = np.stack([_input_vector(c, ck) for c in clips])
-    return dict(latent=M.separation(f, styles), input_features=M.separation(g, styles), clips=len(clips))
+    out = dict(latent=M.separation(f, styles), input_features=M.separation(g, styles), clips=len(clips))
+    if ck.style_map is not None:  # the part of f that transfers move: each clip's estimated style offset
+        a = np.stack([ck.style_map.offset(s.mean, s.std) for s in stats])
+        out["style_offsets"] = M.separation(a, styles)
+    return out
 
 
 def _input_vector(clip: Clip, ck: Checkpoint) -> np.ndarray:

@@ -22,6 +22,14 @@ def style_vector(stats: StyleStats) -> np.ndarray:
     return np.concatenate([stats.mean, stats.std])
 
 
+def target_vector(content: StyleStats, style: StyleStats, ck: Checkpoint) -> np.ndarray:
+    """The ``f`` a transfer aims at: the style's own statistics (plain AdaIN), or with a style map
+    the content's statistics with the style's offset swapped in (``transfer.target_stats``)."""
+    if ck.style_map is None or style.offset is None:
+        return style_vector(style)
+    return np.concatenate(ck.style_map.target(content.mean, content.std, style.offset))
+
+
 def clip_stats(clips: list[Clip], ck: Checkpoint) -> list[StyleStats]:
     """Latent statistics of each clip, over the whole clip at the model's frame rate."""
     return [style_from_motions([(c.motion, c.name)], ck) for c in clips]
@@ -69,7 +77,7 @@ def transfer_matrix(clips: list[Clip], stats: list[StyleStats], ck: Checkpoint, 
             j = pick[(i, s)]
             for a in strengths:
                 out = transfer(clip.motion, stats[j], ck, a, name=clip.name)
-                row = _row(content, out, clips[j], style_vector(stats[j]), a, ck, feet, scale)
+                row = _row(content, out, clips[j], target_vector(stats[i], stats[j], ck), a, ck, feet, scale)
                 if a == top:
                     row["bvh_roundtrip"] = bvh_roundtrip_ok(out, clip.motion)
                 outs.append(out)
