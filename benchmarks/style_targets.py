@@ -1,0 +1,106 @@
+"""What AdaIN should aim at: the same 448 transfers of ``evaluate`` (56 Xia test contents x 8 styles,
+the style from a clip of another content) with different target statistics, scored by the judge.
+
+    python benchmarks/style_targets.py [--checkpoint CKPT] [--data ../shared/data/xia] [--rules ...]
+
+Rules (each at strength 1):
+  checkpoint  what ``msxfer transfer`` does with this checkpoint (its style map, or plain AdaIN)
+  plain       the style clip's own statistics (the paper)
+  oracle      the content's statistics shifted by the labelled offsets A[style] - A[content's style]
+  ridge       ... by a(f_style) - a(f_content), a = ridge regression of A[style] on f
+  logistic    ... a = style probabilities of a logistic regression, weighting A (what checkpoints use)
+Offsets and estimators are fitted here on the whole training files' latent statistics.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from msxfer import features as feat  # noqa: E402
+from msxfer.bvh import read_bvh  # noqa: E402
+from msxfer.checkpoint import load_checkpoint  # noqa: E402
+from msxfer.evaluation import transfers as T  # noqa: E402
+from msxfer.evaluation.dataset import load_split  # noqa: E402
+from msxfer.judge import JudgeConfig, judge_path, load_or_train  # noqa: E402
+from msxfer.style_offsets import fit_offsets, fit_style_map, split_vector, stat_vector  # noqa: E402
+from msxfer.transfer import StyleStats, min_frames, style_from_motions, transfer  # noqa: E402
+
+RULES = ("checkpoint", "plain", "oracle", "ridge", "logistic")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--checkpoint", default=None)
+    ap.add_argument("--data", default=str(Path(__file__).resolve().parents[2] / "shared" / "data" / "xia"))
+    ap.add_argument("--rules", default=",".join(RULES))
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    t0 = time.time()
+    ck = load_checkpoint(args.checkpoint)
+    split = load_split(Path(args.data))
+    names = sorted({it.style for it in split.train})
+    contents = sorted({it.content for it in split.train})
+    train = []
+    for it in split.train:
+        m = read_bvh(it.path)
+        if feat.resample(m, ck.fps).n_frames >= min_frames(ck):
+            st = style_from_motions([(m, it.path.name)], ck)
+            train.append((names.index(it.style), contents.index(it.content), st.mean, st.std))
+    s_lab = np.array([t[0] for t in train])
+    c_lab = np.array([t[1] for t in train])
+    mean, std = np.stack([t[2] for t in train]), np.stack([t[3] for t in train])
+    f = stat_vector(mean, std)
+    A = fit_offsets(f, s_lab, c_lab, len(names))
+    logistic = fit_style_map(mean, std, s_lab, c_lab, names)
+    fc = f - f.mean(0)
+    cov = fc.T @ fc / len(f)
+    W = np.linalg.solve(cov + 1e-2 * np.trace(cov) / len(cov) * np.eye(len(cov)), fc.T @ (A[s_lab] - A[s_lab].mean(0)) / len(f))
+    ridge = lambda v: (v - f.mean(0)) @ W + A[s_lab].mean(0)  # noqa: E731
+    print(f"{len(train)} training files, {time.time() - t0:.0f} s", file=sys.stderr)
+
+    judge, _ = load_or_train(judge_path(ck.path), split.train, lambda: [read_bvh(it.path) for it in split.train],
+                             JudgeConfig(), lambda m: print(m, file=sys.stderr))
+    clips = [c for c in split.test if feat.resample(c.motion, ck.fps).n_frames >= min_frames(ck)]
+    stats = T.clip_stats(clips, ck)
+    pick = T.choose_style_clips(clips, 0)
+    print(f"checkpoint {ck.path} (step {ck.step}, style map: {'yes' if ck.style_map else 'no'})")
+    print("| rule | style | content kept |\n|---|---|---|")
+    for rule in args.rules.split(","):
+        outs, target, label = [], [], []
+        for i, c in enumerate(clips):
+            f_c = stat_vector(stats[i].mean, stats[i].std)
+            for s in sorted({d.style for d in clips}):
+                j = pick[(i, s)]
+                f_s = stat_vector(stats[j].mean, stats[j].std)
+                if rule == "checkpoint":
+                    style = stats[j]
+                elif rule == "plain":
+                    style = StyleStats(stats[j].mean, stats[j].std, "plain")
+                else:
+                    if rule == "oracle":
+                        d = A[names.index(s)] - A[names.index(c.style)]
+                    elif rule == "ridge":
+                        d = ridge(f_s) - ridge(f_c)
+                    elif rule == "logistic":
+                        d = logistic.offset(stats[j].mean, stats[j].std) - logistic.offset(stats[i].mean, stats[i].std)
+                    else:
+                        raise SystemExit(f"unknown rule {rule!r}; expected one of {', '.join(RULES)}")
+                    style = StyleStats(*split_vector(f_c + d), rule)
+                outs.append(transfer(c.motion, style, ck, 1.0, name=c.name))
+                target.append(s)
+                label.append(c.content)
+        ps, pc = judge.predict(outs)
+        sa = np.mean([p == t for p, t in zip(ps, target)])
+        ca = np.mean([p == t for p, t in zip(pc, label)])
+        print(f"| {rule} | {sa:.1%} | {ca:.1%} |", flush=True)
+    print(f"({time.time() - t0:.0f} s)", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
