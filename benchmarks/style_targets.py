@@ -7,8 +7,12 @@ Rules (each at strength 1):
   checkpoint  what ``msxfer transfer`` does with this checkpoint (its style map, or plain AdaIN)
   plain       the style clip's own statistics (the paper)
   oracle      the content's statistics shifted by the labelled offsets A[style] - A[content's style]
+  cell        ... by the labelled per-action offsets M[style, action] - M[content's style, action]
+              (M: mean f of the training files of that style and action; an upper bound)
   ridge       ... by a(f_style) - a(f_content), a = ridge regression of A[style] on f
-  logistic    ... a = style probabilities of a logistic regression, weighting A (what checkpoints use)
+  logistic    ... a = style probabilities of a logistic regression, weighting A
+  logistic-action  ... the per-action offsets M, weighted by estimated style and action
+              probabilities (what checkpoints use)
 Offsets and estimators are fitted here on the whole training files' latent statistics.
 """
 from __future__ import annotations
@@ -31,7 +35,7 @@ from msxfer.judge import JudgeConfig, judge_path, load_or_train  # noqa: E402
 from msxfer.style_offsets import fit_offsets, fit_style_map, split_vector, stat_vector  # noqa: E402
 from msxfer.transfer import StyleStats, min_frames, style_from_motions, transfer  # noqa: E402
 
-RULES = ("checkpoint", "plain", "oracle", "ridge", "logistic")
+RULES = ("checkpoint", "plain", "oracle", "cell", "ridge", "logistic", "logistic-action")
 
 
 def main() -> None:
@@ -57,10 +61,13 @@ def main() -> None:
     mean, std = np.stack([t[2] for t in train]), np.stack([t[3] for t in train])
     f = stat_vector(mean, std)
     A = fit_offsets(f, s_lab, c_lab, len(names))
-    logistic = fit_style_map(mean, std, s_lab, c_lab, names)
+    additive = fit_style_map(mean, std, s_lab, c_lab, names)  # no action labels: additive offsets
+    per_action = fit_style_map(mean, std, s_lab, c_lab, names, contents)
     fc = f - f.mean(0)
     cov = fc.T @ fc / len(f)
     W = np.linalg.solve(cov + 1e-2 * np.trace(cov) / len(cov) * np.eye(len(cov)), fc.T @ (A[s_lab] - A[s_lab].mean(0)) / len(f))
+    cell = {(s, c): f[(s_lab == s) & (c_lab == c)].mean(0) for s in range(len(names)) for c in range(len(contents))
+            if ((s_lab == s) & (c_lab == c)).any()}
     ridge = lambda v: (v - f.mean(0)) @ W + A[s_lab].mean(0)  # noqa: E731
     print(f"{len(train)} training files, {time.time() - t0:.0f} s", file=sys.stderr)
 
@@ -85,10 +92,16 @@ def main() -> None:
                 else:
                     if rule == "oracle":
                         d = A[names.index(s)] - A[names.index(c.style)]
+                    elif rule == "cell":
+                        k = contents.index(c.content)
+                        a, b = (names.index(s), k), (names.index(c.style), k)
+                        d = cell[a] - cell[b] if a in cell and b in cell else A[a[0]] - A[b[0]]
                     elif rule == "ridge":
                         d = ridge(f_s) - ridge(f_c)
-                    elif rule == "logistic":
-                        d = logistic.offset(stats[j].mean, stats[j].std) - logistic.offset(stats[i].mean, stats[i].std)
+                    elif rule in ("logistic", "logistic-action"):
+                        sm = additive if rule == "logistic" else per_action
+                        aim = sm.target(stats[i].mean, stats[i].std, sm.weights(stats[j].mean, stats[j].std))
+                        d = stat_vector(*aim) - f_c
                     else:
                         raise SystemExit(f"unknown rule {rule!r}; expected one of {', '.join(RULES)}")
                     style = StyleStats(*split_vector(f_c + d), rule)

@@ -105,8 +105,12 @@ def from_payload(p: dict, path: str = "") -> Checkpoint:
         raise CheckpointError(f"{path}: weights do not match the model config ({str(e)[:200]})") from None
     model.eval()
     bank = {n: (v["mean"].double().numpy(), v["std"].double().numpy()) for n, v in p["style_bank"].items()}
+    try:
+        style_map = StyleMap.from_payload(p["style_map"]) if p.get("style_map") else None
+    except (KeyError, TypeError, ValueError):
+        raise CheckpointError(f"{path}: its style offsets are not in the form this msxfer reads") from None
     return Checkpoint(model, cfg, Normaliser.from_dict(p["x_norm"]), Normaliser.from_dict(p["r_norm"]),
                       skeleton_from_dict(p["skeleton"]), p["fps"], p["window"], p["trajectory_joint"],
                       list(p["style_names"]), bank, p.get("train_config", {}), p.get("step", 0),
                       p.get("data_fingerprint", ""), p.get("extra", {}), path,
-                      StyleMap.from_payload(p["style_map"]) if p.get("style_map") else None)
+                      style_map)

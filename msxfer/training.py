@@ -24,7 +24,7 @@ from .model.adain import style_stats
 from .model.critic import Critic, critic_accuracy, train_critic
 from .model.losses import LossWeights, mpfn_losses
 from .fileio import atomic_path
-from .style_offsets import fit_offsets, fit_style_map, pool_by_file, stat_vector
+from .style_offsets import fit_action_offsets, fit_style_map, pool_by_file, stat_vector
 
 
 class TrainError(RuntimeError):
@@ -126,7 +126,7 @@ class Trainer:
         self.critic = None
         if cfg.style_target not in ("clip", "offset"):
             raise TrainError(f"style target {cfg.style_target!r}: expected clip or offset")
-        self.offsets: torch.Tensor | None = None  # (styles, 2C'), refitted every offset_every steps
+        self.offsets: torch.Tensor | None = None  # (styles, actions + 1, 2C'), refitted every offset_every steps
 
     # -- state ------------------------------------------------------------------------------
     def resume(self) -> None:
@@ -155,16 +155,17 @@ class Trainer:
                  x_sty=pick(self.x, n), r_sty=pick(self.r, n), style=labels(self.ds.style, a),
                  style_sty=labels(self.ds.style, n), content=labels(self.ds.content, a))
         if self.offsets is not None:
-            b["delta"] = self.offsets[b["style_sty"]] - self.offsets[b["style"]]
+            # the change of style as it shows in the anchor's action (label -1: the last slot, additive)
+            b["delta"] = self.offsets[b["style_sty"], b["content"]] - self.offsets[b["style"], b["content"]]
         return b
 
     def refit_offsets(self) -> None:
         """Style offsets of the current latent, by least squares over all training clips."""
         train = self.ds.split == TRAIN
         mean, std = encode_stats(self.model, self.ds, train)
-        A = fit_offsets(stat_vector(mean, std), self.ds.style[train], self.ds.content[train],
-                        len(self.ds.style_names))
-        self.offsets = torch.as_tensor(A, dtype=torch.float32, device=self.device)
+        O = fit_action_offsets(stat_vector(mean, std), self.ds.style[train], self.ds.content[train],
+                               len(self.ds.style_names), len(self.ds.content_names))
+        self.offsets = torch.as_tensor(O, dtype=torch.float32, device=self.device)
 
     def prepare_critic(self) -> None:
         """Train the frozen critic on real training clips once (saved in the run directory)."""
@@ -290,7 +291,8 @@ def make_checkpoint(model: MPFN, ds: ClipDataset, train_config: dict, step: int,
     style_map = None
     if offsets:  # fitted on whole-file statistics, like those a transfer computes
         fm, fs, first = pool_by_file(mean, std, ds.clip_file[train])
-        style_map = fit_style_map(fm, fs, ds.style[train][first], ds.content[train][first], list(ds.style_names))
+        style_map = fit_style_map(fm, fs, ds.style[train][first], ds.content[train][first], list(ds.style_names),
+                                  list(ds.content_names))
     return Checkpoint(model, model.cfg, ds.x_norm, ds.r_norm, ds.skeleton, float(ds.meta["fps"]),
                       int(ds.meta["window"]), int(ds.meta["tj"]), list(ds.style_names), bank,
                       train_config, step, ds.meta.get("fingerprint", ""),

@@ -41,7 +41,7 @@ class StyleStats:
     mean: np.ndarray
     std: np.ndarray
     source: str
-    offset: np.ndarray | None = None  # its style offset (2C',), for a checkpoint with a style map
+    weights: np.ndarray | None = None  # its style weights over the style map's styles, if the checkpoint has one
 
 
 def min_frames(ck: Checkpoint) -> int:
@@ -120,26 +120,27 @@ def style_from_motions(motions: list[tuple[Motion, str]], ck: Checkpoint) -> Sty
     mean, std = style_stats(torch.cat(zs, dim=-1))
     mean, std = mean[0, :, 0].double().numpy(), std[0, :, 0].double().numpy()
     src = motions[0][1] if len(motions) == 1 else f"{len(motions)} clips"
-    offset = ck.style_map.offset(mean, std) if ck.style_map is not None else None
-    return StyleStats(mean, std, src, offset)
+    weights = ck.style_map.weights(mean, std) if ck.style_map is not None else None
+    return StyleStats(mean, std, src, weights)
 
 
 def style_from_bank(name: str, ck: Checkpoint) -> StyleStats:
     if name not in ck.style_bank:
         raise TransferError(f"unknown style {name!r}; this checkpoint knows: {', '.join(sorted(ck.style_bank))}")
     mean, std = ck.style_bank[name]
-    offset = ck.style_map.offsets.get(name) if ck.style_map is not None else None
-    return StyleStats(np.asarray(mean), np.asarray(std), f"style bank: {name}", offset)
+    weights = ck.style_map.named(name) if ck.style_map is not None and name in ck.style_map.classes else None
+    return StyleStats(np.asarray(mean), np.asarray(std), f"style bank: {name}", weights)
 
 
 def target_stats(z_c: torch.Tensor, style: StyleStats, ck: Checkpoint) -> tuple[torch.Tensor, torch.Tensor]:
     """The statistics AdaIN gives the content latent ``z_c (1, C', T')``: the style's own (plain
-    AdaIN, the paper), or, with a style map, the content's with only their style offset swapped."""
+    AdaIN, the paper), or, with a style map, the content's moved by the change of style as it shows
+    in the content's own action (``style_offsets.StyleMap.target``)."""
     dtype = z_c.dtype
-    if ck.style_map is None or style.offset is None:
+    if ck.style_map is None or style.weights is None:
         return torch.as_tensor(style.mean, dtype=dtype), torch.as_tensor(style.std, dtype=dtype)
     mean_c, std_c = style_stats(z_c)
-    mean, std = ck.style_map.target(mean_c[0, :, 0].double().numpy(), std_c[0, :, 0].double().numpy(), style.offset)
+    mean, std = ck.style_map.target(mean_c[0, :, 0].double().numpy(), std_c[0, :, 0].double().numpy(), style.weights)
     return torch.as_tensor(mean, dtype=dtype), torch.as_tensor(std, dtype=dtype)
 
 

@@ -59,19 +59,36 @@ def _as_stats(f):
 def test_style_map_target_swaps_the_style_and_keeps_the_content():
     f, style, content, A, B, mu = _additive(n_per_cell=20, d=16, confound=False)
     names = ["a", "b", "c", "d"]
-    sm = fit_style_map(*_as_stats(f), style, content, names)
-    # a fresh clip of style 0 and content 1, restyled as style 3 (named, and from a clip of style 3, content 2)
     rng = np.random.default_rng(1)
-    clip = mu + A[0] + B[1] + 0.05 * rng.normal(size=16)
-    other = mu + A[3] + B[2] + 0.05 * rng.normal(size=16)
+    clip = mu + A[0] + B[1] + 0.05 * rng.normal(size=16)  # style 0, action 1
+    other = mu + A[3] + B[2] + 0.05 * rng.normal(size=16)  # style 3, action 2
     want = mu + A[3] + B[1]
-    for offset in (sm.offsets["d"], sm.offset(*_as_stats(other))):
-        got = stat_vector(*sm.target(*_as_stats(clip), offset))
-        assert np.abs(got - want).max() < 0.3
-        assert np.abs(got - other).max() > 1.0, "the style clip's content must not come across"
-    # the clip's own offset returns its statistics
-    got = stat_vector(*sm.target(*_as_stats(clip), sm.offset(*_as_stats(clip))))
-    assert np.abs(got - clip).max() < 1e-12
+    for sm in (fit_style_map(*_as_stats(f), style, content, names),  # no action names: additive
+               fit_style_map(*_as_stats(f), style, content, names, ["x", "y", "z"])):
+        for weights in (sm.named("d"), sm.weights(*_as_stats(other))):
+            got = stat_vector(*sm.target(*_as_stats(clip), weights))
+            assert np.abs(got - want).max() < 0.3
+            assert np.abs(got - other).max() > 1.0, "the style clip's action must not come across"
+        # the clip's own weights return its statistics
+        got = stat_vector(*sm.target(*_as_stats(clip), sm.weights(*_as_stats(clip))))
+        assert np.abs(got - clip).max() < 1e-12
+
+
+def test_per_action_offsets_follow_the_content_action():
+    """An old kick differs from a kick not as an old walk differs from a walk: with an interaction
+    term, the target is the style's effect on the content's own action."""
+    f, style, content, A, B, mu = _additive(n_per_cell=20, d=16, noise=0.02, confound=False)
+    rng = np.random.default_rng(2)
+    inter = rng.normal(size=(4, 3, 16))
+    inter -= inter.mean(0)  # interaction centred over styles within each action
+    f = f + inter[style, content]
+    sm = fit_style_map(*_as_stats(f), style, content, ["a", "b", "c", "d"], ["x", "y", "z"])
+    clip = mu + A[0] + B[1] + inter[0, 1]
+    want = mu + A[3] + B[1] + inter[3, 1]
+    got = stat_vector(*sm.target(*_as_stats(clip), sm.named("d")))
+    assert np.abs(got - want).max() < 0.3
+    additive = fit_style_map(*_as_stats(f), style, content, ["a", "b", "c", "d"])
+    assert np.abs(stat_vector(*additive.target(*_as_stats(clip), additive.named("d"))) - want).max() > 0.5
 
 
 def test_two_styles_are_enough():
@@ -121,6 +138,7 @@ def test_offset_training_uses_the_offsets_as_adain_target(dataset, tmp_path):
     trainer.refit_offsets()
     b = trainer.batch()
     assert "delta" in b and b["delta"].shape == (8, 2 * trainer.model.cfg.flow_channels)
+    assert trainer.offsets.shape == (len(ds.style_names), len(ds.content_names) + 1, 2 * trainer.model.cfg.flow_channels)
     with_delta = mpfn_losses(trainer.model, b, trainer.mean, trainer.std, trainer.cfg.weights)
     b.pop("delta")
     without = mpfn_losses(trainer.model, b, trainer.mean, trainer.std, trainer.cfg.weights)
@@ -134,7 +152,7 @@ def test_offset_training_resumes_exactly_and_ships_a_style_map(dataset, tmp_path
     a, b = (load_checkpoint(tmp_path / n / "model.pt") for n in ("one", "two"))
     sa, sb = a.model.state_dict(), b.model.state_dict()
     assert all(torch.equal(sa[k], sb[k]) for k in sa)
-    assert a.style_map is not None and set(a.style_map.offsets) == set(a.style_names)
+    assert a.style_map is not None and set(a.style_map.classes) == set(a.style_names)
     save_checkpoint(a, tmp_path / "again.pt")
     c = load_checkpoint(tmp_path / "again.pt")
     assert np.array_equal(c.style_map.coef, a.style_map.coef) and c.style_map.classes == a.style_map.classes
@@ -153,11 +171,11 @@ def test_transfer_with_a_style_map_keeps_identity_and_changes_the_motion(dataset
     files = sorted((dataset / "bvh").rglob("*.bvh"))
     content, style = read_bvh(files[0]), read_bvh(files[-1])
     st = style_from_motions([(style, "style")], ck)
-    assert st.offset is not None
+    assert st.weights is not None
     base = world_positions(content)
     assert np.abs(world_positions(transfer(content, st, ck, 0.0)) - base).max() < 1e-9
     own = style_from_motions([(content, "content")], ck)
     assert np.abs(world_positions(transfer(content, own, ck, 1.0)) - base).max() < 1e-3
     bank = style_from_bank(ck.style_names[-1], ck)
-    assert bank.offset is not None
+    assert bank.weights is not None and bank.weights.max() == 1.0
     assert np.abs(world_positions(transfer(content, bank, ck, 1.0)) - base).max() > 1e-3

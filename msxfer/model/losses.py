@@ -61,7 +61,8 @@ def mpfn_losses(model, batch: dict[str, Tensor], mean: Tensor, std: Tensor, w: L
     clip of the anchor's style); ``x_sty``, ``r_sty`` (a clip of another style: the style input of
     the transfer and the triplet's negative); with a critic also ``style_sty`` (B,) and ``content`` (B,);
     optionally ``delta`` (B, 2C'): the AdaIN target is then the content's own statistics shifted by
-    the style offsets ``A[style_sty] - A[style]`` (``msxfer.style_offsets``), not the style clip's.
+    the style offsets ``O[style_sty, content] - O[style, content]`` (``msxfer.style_offsets``), not the
+    style clip's.
     ``mask`` (C',) bool: the latent channels that carry style (AdaIN and the triplet act on them
     only); None for all.
     """
