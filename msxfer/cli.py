@@ -134,7 +134,8 @@ PRESETS = {
 @click.option("--w-keep", type=float, help="L1 between decoded output and content features.")
 @click.option("--style-channels", type=int, help="Latent channels that carry style (AdaIN there only); 0 = all.")
 @click.option("--style-target", type=click.Choice(["clip", "offset"]),
-              help="AdaIN target: the style clip's statistics (paper), or the content's with the style offset swapped.")
+              help="AdaIN target: the style clip's statistics (paper), or the content's with only their style part "
+                   "moved, per action (msxfer.style_offsets).")
 @click.option("--save-every", default=250, show_default=True)
 @click.option("--resume", is_flag=True, help="Continue the run in the run directory exactly.")
 @click.option("--json", "as_json", is_flag=True)
