@@ -98,11 +98,11 @@ def preprocess(data_dirs, output, fps, window, stride, holdout_style, pattern, s
 PRESETS = {
     # The paper's configuration (eq. 4-9 with its weights), kept reproducible.
     "paper": dict(w_content=3.0, w_style=3.0, w_triplet=0.1, w_recon=4.0, w_quat=1.0, w_critic_style=0.0,
-                  w_critic_content=0.0, w_keep=0.0, style_channels=0, style_target="clip"),
+                  w_critic_content=0.0, w_keep=0.0, style_channels=0, style_target="clip", separation="paper"),
     # The paper's losses plus losses on the decoded output (a frozen critic), with AdaIN moving only
     # the style offsets of the statistics (msxfer.style_offsets); see docs/results.md.
     "msxfer": dict(w_content=3.0, w_style=3.0, w_triplet=0.1, w_recon=0.0, w_quat=1.0, w_critic_style=1.0,
-                   w_critic_content=1.0, w_keep=1.0, style_channels=0, style_target="offset"),
+                   w_critic_content=1.0, w_keep=1.0, style_channels=0, style_target="offset", separation="paper"),
 }
 
 
@@ -136,6 +136,9 @@ PRESETS = {
 @click.option("--style-target", type=click.Choice(["clip", "offset"]),
               help="AdaIN target: the style clip's statistics (paper), or the content's with only their style part "
                    "moved, per action (msxfer.style_offsets).")
+@click.option("--separation", type=click.Choice(["paper", "relative", "silhouette"]),
+              help="Style-separation term: eq. 6 as written (absolute margin), every triplet of the batch with a "
+                   "margin relative to its mean distance, or the batch's soft silhouette.")
 @click.option("--save-every", default=250, show_default=True)
 @click.option("--resume", is_flag=True, help="Continue the run in the run directory exactly.")
 @click.option("--json", "as_json", is_flag=True)
@@ -150,7 +153,7 @@ def train(dataset, run_dir, preset, steps, batch, lr, seed, device, flow_steps, 
     opts.update({k: v for k, v in loss_options.items() if v is not None})
     weights = LossWeights(opts["w_content"], opts["w_style"], opts["w_triplet"], opts["w_recon"], opts["w_quat"],
                           critic_style=opts["w_critic_style"], critic_content=opts["w_critic_content"],
-                          keep=opts["w_keep"])
+                          keep=opts["w_keep"], separation=opts["separation"])
     cfg = TrainConfig(steps=steps, batch=batch, lr=lr, seed=seed, device=device, save_every=save_every,
                       weights=weights, style_channels=opts["style_channels"], style_target=opts["style_target"])
     overrides = dict(steps=flow_steps, width=width, heads=heads, layers=layers, coupling=coupling,

@@ -22,7 +22,7 @@ from .data import TRAIN, ClipDataset
 from .model import FlowConfig, MPFN
 from .model.adain import style_stats
 from .model.critic import Critic, critic_accuracy, train_critic
-from .model.losses import LossWeights, mpfn_losses
+from .model.losses import SEPARATIONS, LossWeights, mpfn_losses
 from .fileio import atomic_path
 from .style_offsets import fit_action_offsets, fit_style_map, pool_by_file, stat_vector
 
@@ -126,6 +126,8 @@ class Trainer:
         self.critic = None
         if cfg.style_target not in ("clip", "offset"):
             raise TrainError(f"style target {cfg.style_target!r}: expected clip or offset")
+        if cfg.weights.separation not in SEPARATIONS:
+            raise TrainError(f"separation {cfg.weights.separation!r}: expected one of {', '.join(SEPARATIONS)}")
         self.offsets: torch.Tensor | None = None  # (styles, actions + 1, 2C'), refitted every offset_every steps
 
     # -- state ------------------------------------------------------------------------------

@@ -111,12 +111,15 @@ def _warn_if_unusual(xn: np.ndarray, ck: Checkpoint, name: str) -> None:
                       "the result may be distorted", OutOfDistributionWarning, stacklevel=3)
 
 
+def encode_motion(motion: Motion, ck: Checkpoint, name: str) -> torch.Tensor:
+    """The latent ``(1, C', T')`` of a whole motion at the model's frame rate."""
+    x, r, _, _ = _prepare(motion, ck, name)
+    return encode(ck, x, r)
+
+
 def style_from_motions(motions: list[tuple[Motion, str]], ck: Checkpoint) -> StyleStats:
     """Style statistics pooled over the latents of one or more clips of one style."""
-    zs = []
-    for motion, name in motions:
-        x, r, _, _ = _prepare(motion, ck, name)
-        zs.append(encode(ck, x, r))
+    zs = [encode_motion(motion, ck, name) for motion, name in motions]
     mean, std = style_stats(torch.cat(zs, dim=-1))
     mean, std = mean[0, :, 0].double().numpy(), std[0, :, 0].double().numpy()
     src = motions[0][1] if len(motions) == 1 else f"{len(motions)} clips"

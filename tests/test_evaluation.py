@@ -76,6 +76,26 @@ def test_separation_is_undefined_with_one_label():
     assert M.separation(np.zeros((5, 3)), ["a"] * 5) == {"silhouette": None, "calinski_harabasz": None}
 
 
+def test_window_vectors_cover_each_clip_a_quarter_window_apart(xia_dir):
+    from msxfer import features as feat
+    from msxfer.checkpoint import load_checkpoint
+    from msxfer.evaluation.run import window_vectors
+    from msxfer.evaluation.transfers import clip_stats, style_vector
+
+    ck = load_checkpoint(DEFAULT_CHECKPOINT)
+    motion = read_bvh(xia_dir / "old_01_000.bvh")
+    long = Clip("long", "angry", "walk", "13", motion)
+    short = Clip("short", "old", "walk", "13", replace(motion, rotations=motion.rotations[:80],
+                                                      translations=motion.translations[:80]))
+    n = feat.resample(motion, ck.fps).n_frames
+    assert n > 2 * ck.window and feat.resample(short.motion, ck.fps).n_frames < ck.window
+    vecs, labels = window_vectors([long, short], ck)
+    assert labels.count("angry") == (n - ck.window) // (ck.window // 4) + 1 and labels.count("old") == 1
+    # a clip shorter than a window is one window: its vector is the clip's own f
+    assert np.allclose(vecs[-1], style_vector(clip_stats([short], ck)[0]), atol=1e-5)
+    assert not np.allclose(vecs[0], vecs[1])
+
+
 def test_foot_joints_are_found_by_name():
     names = ("Hips", "LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase", "r_ankle", "Head")
     assert M.foot_joints(names) == [3, 4, 5]
@@ -97,7 +117,7 @@ def test_foot_sliding_measures_a_foot_that_slides_where_it_was_planted():
 
 
 def test_bone_length_error_sees_a_stretched_bone(xia_dir):
-    m = read_bvh(xia_dir / "angry_13_000.bvh")
+    m = read_bvh(xia_dir / "old_01_000.bvh")
     offsets = m.skeleton.offsets.copy()
     offsets[3] *= 1.1
     longer = m.copy(translations=np.where(np.arange(m.skeleton.n_joints)[None, :, None] == 3,
@@ -111,7 +131,7 @@ def test_bone_length_error_sees_a_stretched_bone(xia_dir):
 
 
 def test_quaternion_norm_error_sees_a_non_unit_quaternion(xia_dir):
-    m = read_bvh(xia_dir / "angry_13_000.bvh")
+    m = read_bvh(xia_dir / "old_01_000.bvh")
     assert M.quat_norm_error(m) < 1e-12
     bad = m.copy()
     bad.rotations[5, 2] *= 1.01
@@ -175,6 +195,8 @@ def test_report_files_exist_and_parse(run):
     assert report["format"] == "msxfer-evaluation" and report["version"] == 1
     assert report["judge"]["status"] == "trained" and 0 <= report["judge"]["style_accuracy"] <= 1
     assert report["style_separation"]["latent"]["silhouette"] is not None
+    windows = report["style_separation"]["latent_windows"]
+    assert windows["points"] > report["style_separation"]["clips"] and windows["silhouette"] is not None
     md = (out / "report.md").read_text()
     assert "| strength |" in md and "![t-SNE](tsne.png)" in md and "(curves_1.png)" in md
     assert "(sheet_1.png)" in md

@@ -286,3 +286,15 @@ def test_ddp_prints_one_result(ddp_run):
     assert proc.returncode == 0, proc.stderr[-3000:]
     result = json.loads(proc.stdout)
     assert result["steps"] == 3 and result["checkpoint"] == str(run / "model.pt")
+
+
+def test_scale_free_separation_trains_and_is_recorded(dataset, tmp_path):
+    weights = LossWeights(triplet=1.0, separation="silhouette")
+    run_training(dataset, tmp_path / "sil", _cfg(3, weights=weights), TINY, progress=False)
+    saved = json.loads((tmp_path / "sil" / "config.json").read_text())
+    assert saved["train"]["weights"]["separation"] == "silhouette"
+    lines = [json.loads(s) for s in (tmp_path / "sil" / "log.jsonl").read_text().splitlines()]
+    assert all(0.0 < d["triplet"] <= 2.0 for d in lines)  # 1 - silhouette lies in [0, 2]
+    with pytest.raises(TrainError, match="separation 'cosine'"):
+        Trainer(ClipDataset.load(dataset), tmp_path / "bad", _cfg(weights=LossWeights(separation="cosine")), TINY,
+                progress=False)

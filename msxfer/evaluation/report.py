@@ -129,10 +129,15 @@ def _separation_md(result: dict) -> list[str]:
     kinds = [("latent concat(mean, std)", s["latent"]), ("input features (reference)", s["input_features"])]
     if "style_offsets" in s:
         kinds.insert(1, ("estimated style offsets a(f) (what a transfer moves)", s["style_offsets"]))
+    w = s.get("latent_windows")
+    if w:
+        kinds.insert(1, (f"latent concat(mean, std) per {w['window_frames']}-frame window, {w['hop_frames']} apart ({w['points']})", w))
     rows = [[name, num(v["silhouette"]), num(v["calinski_harabasz"], 4)] for name, v in kinds]
     return (["", "## Style separation", "",
              f"Per test clip, `f = concat(mean, std)` of its latent (`transfer.encode` over the whole clip at "
-             f"the model's fps), by style label ({s['clips']} clips). Higher is better for both.", ""]
+             f"the model's fps), by style label ({s['clips']} clips). Higher is better for both. The per-window "
+             "row computes the same over every training-length window of the clips' latents, overlapping: "
+             "Calinski-Harabasz grows with the number of points, silhouette does not.", ""]
             + _table(["features", "silhouette", "Calinski-Harabasz"], rows)
             + ["", f"![t-SNE]({result['figures']['tsne']})"])
 

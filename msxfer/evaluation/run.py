@@ -18,7 +18,8 @@ from ..bvh import read_bvh
 from ..checkpoint import Checkpoint, load_checkpoint
 from ..data import DataError
 from ..judge import Judge, JudgeConfig, judge_path, load_or_train
-from ..transfer import min_frames
+from ..model.adain import style_stats
+from ..transfer import encode_motion, min_frames
 from . import metrics as M
 from . import plots, report, transfers
 from .dataset import Clip, Split, load_split
@@ -155,7 +156,29 @@ def style_separation(clips: list[Clip], stats: list, ck: Checkpoint) -> dict:
     if ck.style_map is not None:  # the part of f that transfers move: each clip's estimated style offset
         a = np.stack([ck.style_map.offset(s.mean, s.std) for s in stats])
         out["style_offsets"] = M.separation(a, styles)
+    windows, labels = window_vectors(clips, ck)
+    out["latent_windows"] = M.separation(windows, labels) | dict(points=len(labels), window_frames=ck.window,
+                                                                   hop_frames=ck.window // 4)
     return out
+
+
+def window_vectors(clips: list[Clip], ck: Checkpoint) -> tuple[np.ndarray, list[str]]:
+    """``f`` of every training-length window of each clip's latent, a quarter window apart (how
+    ``preprocess`` cuts training windows by default; a clip shorter than a window gives one vector),
+    with the clip's style: the same measure over many more, overlapping points. The
+    Calinski-Harabasz index grows with the number of points, so this shows how far a clip-level
+    figure is from one over windows (the paper does not say which it used)."""
+    vecs, labels = [], []
+    for c in clips:
+        z = encode_motion(c.motion, ck, c.name)[0].double()
+        per_frame = z.shape[-1] / feat.resample(c.motion, ck.fps).n_frames  # latent frames per model frame
+        size = max(1, round(ck.window * per_frame))
+        hop = max(1, round(ck.window // 4 * per_frame))
+        for i in range(0, max(1, z.shape[-1] - size + 1), hop):
+            mean, std = style_stats(z[None, :, i:i + size])
+            vecs.append(torch.cat([mean, std], 1).flatten().numpy())
+            labels.append(c.style)
+    return np.stack(vecs), labels
 
 
 def _input_vector(clip: Clip, ck: Checkpoint) -> np.ndarray:

@@ -32,6 +32,11 @@ class LossWeights:
     recon: float = 4.0
     quat: float = 1.0
     margin: float = 5.0
+    # eq. 6 as written ("paper": one triplet per anchor, absolute margin), or on every triplet of the
+    # batch with a margin relative to the batch's mean distance ("relative"), or the batch's soft
+    # silhouette ("silhouette"); the last two cannot be met by scaling the latent up
+    separation: str = "paper"
+    relative_margin: float = 0.5
     critic_style: float = 0.0  # output judged by the frozen critic: reads as the target style
     critic_content: float = 0.0  # ... and still as the content's kind of motion
     keep: float = 0.0  # L1 between decoded output and content features (stay the same motion)
@@ -80,8 +85,8 @@ def mpfn_losses(model, batch: dict[str, Tensor], mean: Tensor, std: Tensor, w: L
     terms = {
         "content": (z_y - p).pow(2).mean(dim=(1, 2)).sqrt().mean(),
         "style": ((mu_y - mu_s).pow(2).mean(dim=(1, 2)).sqrt() + (sd_y - sd_s).pow(2).mean(dim=(1, 2)).sqrt()).mean(),
-        "triplet": _triplet(*(style_feature(z if mask is None else z[:, mask]) for z in (z_c, z_p, z_s)),
-                            margin=w.margin),
+        "triplet": separation_loss(*(style_feature(z if mask is None else z[:, mask]) for z in (z_c, z_p, z_s)),
+                                   batch.get("style"), batch.get("style_sty"), w),
         "recon": _recon(model, z_c, batch, mean, std) if w.recon else z_c.new_zeros(()),
         "quat": _unit_quat(y_raw, mean, std),
     }
@@ -101,6 +106,51 @@ def _recon(model, z_c: Tensor, batch: dict[str, Tensor], mean: Tensor, std: Tens
     """Eq. 7: the clip transferred onto itself, decoded and projected, against the input (L1)."""
     y = model.inverse(adain(z_c, *style_stats(z_c)), batch["r"])
     return (project_valid(y, mean, std) - batch["x"]).abs().mean()
+
+
+SEPARATIONS = ("paper", "relative", "silhouette")
+
+
+def separation_loss(f_a: Tensor, f_p: Tensor, f_n: Tensor, s_a: Tensor | None, s_n: Tensor | None,
+                    w: LossWeights) -> Tensor:
+    """The style-separation term: eq. 6 (``w.separation == "paper"``), or a scale-free form over all
+    ``3B`` style vectors of the batch, which needs the style labels ``s_a`` (anchor and positive)
+    and ``s_n`` (negative).
+
+    Eq. 6's hinge has an absolute margin, which a flow meets by scaling its latent: measured on the
+    unseen-style run, the term is 0 from step 500 on and gives no more gradient. Both other forms
+    divide by the batch's mean distance (detached), so only the arrangement of the clusters counts.
+    """
+    if w.separation == "paper":
+        return _triplet(f_a, f_p, f_n, w.margin)
+    if w.separation not in SEPARATIONS:
+        raise ValueError(f"separation {w.separation!r}: expected one of {', '.join(SEPARATIONS)}")
+    if s_a is None or s_n is None:
+        raise ValueError(f"separation {w.separation!r} needs the batch's style labels")
+    f = torch.cat([f_a, f_p, f_n])
+    s = torch.cat([s_a, s_a, s_n])
+    d = (f[:, None] - f[None]).pow(2).sum(-1).add(1e-8).sqrt()  # (3B, 3B); eps: a window drawn twice
+    eye = torch.eye(len(f), dtype=torch.bool, device=f.device)
+    same = (s[:, None] == s[None]) & ~eye
+    d = d / d[~eye].mean().detach()
+    if w.separation == "relative":
+        hinge = torch.relu(d[:, :, None] - d[:, None, :] + w.relative_margin)  # (i, j positive, k negative)
+        valid = same[:, :, None] & (s[:, None, None] != s[None, None, :])
+        return hinge[valid].mean()
+    return 1.0 - _soft_silhouette(d, s, same).mean()
+
+
+def _soft_silhouette(d: Tensor, s: Tensor, same: Tensor) -> Tensor:
+    """Silhouette of each point that has a partner of its style: ``(b - a) / max(a, b)`` with ``a``
+    the mean distance to its own style and ``b`` the least mean distance to another style."""
+    styles = torch.unique(s)
+    onehot = (s[:, None] == styles[None]).to(d.dtype)  # (N, S)
+    per_style = (d @ onehot) / onehot.sum(0)  # (N, S) mean distance to each style (self included)
+    own = s[:, None] == styles[None]
+    a = (d * same).sum(1) / same.sum(1).clamp_min(1)
+    b = per_style.masked_fill(own, float("inf")).min(1).values
+    keep = same.any(1)
+    return ((b - a) / torch.maximum(a, b))[keep]
 
 
 def _triplet(f_a: Tensor, f_p: Tensor, f_n: Tensor, margin: float) -> Tensor:
