@@ -118,14 +118,15 @@ def check_outputs(jobs: list[Job], inputs: list[str], force: bool) -> list[Resul
     return skipped
 
 
-def _init_worker(checkpoint: str | None, stats, strength: float, threads: int, ck=None) -> None:
+def _init_worker(checkpoint: str | None, stats, strength: float, threads: int, ck=None,
+                 foot_lock: bool = True) -> None:
     import torch
 
     from .checkpoint import load_checkpoint
 
     if threads:
         torch.set_num_threads(threads)
-    _WORKER.update(ck=ck or load_checkpoint(checkpoint), style=stats, strength=strength)
+    _WORKER.update(ck=ck or load_checkpoint(checkpoint), style=stats, strength=strength, foot_lock=foot_lock)
 
 
 def resolve_style(style: StyleRequest, ck):
@@ -145,7 +146,8 @@ def _run_job(job: Job) -> Result:
         content = read_bvh(job.input)
         with warnings.catch_warnings(record=True) as caught:  # kept with the file's result
             warnings.simplefilter("always")
-            out = transfer(content, _WORKER["style"], _WORKER["ck"], _WORKER["strength"], job.input)
+            out = transfer(content, _WORKER["style"], _WORKER["ck"], _WORKER["strength"], job.input,
+                           foot_lock=_WORKER["foot_lock"])
         Path(job.output).parent.mkdir(parents=True, exist_ok=True)
         write_bvh(job.output, out)
         note = " ".join(str(w.message) for w in caught)
@@ -156,7 +158,7 @@ def _run_job(job: Job) -> Result:
 
 
 def run_jobs(jobs: list[Job], ck, stats, strength: float, workers: int = 1,
-             progress: bool = True) -> list[Result]:
+             progress: bool = True, foot_lock: bool = True) -> list[Result]:
     """Run jobs in this process (workers=1) or in worker processes; results in job order.
 
     ``ck`` is the loaded checkpoint (workers reload it from ``ck.path``); ``stats`` the style."""
@@ -166,14 +168,14 @@ def run_jobs(jobs: list[Job], ck, stats, strength: float, workers: int = 1,
     results: list[Result] = []
     try:
         if workers <= 1 or len(jobs) < 2:
-            _init_worker(None, stats, strength, 0, ck)
+            _init_worker(None, stats, strength, 0, ck, foot_lock)
             for j in jobs:
                 results.append(_run_job(j))
                 bar.update(1)
             return results
         ctx = mp.get_context("spawn")
         with cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
-                                    initargs=(ck.path, stats, strength, 1)) as pool:
+                                    initargs=(ck.path, stats, strength, 1, None, foot_lock)) as pool:
             for r in pool.map(_run_job, jobs):
                 results.append(r)
                 bar.update(1)

@@ -98,11 +98,11 @@ def preprocess(data_dirs, output, fps, window, stride, holdout_style, pattern, s
 PRESETS = {
     # The paper's configuration (eq. 4-9 with its weights), kept reproducible.
     "paper": dict(w_content=3.0, w_style=3.0, w_triplet=0.1, w_recon=4.0, w_quat=1.0, w_critic_style=0.0,
-                  w_critic_content=0.0, w_keep=0.0, style_channels=0, style_target="clip", separation="paper"),
+                  w_critic_content=0.0, w_keep=0.0, style_channels=0, style_target="clip", separation="paper", silhouette_target=1.0),
     # The paper's losses plus losses on the decoded output (a frozen critic), with AdaIN moving only
     # the style offsets of the statistics (msxfer.style_offsets); see docs/results.md.
     "msxfer": dict(w_content=3.0, w_style=3.0, w_triplet=0.1, w_recon=0.0, w_quat=1.0, w_critic_style=1.0,
-                   w_critic_content=1.0, w_keep=1.0, style_channels=0, style_target="offset", separation="paper"),
+                   w_critic_content=1.0, w_keep=1.0, style_channels=0, style_target="offset", separation="paper", silhouette_target=1.0),
 }
 
 
@@ -136,15 +136,20 @@ PRESETS = {
 @click.option("--style-target", type=click.Choice(["clip", "offset"]),
               help="AdaIN target: the style clip's statistics (paper), or the content's with only their style part "
                    "moved, per action (msxfer.style_offsets).")
-@click.option("--separation", type=click.Choice(["paper", "relative", "silhouette"]),
-              help="Style-separation term: eq. 6 as written (absolute margin), every triplet of the batch with a "
-                   "margin relative to its mean distance, or the batch's soft silhouette.")
+@click.option("--separation", type=click.Choice(["paper", "silhouette"]),
+              help="Style-separation term (weight --w-triplet): eq. 6 as written (absolute margin), or the "
+                   "silhouette of the batch's latent style statistics by style.")
+@click.option("--silhouette-target", type=float,
+              help="With --separation silhouette: each clip's silhouette counts up to this value (default 1).")
+@click.option("--strength-mix", default=0.0, show_default=True, type=float,
+              help="Share of each batch transferred at a random strength in [0, 1] (the rest at 1), so that "
+                   "strengths below 1 are trained too.")
 @click.option("--save-every", default=250, show_default=True)
 @click.option("--resume", is_flag=True, help="Continue the run in the run directory exactly.")
 @click.option("--json", "as_json", is_flag=True)
 @friendly
 def train(dataset, run_dir, preset, steps, batch, lr, seed, device, flow_steps, width, heads, layers, coupling,
-          temporal, save_every, resume, as_json, **loss_options):
+          temporal, strength_mix, save_every, resume, as_json, **loss_options):
     """Train M-PFN on a preprocessed dataset (torchrun for several processes)."""
     from .model.losses import LossWeights
     from .training import TrainConfig, run_training
@@ -153,9 +158,11 @@ def train(dataset, run_dir, preset, steps, batch, lr, seed, device, flow_steps, 
     opts.update({k: v for k, v in loss_options.items() if v is not None})
     weights = LossWeights(opts["w_content"], opts["w_style"], opts["w_triplet"], opts["w_recon"], opts["w_quat"],
                           critic_style=opts["w_critic_style"], critic_content=opts["w_critic_content"],
-                          keep=opts["w_keep"], separation=opts["separation"])
+                          keep=opts["w_keep"], separation=opts["separation"],
+                          silhouette_target=opts["silhouette_target"])
     cfg = TrainConfig(steps=steps, batch=batch, lr=lr, seed=seed, device=device, save_every=save_every,
-                      weights=weights, style_channels=opts["style_channels"], style_target=opts["style_target"])
+                      weights=weights, style_channels=opts["style_channels"], style_target=opts["style_target"],
+                      strength_mix=strength_mix)
     overrides = dict(steps=flow_steps, width=width, heads=heads, layers=layers, coupling=coupling,
                      temporal=temporal, ff=2 * width)
     result = run_training(dataset, run_dir, cfg, overrides, resume=resume)
@@ -172,13 +179,16 @@ def train(dataset, run_dir, preset, steps, batch, lr, seed, device, flow_steps, 
 @click.option("-o", "--output", type=click.Path(path_type=Path), help="Output .bvh, or folder for a folder of contents.")
 @click.option("--strength", default=1.0, show_default=True, type=float, help="0 = content unchanged, 1 = full style.")
 @click.option("--checkpoint", default=None, type=click.Path(path_type=Path), help="Default: the shipped checkpoint.")
+@click.option("--foot-lock/--no-foot-lock", default=True, show_default=True,
+              help="Hold the feet to the content's while its feet are planted (leg IK), so no sliding is added.")
 @click.option("--jobs", default=1, show_default=True, type=click.IntRange(1, 256), help="Worker processes.")
 @click.option("--shard", default=None, metavar="I/N", help="Only the I-th of N deterministic slices of a folder.")
 @click.option("--force", is_flag=True, help="Overwrite existing output files.")
 @click.option("--list-styles", is_flag=True, help="List the checkpoint's named styles and exit.")
 @click.option("--json", "as_json", is_flag=True, help="Machine-readable report on stdout.")
 @friendly
-def transfer(content, style_path, style_name, output, strength, checkpoint, jobs, shard, force, list_styles, as_json):
+def transfer(content, style_path, style_name, output, strength, checkpoint, foot_lock, jobs, shard, force, list_styles,
+             as_json):
     """Transfer a style onto CONTENT (a .bvh file or a folder of them).
 
     The style is a clip STYLE (.bvh), a folder of clips of one style (statistics pooled), or
@@ -211,7 +221,7 @@ def transfer(content, style_path, style_name, output, strength, checkpoint, jobs
     blocked = batch.check_outputs(jobs_list, [j.input for j in jobs_list] + list(files), force)
     blocked_in = {r.input for r in blocked}
     todo = [j for j in jobs_list if j.input not in blocked_in]
-    results = batch.run_jobs(todo, ck, stats, strength, jobs) + blocked
+    results = batch.run_jobs(todo, ck, stats, strength, jobs, foot_lock=foot_lock) + blocked
     order = {j.input: k for k, j in enumerate(jobs_list)}
     results.sort(key=lambda r: order[r.input])
     _report(results, as_json, single=not content.is_dir())
@@ -307,9 +317,11 @@ def preview(files, output, labels, fps, size, overlay, follow, names, every, max
               help="Report folder (report.json, report.md, transfers.tsv, pngs).")
 @click.option("--checkpoint", default=None, type=click.Path(path_type=Path), help="Default: the shipped checkpoint.")
 @click.option("--strengths", default="0.25,0.5,0.75,1", show_default=True, help="Comma-separated style strengths.")
+@click.option("--foot-lock/--no-foot-lock", default=True, show_default=True,
+              help="Evaluate transfers with the foot lock on (as `transfer` does by default) or off.")
 @click.option("--json", "as_json", is_flag=True, help="The whole report as JSON on stdout.")
 @friendly
-def evaluate(data_dir, report_dir, checkpoint, strengths, as_json):
+def evaluate(data_dir, report_dir, checkpoint, strengths, foot_lock, as_json):
     """Evaluate a checkpoint on the labelled test split of DATA_DIR (judge, metrics, report)."""
     from .evaluation import EvalConfig, evaluate as run
     from .evaluation.report import json_safe, rich_table
@@ -318,7 +330,7 @@ def evaluate(data_dir, report_dir, checkpoint, strengths, as_json):
         values = tuple(float(s) for s in strengths.split(",") if s.strip())
     except ValueError:
         raise click.ClickException(f"--strengths {strengths!r}: expected numbers separated by commas") from None
-    result = run(data_dir, report_dir, checkpoint, EvalConfig(strengths=values))
+    result = run(data_dir, report_dir, checkpoint, EvalConfig(strengths=values, foot_lock=foot_lock))
     if as_json:
         _emit(json_safe(result), True, "")
         return

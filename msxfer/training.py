@@ -46,6 +46,7 @@ class TrainConfig:
     critic_steps: int = 600
     style_target: str = "clip"  # AdaIN target in training: the style clip's statistics, or "offset"
     offset_every: int = 100  # steps between refits of the style offsets (style_target "offset")
+    strength_mix: float = 0.0  # share of each batch transferred at a random strength in [0, 1] (the rest at 1)
     weights: LossWeights = field(default_factory=LossWeights)
 
     @property
@@ -126,6 +127,8 @@ class Trainer:
         self.critic = None
         if cfg.style_target not in ("clip", "offset"):
             raise TrainError(f"style target {cfg.style_target!r}: expected clip or offset")
+        if not 0.0 <= cfg.strength_mix <= 1.0:
+            raise TrainError(f"strength mix {cfg.strength_mix}: expected a share between 0 and 1")
         if cfg.weights.separation not in SEPARATIONS:
             raise TrainError(f"separation {cfg.weights.separation!r}: expected one of {', '.join(SEPARATIONS)}")
         self.offsets: torch.Tensor | None = None  # (styles, actions + 1, 2C'), refitted every offset_every steps
@@ -156,6 +159,11 @@ class Trainer:
         b = dict(x=pick(self.x, a), r=pick(self.r, a), x_pos=pick(self.x, p), r_pos=pick(self.r, p),
                  x_sty=pick(self.x, n), r_sty=pick(self.r, n), style=labels(self.ds.style, a),
                  style_sty=labels(self.ds.style, n), content=labels(self.ds.content, a))
+        if self.cfg.strength_mix > 0:  # a dial that works: intermediate strengths are trained too
+            a = np.ones(self.cfg.batch, dtype=np.float32)
+            n = int(round(self.cfg.strength_mix * self.cfg.batch))
+            a[:n] = self.rng.uniform(0.0, 1.0, n)
+            b["strength"] = torch.from_numpy(a).to(self.device)
         if self.offsets is not None:
             # the change of style as it shows in the anchor's action (label -1: the last slot, additive)
             b["delta"] = self.offsets[b["style_sty"], b["content"]] - self.offsets[b["style"], b["content"]]

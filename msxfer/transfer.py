@@ -4,7 +4,8 @@ The network runs at the checkpoint's frame rate; what it changes is measured the
 rotation ``delta = q_out * q_rec^-1`` (``q_rec`` being the flow's own decoding of the unchanged
 latent), interpolated to the content's own frame times and applied to the content's own
 rotations. So the content keeps its frame count, frame rate, detail at 120 fps, root path,
-heading and bone lengths, and strength 0 (or the clip's own style) returns it exactly.
+heading and bone lengths, and strength 0 (or the clip's own style) returns it exactly. Last, the
+feet are held to the content's during its foot contacts (``msxfer.footlock``).
 """
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ import torch
 from . import features as feat
 from . import rotations as rot
 from .checkpoint import Checkpoint
+from .footlock import lock_feet
 from .model import adain, style_stats
 from .motion import Motion, Skeleton
 
@@ -29,6 +31,10 @@ class TransferError(ValueError):
 
 class OutOfDistributionWarning(UserWarning):
     """A clip whose joint rotations lie far outside what the checkpoint was trained on."""
+
+
+class FootLockWarning(UserWarning):
+    """Feet that could not be locked (no legs found by joint name)."""
 
 
 OOD_SIGMA = 16.0  # normalised units; real Xia test clips reach about 10 (heavy tails)
@@ -148,8 +154,12 @@ def target_stats(z_c: torch.Tensor, style: StyleStats, ck: Checkpoint) -> tuple[
 
 
 def transfer(content: Motion, style: StyleStats, ck: Checkpoint, strength: float = 1.0,
-             name: str = "content") -> Motion:
-    """``content`` with the style ``style`` at ``strength`` (0 = unchanged, 1 = full style)."""
+             name: str = "content", foot_lock: bool = True) -> Motion:
+    """``content`` with the style ``style`` at ``strength`` (0 = unchanged, 1 = full style).
+
+    ``foot_lock``: during the content's foot contacts, the output's feet move as the content's do
+    (``msxfer.footlock``: two-bone IK on the legs), so the transfer adds no foot sliding; a
+    skeleton whose legs cannot be found by joint name gets a warning and no lock."""
     if not np.isfinite(strength):
         raise TransferError(f"strength must be a number, got {strength}")
     x, r, h, m = _prepare(content, ck, name)
@@ -174,6 +184,11 @@ def transfer(content: Motion, style: StyleStats, ck: Checkpoint, strength: float
     out = content.copy(rotations=rotations)
     if not np.all(np.isfinite(out.rotations)):
         raise TransferError(f"{name}: the model produced non-finite rotations; nothing was written")
+    if foot_lock:
+        out, info = lock_feet(out, content)
+        if not info["legs"]:
+            warnings.warn(f"{name}: feet not locked: {info.get('reason', 'no leg found')}", FootLockWarning,
+                          stacklevel=2)
     return out
 
 

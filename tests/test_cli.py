@@ -191,9 +191,10 @@ def test_preprocess_and_train_commands(tmp_path, monkeypatch):
     _one_error_line(_invoke("preprocess", "bvh", "-o", "tiny.npz"), "tiny.npz", "--force")
     assert (tmp_path / "tiny.npz").read_bytes() == before
     r = _invoke("train", "tiny.npz", "-o", "run", "--steps", "2", "--flow-steps", "2", "--width", "16",
-                "--batch", "4", "--device", "cpu", "--separation", "relative", "--json")
+                "--batch", "4", "--device", "cpu", "--separation", "silhouette", "--silhouette-target", "0.7", "--json")
     assert r.exit_code == 0, r.output
-    assert json.loads((tmp_path / "run" / "config.json").read_text())["train"]["weights"]["separation"] == "relative"
+    saved = json.loads((tmp_path / "run" / "config.json").read_text())["train"]["weights"]
+    assert saved["separation"] == "silhouette" and saved["silhouette_target"] == 0.7
     result = json.loads(r.stdout)
     assert result["steps"] == 2 and Path(result["checkpoint"]).is_file()
     assert set(result["loss"]) >= {"content", "style", "triplet", "recon", "quat", "total"}

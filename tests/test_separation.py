@@ -1,4 +1,4 @@
-"""The style-separation term of training: eq. 6 as written, and its two scale-free forms."""
+"""The style-separation term of training: eq. 6 as written, and the batch's silhouette."""
 from __future__ import annotations
 
 import numpy as np
@@ -26,10 +26,9 @@ def test_paper_form_is_eq6_and_is_met_by_scaling_the_latent():
     assert float(separation_loss(100 * f_a, 100 * f_p, 100 * f_n, s_a, s_n, w)) == 0.0
 
 
-@pytest.mark.parametrize("form", ["relative", "silhouette"])
-def test_scale_free_forms_do_not_change_when_the_latent_is_scaled(form):
+def test_the_silhouette_form_does_not_change_when_the_latent_is_scaled():
     f_a, f_p, f_n, s_a, s_n = _batch()
-    w = LossWeights(separation=form)
+    w = LossWeights(separation="silhouette")
     base = separation_loss(f_a, f_p, f_n, s_a, s_n, w)
     scaled = separation_loss(100 * f_a, 100 * f_p, 100 * f_n, s_a, s_n, w)
     assert float(base) > 0 and torch.allclose(base, scaled, rtol=1e-4)
@@ -46,18 +45,19 @@ def test_silhouette_form_is_one_minus_the_silhouette_coefficient():
     assert abs(float(loss) - expected) < 1e-6
 
 
-@pytest.mark.parametrize("form", ["relative", "silhouette"])
-def test_scale_free_forms_fall_as_clusters_tighten(form):
-    w = LossWeights(separation=form)
+def test_the_silhouette_form_falls_as_clusters_tighten_and_stops_at_its_target():
+    w = LossWeights(separation="silhouette")
     loose = separation_loss(*_batch(spread=3.0), w)
     tight = separation_loss(*_batch(spread=0.05), w)
     assert float(tight) < float(loose)
-    if form == "relative":  # tight clusters far apart meet the relative margin: the hinge is off
-        assert float(tight) == 0.0
+    # with a target, points whose silhouette reaches it no longer count: tight clusters give 0
+    capped = LossWeights(separation="silhouette", silhouette_target=0.6)
+    assert float(separation_loss(*_batch(spread=0.05), capped)) == 0.0
+    assert 0.0 < float(separation_loss(*_batch(spread=3.0), capped)) < float(loose)
 
 
-@pytest.mark.parametrize("form", ["relative", "silhouette"])
-def test_scale_free_forms_have_a_gradient(form):
+@pytest.mark.parametrize("form", ["silhouette"])
+def test_the_silhouette_form_has_a_gradient(form):
     f_a, f_p, f_n, s_a, s_n = (t.requires_grad_() if t.is_floating_point() else t for t in _batch(spread=3.0))
     f_a[0].data.copy_(f_p[0].data)  # a window drawn twice: zero distance must not give NaN
     separation_loss(f_a, f_p, f_n, s_a, s_n, LossWeights(separation=form)).backward()
@@ -70,5 +70,5 @@ def test_unknown_form_and_missing_labels_are_refused():
     with pytest.raises(ValueError, match="expected one of"):
         separation_loss(f_a, f_p, f_n, s_a, s_n, LossWeights(separation="cosine"))
     with pytest.raises(ValueError, match="style labels"):
-        separation_loss(f_a, f_p, f_n, None, None, LossWeights(separation="relative"))
+        separation_loss(f_a, f_p, f_n, None, None, LossWeights(separation="silhouette"))
     assert np.isfinite(float(separation_loss(f_a, f_p, f_n, None, None, LossWeights())))

@@ -298,3 +298,24 @@ def test_scale_free_separation_trains_and_is_recorded(dataset, tmp_path):
     with pytest.raises(TrainError, match="separation 'cosine'"):
         Trainer(ClipDataset.load(dataset), tmp_path / "bad", _cfg(weights=LossWeights(separation="cosine")), TINY,
                 progress=False)
+
+
+def test_strength_mix_trains_intermediate_strengths(dataset, tmp_path):
+    trainer = Trainer(ClipDataset.load(dataset), tmp_path, _critic_cfg(batch=16, strength_mix=0.5), TINY,
+                      progress=False)
+    trainer.initialise()
+    trainer.prepare_critic()
+    b = trainer.batch()
+    a = b["strength"]
+    assert a.shape == (16,) and bool((a[8:] == 1).all()) and bool(((a[:8] >= 0) & (a[:8] < 1)).all())
+    terms = mpfn_losses(trainer.model, b, trainer.mean, trainer.std, trainer.cfg.weights, trainer.critic)
+    full = mpfn_losses(trainer.model, {k: v for k, v in b.items() if k != "strength"}, trainer.mean, trainer.std,
+                       trainer.cfg.weights, trainer.critic)
+    assert all(torch.isfinite(v) for v in terms.values())
+    # a weaker transfer stays nearer the content: the output moves less from it
+    assert terms["keep"].item() < full["keep"].item()
+    b["strength"] = torch.zeros(16)  # strength 0: the content itself, nothing to restyle
+    zero = mpfn_losses(trainer.model, b, trainer.mean, trainer.std, trainer.cfg.weights, trainer.critic)
+    assert zero["style"].item() < 1e-3 and zero["content"].item() < 1e-3
+    with pytest.raises(TrainError, match="strength mix"):
+        Trainer(ClipDataset.load(dataset), tmp_path / "bad", _cfg(strength_mix=1.5), TINY, progress=False)

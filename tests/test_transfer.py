@@ -301,3 +301,37 @@ def test_transfer_does_not_modify_its_inputs(clips, style_stats, ck):
 def test_outputs_are_written_next_to_nothing_else(transferred):
     folder = Path(transferred[0][3]).parent
     assert sorted(p.name for p in folder.iterdir()) == sorted(p.name for p, *_ in transferred)
+
+
+def test_the_foot_lock_removes_the_sliding_the_transfer_adds(transferred, clips, style_stats, ck):
+    from msxfer.evaluation import metrics as M
+    from msxfer.judge import skeleton_height
+
+    sk = clips[0][2].skeleton
+    feet, scale = M.foot_joints(sk.names), skeleton_height(sk)
+    names = sorted(style_stats)
+    content, locked, free = [], [], []
+    for (p, m, out, _), (_, s, _) in list(zip(transferred, clips))[::4]:
+        unlocked = transfer(m, style_stats[names[(names.index(s) + 1) % len(names)]], ck, 1.0, str(p),
+                            foot_lock=False)
+        pc = world_positions(m)
+        c, o, share = M.foot_sliding(pc, world_positions(out), feet, m.fps, scale)
+        if share:
+            content.append(c)
+            locked.append(o)
+            free.append(M.foot_sliding(pc, world_positions(unlocked), feet, m.fps, scale)[1])
+            assert np.array_equal(out.translations, unlocked.translations)
+    content, locked, free = map(np.mean, (content, locked, free))
+    assert free > 3 * content, "the check needs outputs that slide without the lock"
+    assert locked < 1.5 * content, (content, locked, free)
+
+
+def test_a_skeleton_whose_legs_are_not_found_is_warned_about(clips, style_stats, ck, monkeypatch):
+    import importlib
+
+    T = importlib.import_module("msxfer.transfer")  # the module (msxfer.transfer is the function)
+    monkeypatch.setattr(T, "lock_feet", lambda out, content: (out, {"legs": {}, "reason": "no leg found: test"}))
+    _, s, m = clips[0]
+    with pytest.warns(T.FootLockWarning, match="feet not locked: no leg found"):
+        out = transfer(m, style_stats["old" if s != "old" else "sexy"], ck, 1.0, "walk.bvh")
+    assert out.n_frames == m.n_frames

@@ -9,6 +9,7 @@ import numpy as np
 from sklearn.metrics import calinski_harabasz_score, silhouette_score
 
 from .. import features as feat
+from ..footlock import contact_mask  # the one definition of a foot contact (also M.contact_mask)
 from ..motion import Motion, local_positions, world_positions
 
 FOOT_WORDS = ("foot", "toe", "ankle")
@@ -64,18 +65,6 @@ def quat_norm_error(m: Motion) -> float:
 def foot_joints(names: tuple[str, ...] | list[str]) -> list[int]:
     """Indices of the joints whose name says foot, toe or ankle (any case)."""
     return [k for k, n in enumerate(names) if any(w in n.lower() for w in FOOT_WORDS)]
-
-
-def contact_mask(pos: np.ndarray, fps: float, scale: float, height: float = 0.05,
-                 speed: float = 0.5) -> np.ndarray:
-    """Contact frames ``(T, F)`` of foot joints with world positions ``pos (T, F, 3)``: lower than
-    ``height`` x scale above that joint's lowest point in the clip, and slower than ``speed`` x scale
-    per second."""
-    ground = pos[..., 1].min(axis=0)
-    v = np.linalg.norm(np.diff(pos, axis=0, prepend=pos[:1]), axis=-1) * fps
-    if len(pos) > 1:
-        v[0] = v[1]
-    return (pos[..., 1] - ground < height * scale) & (v < speed * scale)
 
 
 def horizontal_speed(pos: np.ndarray, fps: float) -> np.ndarray:

@@ -163,7 +163,10 @@ def _transfer_md(t: dict) -> list[str]:
     lines += _table(head, rows)
     lines += ["", "Foot sliding: mean horizontal speed (file units / s) of the foot and toe joints over the "
               "content's contact frames (foot lower than 5% of the skeleton's height above its lowest point "
-              "and slower than 0.5 heights / s), in the output and in the content.", "",
+              "and slower than 0.5 heights / s), in the output and in the content. "
+              + ("Foot lock on (as `transfer` does by default): the feet follow the content's during its "
+                 "contacts." if t.get("foot_lock", True) else "Foot lock off (`--no-foot-lock`): the model's "
+                 "output as it is."), "",
               "Style accuracy per target style at the top strength:", ""]
     per = t["per_target_style"]
     return lines + _table(list(per), [[pct(v) for v in per.values()]])

@@ -42,6 +42,7 @@ class EvalConfig:
     judge: JudgeConfig = field(default_factory=JudgeConfig)
     curve_pairs: int = 2
     threads: int = 1  # torch threads while evaluating (restored after): its tensors are small
+    foot_lock: bool = True  # as ``msxfer transfer`` does by default
 
 
 def evaluate(data_dir: str | Path, out_dir: str | Path, checkpoint: str | Path | None = None,
@@ -80,13 +81,15 @@ def _evaluate(data_dir: Path, out: Path, checkpoint, config: EvalConfig, progres
     stats = transfers.clip_stats(split.test, ck)
     result["style_separation"] = style_separation(split.test, stats, ck)
     clock.lap("separation")
-    rows = transfers.transfer_matrix(split.test, stats, ck, judge, config.strengths, config.seed, progress)
+    rows = transfers.transfer_matrix(split.test, stats, ck, judge, config.strengths, config.seed, progress,
+                                     config.foot_lock)
     result["transfer"] = summarise(rows, split.test, judge, config.strengths)
-    ident = transfers.identity_errors(split.test, stats, ck)
+    ident = transfers.identity_errors(split.test, stats, ck, config.foot_lock)
     result["transfer"]["identity_error_max"] = float(ident.max())
+    result["transfer"]["foot_lock"] = config.foot_lock
     clock.lap("transfer matrix")
     result["content_consistency"] = transfers.content_consistency(
-        split.test, stats, ck, config.cc_fps, config.cc_max_frames, progress=progress)
+        split.test, stats, ck, config.cc_fps, config.cc_max_frames, progress=progress, foot_lock=config.foot_lock)
     clock.lap("content consistency")
     result["figures"] = _figures(out, split, stats, ck, rows, config)
     clock.lap("figures")
@@ -224,7 +227,8 @@ def _figures(out: Path, split: Split, stats: list, ck: Checkpoint, rows: list[di
     curves = []
     for k, (i, j) in enumerate(_curve_pairs(split.test, rows, config)):
         c, s = split.test[i], split.test[j]
-        outm = transfers.transfer(c.motion, stats[j], ck, max(config.strengths), name=c.name)
+        outm = transfers.transfer(c.motion, stats[j], ck, max(config.strengths), name=c.name,
+                                  foot_lock=config.foot_lock)
         name = f"curves_{k + 1}.png"
         title = f"{c.name} ({c.style} {c.content}) -> style of {s.name} ({s.style}), strength {max(config.strengths):g}"
         labels = plots.curves_png(c.motion, outm, title, out / name)

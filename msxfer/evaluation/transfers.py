@@ -60,7 +60,8 @@ class _Content:
 
 
 def transfer_matrix(clips: list[Clip], stats: list[StyleStats], ck: Checkpoint, judge: Judge,
-                    strengths: tuple[float, ...], seed: int = 0, progress: bool = True) -> list[dict]:
+                    strengths: tuple[float, ...], seed: int = 0, progress: bool = True,
+                    foot_lock: bool = True) -> list[dict]:
     """One row per (content, target style, strength) with every per-transfer metric."""
     pick = choose_style_clips(clips, seed)
     styles = sorted({c.style for c in clips})
@@ -76,7 +77,7 @@ def transfer_matrix(clips: list[Clip], stats: list[StyleStats], ck: Checkpoint, 
         for s in styles:
             j = pick[(i, s)]
             for a in strengths:
-                out = transfer(clip.motion, stats[j], ck, a, name=clip.name)
+                out = transfer(clip.motion, stats[j], ck, a, name=clip.name, foot_lock=foot_lock)
                 row = _row(content, out, clips[j], target_vector(stats[i], stats[j], ck), a, ck, feet, scale)
                 if a == top:
                     row["bvh_roundtrip"] = bvh_roundtrip_ok(out, clip.motion)
@@ -132,14 +133,15 @@ def copy_baseline(clips: list[Clip], judge: Judge) -> dict:
     return dict(style_accuracy=float(np.mean(hits)), content_kept=float(np.mean(kept)) if kept else None)
 
 
-def identity_errors(clips: list[Clip], stats: list[StyleStats], ck: Checkpoint) -> np.ndarray:
+def identity_errors(clips: list[Clip], stats: list[StyleStats], ck: Checkpoint, foot_lock: bool = True) -> np.ndarray:
     """Max world-position error ``(N,)`` of transferring each clip's own style onto itself (strength 1)."""
-    return np.array([M.max_position_error(transfer(c.motion, s, ck, 1.0, name=c.name), c.motion)
+    return np.array([M.max_position_error(transfer(c.motion, s, ck, 1.0, name=c.name, foot_lock=foot_lock), c.motion)
                      for c, s in zip(clips, stats)])
 
 
 def content_consistency(clips: list[Clip], stats: list[StyleStats], ck: Checkpoint, fps: float = 60.0,
-                        max_frames: int | None = 200, strength: float = 1.0, progress: bool = True) -> dict:
+                        max_frames: int | None = 200, strength: float = 1.0, progress: bool = True,
+                        foot_lock: bool = True) -> dict:
     """MoST's content consistency: for every ordered pair (a, b) of clips of the same style, a clip
     with itself included, transfer (content a, style b) and measure, in root-local joint positions,
     the sum over joints of the L2 distance between output and content averaged over frames.
@@ -152,7 +154,7 @@ def content_consistency(clips: list[Clip], stats: list[StyleStats], ck: Checkpoi
     pairs = [(a, b) for a in range(len(clips)) for b in range(len(clips)) if clips[a].style == clips[b].style]
     same, diff = [], []
     for a, b in tqdm(pairs, desc="content consistency", unit="pair", disable=not progress, file=sys.stderr):
-        out = transfer(clips[a].motion, stats[b], ck, strength, name=clips[a].name)
+        out = transfer(clips[a].motion, stats[b], ck, strength, name=clips[a].name, foot_lock=foot_lock)
         d = M.cc_distance(ref[a], M.cc_positions(out, fps, joints, max_frames))
         (same if clips[a].content == clips[b].content else diff).append(d)
     mean = lambda v: float(np.mean(v)) if v else None  # noqa: E731

@@ -70,7 +70,14 @@ def critic_accuracy(critic: Critic, x: Tensor, style: Tensor, content: Tensor) -
     return s_acc, c_acc
 
 
-def critic_losses(critic: Critic, y: Tensor, target_style: Tensor, content: Tensor) -> tuple[Tensor, Tensor]:
-    """Cross-entropies of the decoded output ``y``: target style, and the content's own label."""
+def critic_losses(critic: Critic, y: Tensor, target_style: Tensor, content: Tensor,
+                  style_weight: Tensor | None = None) -> tuple[Tensor, Tensor]:
+    """Cross-entropies of the decoded output ``y``: target style, and the content's own label.
+    ``style_weight (B,)``: each output's share in the style term (its strength), None for equal."""
     s_logit, c_logit = critic(y)
-    return F.cross_entropy(s_logit, target_style), _content_ce(c_logit, content)
+    if style_weight is None:
+        style = F.cross_entropy(s_logit, target_style)
+    else:
+        style = (F.cross_entropy(s_logit, target_style, reduction="none") * style_weight).sum() \
+            / style_weight.sum().clamp_min(1e-6)
+    return style, _content_ce(c_logit, content)

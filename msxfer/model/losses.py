@@ -32,11 +32,11 @@ class LossWeights:
     recon: float = 4.0
     quat: float = 1.0
     margin: float = 5.0
-    # eq. 6 as written ("paper": one triplet per anchor, absolute margin), or on every triplet of the
-    # batch with a margin relative to the batch's mean distance ("relative"), or the batch's soft
-    # silhouette ("silhouette"); the last two cannot be met by scaling the latent up
+    # eq. 6 as written ("paper": one triplet per anchor, absolute margin), or the silhouette of the
+    # batch's style vectors ("silhouette"), which scaling the latent cannot change; each point's
+    # silhouette counts up to silhouette_target (1: all the way)
     separation: str = "paper"
-    relative_margin: float = 0.5
+    silhouette_target: float = 1.0
     critic_style: float = 0.0  # output judged by the frozen critic: reads as the target style
     critic_content: float = 0.0  # ... and still as the content's kind of motion
     keep: float = 0.0  # L1 between decoded output and content features (stay the same motion)
@@ -65,6 +65,8 @@ def mpfn_losses(model, batch: dict[str, Tensor], mean: Tensor, std: Tensor, w: L
     batch: ``x``, ``r`` (anchor content clips, (B, C, T), (B, 4, T)); ``x_pos``, ``r_pos`` (another
     clip of the anchor's style); ``x_sty``, ``r_sty`` (a clip of another style: the style input of
     the transfer and the triplet's negative); with a critic also ``style_sty`` (B,) and ``content`` (B,);
+    optionally ``strength`` (B,): each transfer's AdaIN strength (1 where absent), the style term
+    then aims at the blended statistics and the critic's style term is weighted by it;
     optionally ``delta`` (B, 2C'): the AdaIN target is then the content's own statistics shifted by
     the style offsets ``O[style_sty, content] - O[style, content]`` (``msxfer.style_offsets``), not the
     style clip's.
@@ -78,7 +80,12 @@ def mpfn_losses(model, batch: dict[str, Tensor], mean: Tensor, std: Tensor, w: L
         mu_s, sd_s = shifted_stats(*style_stats(z_c), batch["delta"])
     else:  # the paper: the style clip's statistics
         mu_s, sd_s = style_stats(z_s)
-    p = adain(z_c, mu_s, sd_s, channels=mask)
+    a = batch.get("strength")
+    p = adain(z_c, mu_s, sd_s, 1.0 if a is None else a, channels=mask)
+    if a is not None:  # what a transfer at strength a aims at: the statistics blended (AdaIN is affine)
+        mu_c, sd_c = style_stats(z_c)
+        k = a.reshape(-1, 1, 1)
+        mu_s, sd_s = k * mu_s + (1 - k) * mu_c, k * sd_s + (1 - k) * sd_c
     y_raw = model.inverse(p, batch["r"])
     z_y = model(project_valid(y_raw, mean, std), batch["r"])
     mu_y, sd_y = style_stats(z_y)
@@ -94,7 +101,8 @@ def mpfn_losses(model, batch: dict[str, Tensor], mean: Tensor, std: Tensor, w: L
              + w.recon * terms["recon"] + w.quat * terms["quat"])
     if critic is not None:
         y = project_valid(y_raw, mean, std)
-        terms["critic_style"], terms["critic_content"] = critic_losses(critic, y, batch["style_sty"], batch["content"])
+        terms["critic_style"], terms["critic_content"] = critic_losses(critic, y, batch["style_sty"], batch["content"],
+                                                                       style_weight=a)
         terms["keep"] = (y - batch["x"]).abs().mean()
         total = total + w.critic_style * terms["critic_style"] + w.critic_content * terms["critic_content"] \
             + w.keep * terms["keep"]
@@ -108,18 +116,18 @@ def _recon(model, z_c: Tensor, batch: dict[str, Tensor], mean: Tensor, std: Tens
     return (project_valid(y, mean, std) - batch["x"]).abs().mean()
 
 
-SEPARATIONS = ("paper", "relative", "silhouette")
+SEPARATIONS = ("paper", "silhouette")
 
 
 def separation_loss(f_a: Tensor, f_p: Tensor, f_n: Tensor, s_a: Tensor | None, s_n: Tensor | None,
                     w: LossWeights) -> Tensor:
-    """The style-separation term: eq. 6 (``w.separation == "paper"``), or a scale-free form over all
-    ``3B`` style vectors of the batch, which needs the style labels ``s_a`` (anchor and positive)
-    and ``s_n`` (negative).
+    """The style-separation term: eq. 6 (``w.separation == "paper"``), or ``mean(relu(target -
+    s_i))`` over the silhouettes ``s_i`` of all ``3B`` style vectors of the batch by style, which
+    needs the style labels ``s_a`` (anchor and positive) and ``s_n`` (negative).
 
     Eq. 6's hinge has an absolute margin, which a flow meets by scaling its latent: measured on the
-    unseen-style run, the term is 0 from step 500 on and gives no more gradient. Both other forms
-    divide by the batch's mean distance (detached), so only the arrangement of the clusters counts.
+    unseen-style run, the term is 0 from step 500 on and gives no more gradient. The silhouette is a
+    ratio of distances, so only the arrangement of the clusters counts.
     """
     if w.separation == "paper":
         return _triplet(f_a, f_p, f_n, w.margin)
@@ -132,12 +140,7 @@ def separation_loss(f_a: Tensor, f_p: Tensor, f_n: Tensor, s_a: Tensor | None, s
     d = (f[:, None] - f[None]).pow(2).sum(-1).add(1e-8).sqrt()  # (3B, 3B); eps: a window drawn twice
     eye = torch.eye(len(f), dtype=torch.bool, device=f.device)
     same = (s[:, None] == s[None]) & ~eye
-    d = d / d[~eye].mean().detach()
-    if w.separation == "relative":
-        hinge = torch.relu(d[:, :, None] - d[:, None, :] + w.relative_margin)  # (i, j positive, k negative)
-        valid = same[:, :, None] & (s[:, None, None] != s[None, None, :])
-        return hinge[valid].mean()
-    return 1.0 - _soft_silhouette(d, s, same).mean()
+    return torch.relu(w.silhouette_target - _soft_silhouette(d, s, same)).mean()
 
 
 def _soft_silhouette(d: Tensor, s: Tensor, same: Tensor) -> Tensor:

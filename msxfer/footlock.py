@@ -1,0 +1,261 @@
+"""Foot lock: pin an output's feet where the content's feet are planted, by two-bone leg IK.
+
+``lock_feet(output, content)`` is a post-process for a transfer's output (which keeps the content's
+frame count, root path and bone lengths but not its joint rotations, so planted feet slide). Also
+here, the project's one definition of a foot contact, ``contact_mask`` (``evaluation.metrics``
+measures sliding with it). Legs are found by joint name: an ankle (a name with "foot" or "ankle",
+not "toe"), its parent the knee and grandparent the hip. Positions are in file units, +Y up.
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import rotations as rot
+from .motion import Motion, Skeleton, forward_kinematics, world_positions
+
+ANKLE_WORDS = ("foot", "ankle")
+_TINY = 1e-9
+
+
+def contact_mask(pos: np.ndarray, fps: float, scale: float, height: float = 0.05,
+                 speed: float = 0.5) -> np.ndarray:
+    """Contact frames ``(T, F)`` of foot joints with world positions ``pos (T, F, 3)``: lower than
+    ``height`` x scale above that joint's lowest point in the clip, and slower than ``speed`` x scale
+    per second."""
+    ground = pos[..., 1].min(axis=0)
+    v = np.linalg.norm(np.diff(pos, axis=0, prepend=pos[:1]), axis=-1) * fps
+    if len(pos) > 1:
+        v[0] = v[1]
+    return (pos[..., 1] - ground < height * scale) & (v < speed * scale)
+
+
+@dataclass(frozen=True)
+class Leg:
+    """Joint indices of one leg: hip (upper leg), knee, ankle and the ankle's toe child (or None)."""
+
+    label: str
+    hip: int
+    knee: int
+    ankle: int
+    toe: int | None
+
+
+def side_of(name: str) -> str:
+    """The side a joint name says (``LeftFoot``, ``l_ankle``, ``foot.R``): "left", "right", else the name."""
+    low = name.lower()
+    for side in ("left", "right"):
+        if side in low:
+            return side
+    # a leading l/r before a separator or a capital (l_ankle, LFoot), or a trailing one (foot.R)
+    m = re.match(r"([lr])(?:[_.\-\s]|(?=[A-Z]))", low[:1] + name[1:]) or re.search(r"[_.\-\s]([lr])$", low)
+    return {"l": "left", "r": "right"}[m.group(1)] if m else name
+
+
+def find_legs(motion: Motion) -> tuple[list[Leg], dict[str, str]]:
+    """The legs of ``motion``'s skeleton, and why each side that has none was skipped."""
+    sk: Skeleton = motion.skeleton
+    names = [n.lower() for n in sk.names]
+    is_ankle = [any(w in n for w in ANKLE_WORDS) and "toe" not in n for n in names]
+    lengths = np.linalg.norm(motion.translations, axis=-1).min(axis=0, initial=np.inf)
+    legs, skipped = [], {}
+    for a in range(sk.n_joints):
+        if not is_ankle[a] or _has_ankle_above(sk.parents, is_ankle, a):
+            continue
+        label = side_of(sk.names[a])
+        if label in skipped or any(leg.label == label for leg in legs):
+            label = sk.names[a]  # a second ankle on one side: known by its own name
+        knee = int(sk.parents[a])
+        hip = int(sk.parents[knee]) if knee >= 0 else -1
+        if hip < 0 or sk.parents[hip] < 0:
+            skipped[label] = f"{sk.names[a]}: chain too short (needs a hip that is not the root and a knee)"
+        elif min(lengths[knee], lengths[a]) <= _TINY:
+            skipped[label] = f"{sk.names[a]}: a leg bone of zero length"
+        else:
+            toes = [c for c in np.flatnonzero(sk.parents == a) if "toe" in names[c]]
+            legs.append(Leg(label, hip, knee, a, int(toes[0]) if toes else None))
+    for side in ("left", "right"):
+        if side not in skipped and all(leg.label != side for leg in legs):
+            skipped[side] = "no foot or ankle joint"
+    return legs, skipped
+
+
+def _has_ankle_above(parents: np.ndarray, is_ankle: list[bool], j: int) -> bool:
+    p = parents[j]
+    while p >= 0:
+        if is_ankle[p]:
+            return True
+        p = parents[p]
+    return False
+
+
+def lock_weights(contact: np.ndarray, pos: np.ndarray, frame_time: float, blend: float
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """IK weight ``(T,)`` in [0, 1] and goal ``(T, 3)`` of a foot with contact frames ``contact (T,)``.
+
+    Each contiguous contact segment's goal is the mean of ``pos (T, 3)`` over it, at weight 1;
+    frames within ``blend`` seconds before and after it (and not in another segment) ramp from 0 to
+    1 (smoothstep). Where ramps overlap the goals are averaged by weight. Weight 0 elsewhere.
+    """
+    t = len(contact)
+    total = np.zeros(t)
+    goal_sum = np.zeros((t, 3))
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], contact.astype(np.int8), [0]])))
+    ramp = int(np.floor(blend / frame_time + 1e-9)) if blend > 0 else 0
+    for s, e in zip(edges[::2], edges[1::2]):
+        idx = np.arange(max(0, s - ramp), min(t, e + ramp))
+        dist = np.maximum(np.maximum(s - idx, idx - (e - 1)), 0) * frame_time
+        x = np.clip(1.0 - dist / blend, 0.0, 1.0) if blend > 0 else (dist == 0).astype(float)
+        w = x * x * (3.0 - 2.0 * x)
+        w[contact[idx] & ((idx < s) | (idx >= e))] = 0.0  # a ramp never reaches into another segment
+        total[idx] += w
+        goal_sum[idx] += w[:, None] * pos[s:e].mean(axis=0)
+    goal = goal_sum / np.where(total > 0, total, 1.0)[:, None]
+    return np.minimum(total, 1.0), goal
+
+
+def lock_feet(output: Motion, content: Motion, blend: float = 0.1) -> tuple[Motion, dict]:
+    """``output`` with its ankles held to the content's during the content's foot contacts, and
+    what was done.
+
+    Contacts are detected on the content with ``contact_mask`` at the content's skeleton height
+    (``judge.skeleton_height``, as the evaluation does): a foot is in contact where its ankle or its
+    toe (the ankle's child named "toe", if any) is. Per contact segment, the output's ankle follows
+    the content's ankle, shifted by the mean of (output - content) over the segment: the output keeps
+    its own foot placement, and its foot moves during the contact only as the content's did, so the
+    sliding the transfer added goes and an output equal to the content is left as it is. ``blend``
+    seconds before and after, the ankle eases from its own path to that goal (``lock_weights``).
+    Only the local rotations of each leg's hip, knee and ankle change, and only on those frames
+    (``two_bone_ik``); the ankle keeps its world orientation. Returns a new Motion (the inputs are
+    not changed) and an info dict: ``legs`` (per leg label: joint names, ``contact_frames``,
+    ``segments``, ``changed_frames``, ``unreachable_frames`` where the goal was out of the leg's
+    reach and the leg was stretched toward it), ``skipped`` (side -> why), and ``reason`` when
+    nothing was changed.
+    """
+    if output.n_frames != content.n_frames or not output.skeleton.same_topology(content.skeleton):
+        return output.copy(), {"legs": {}, "skipped": {},
+                               "reason": "output and content differ in frame count or skeleton"}
+    legs, skipped = find_legs(output)
+    info: dict = {"legs": {}, "skipped": skipped}
+    if not legs:
+        return output.copy(), info | {"reason": "no leg found: " + "; ".join(skipped.values())}
+    from .judge import skeleton_height  # the project's body scale (judge imports torch: only when needed)
+
+    scale = skeleton_height(content.skeleton)
+    content_pos = world_positions(content)
+    rotations = output.rotations.copy()
+    names = output.skeleton.names
+    for leg in legs:
+        feet = [leg.ankle] if leg.toe is None else [leg.ankle, leg.toe]
+        contact = contact_mask(content_pos[:, feet], content.fps, scale).any(axis=1)
+        world_rot, world_pos = forward_kinematics(output.copy(rotations=rotations))
+        shift, offset = lock_weights(contact, world_pos[:, leg.ankle] - content_pos[:, leg.ankle],
+                                     output.frame_time, blend)
+        goal = content_pos[:, leg.ankle] + offset
+        pa = world_pos[:, leg.ankle]
+        target = pa + shift[:, None] * (goal - pa)
+        # frames whose ankle is already there are left bit for bit (an output equal to the content)
+        f = np.flatnonzero((shift > 0) & (np.linalg.norm(target - pa, axis=-1) > _TINY * scale))
+        entry = dict(hip=names[leg.hip], knee=names[leg.knee], ankle=names[leg.ankle],
+                     toe=None if leg.toe is None else names[leg.toe], contact_frames=int(contact.sum()),
+                     segments=int(np.sum(np.diff(np.concatenate([[0], contact.astype(np.int8)])) == 1)),
+                     changed_frames=int(len(f)), unreachable_frames=0)
+        info["legs"][leg.label] = entry
+        if not len(f):
+            continue
+        new, unreachable = two_bone_ik(world_rot[f], world_pos[f], output.skeleton.parents, leg, target[f])
+        for j, q in zip((leg.hip, leg.knee, leg.ankle), new):
+            rotations[f, j] = q
+        entry["unreachable_frames"] = int(unreachable.sum())
+    if not any(e["contact_frames"] for e in info["legs"].values()):
+        info["reason"] = "no foot contact in the content"
+    return output.copy(rotations=rotations), info
+
+
+def two_bone_ik(world_rot: np.ndarray, world_pos: np.ndarray, parents: np.ndarray, leg: Leg,
+                target: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+    """New local rotations ``(N, 4)`` of the hip, knee and ankle that put the ankle at ``target (N, 3)``.
+
+    ``world_rot (N, J, 4)`` and ``world_pos (N, J, 3)`` are the pose's forward kinematics. The knee
+    bends toward where it bends now: the pole is the knee's current offset from the hip-ankle line,
+    so the new leg plane (through the hip, the target and that direction) is the current plane when
+    the target lies in it, and the knee turns about that plane's normal. The ankle keeps its world
+    rotation. A target out of reach
+    gets the leg stretched (or folded) as far as it goes toward it. Also returns which frames were
+    out of reach ``(N,)``.
+    """
+    ph, pk, pa = world_pos[:, leg.hip], world_pos[:, leg.knee], world_pos[:, leg.ankle]
+    l1 = np.linalg.norm(pk - ph, axis=-1)
+    l2 = np.linalg.norm(pa - pk, axis=-1)
+    thigh, shin = (pk - ph) / l1[:, None], (pa - pk) / l2[:, None]
+    reach = target - ph
+    dist = np.linalg.norm(reach, axis=-1)
+    lo, hi = np.abs(l1 - l2), l1 + l2
+    unreachable = (dist > hi) | (dist < lo)
+    d = np.clip(dist, np.maximum(lo, _TINY * hi), hi)
+    u = _unit(reach, pa - ph, _TINY * hi)
+    # the new thigh: angle alpha from the hip-target line (law of cosines), toward the pole
+    cos_a = np.clip((l1 * l1 + d * d - l2 * l2) / (2.0 * l1 * d), -1.0, 1.0)
+    sin_a = np.sqrt(1.0 - cos_a * cos_a)
+    # the pole: the knee's offset from the hip-ankle line (its bend direction), else the knee itself
+    along = _unit(pa - ph, -thigh, _TINY * hi)
+    bend = (pk - ph) - np.sum((pk - ph) * along, axis=-1, keepdims=True) * along
+    v = _perp_unit(u, bend / hi[:, None], (pk - ph) / hi[:, None])
+    new_thigh = cos_a[:, None] * u + sin_a[:, None] * v
+    normal_new = np.cross(v, u)  # the leg plane's normal, oriented as cross(thigh, hip->ankle)
+    normal_old = _perp_unit(thigh, np.cross(thigh, (pa - ph) / hi[:, None]), normal_new)
+    d_hip = _frame_rotation(thigh, normal_old, new_thigh, normal_new)
+    new_knee = ph + l1[:, None] * new_thigh
+    new_shin = _unit(ph + d[:, None] * u - new_knee, new_thigh, _TINY * hi)
+    d_knee = _arc(rot.rotate(d_hip, shin), new_shin, normal_new)
+    hip_world = rot.multiply(d_hip, world_rot[:, leg.hip])
+    knee_world = rot.multiply(d_knee, rot.multiply(d_hip, world_rot[:, leg.knee]))
+    hip_parent = world_rot[:, parents[leg.hip]]
+    local = (rot.multiply(rot.conjugate(hip_parent), hip_world),
+             rot.multiply(rot.conjugate(hip_world), knee_world),
+             rot.multiply(rot.conjugate(knee_world), world_rot[:, leg.ankle]))
+    return tuple(rot.normalize(q) for q in local), unreachable
+
+
+def _perp_unit(axis: np.ndarray, *candidates: np.ndarray) -> np.ndarray:
+    """Unit part ``(N, 3)`` perpendicular to unit ``axis (N, 3)`` of the first candidate (per row)
+    whose perpendicular part is longer than ``_TINY``; candidates are at most about unit length.
+    World X and Z come last, so there always is one."""
+    out = np.zeros_like(axis)
+    found = np.zeros(len(axis), dtype=bool)
+    for c in (*candidates, np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0])):
+        c = np.broadcast_to(c, axis.shape)
+        p = c - np.sum(c * axis, axis=-1, keepdims=True) * axis
+        n = np.linalg.norm(p, axis=-1)
+        ok = ~found & (n > _TINY)
+        out[ok] = p[ok] / n[ok, None]
+        found |= ok
+    return out
+
+
+def _unit(x: np.ndarray, fallback: np.ndarray, eps: np.ndarray) -> np.ndarray:
+    """``x (N, 3)`` normalised; rows not longer than ``eps (N,)`` take ``fallback`` normalised, or -Y."""
+    out = np.tile([0.0, -1.0, 0.0], (len(x), 1))
+    for c in (fallback, x):
+        n = np.linalg.norm(c, axis=-1)
+        ok = n > eps
+        out[ok] = c[ok] / n[ok, None]
+    return out
+
+
+def _frame_rotation(a: np.ndarray, n: np.ndarray, b: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """Rotations ``(N, 4)`` taking each orthonormal pair ``(a, n)`` to ``(b, m)`` (all ``(N, 3)``)."""
+    src = np.stack([a, n, np.cross(a, n)], axis=-1)
+    dst = np.stack([b, m, np.cross(b, m)], axis=-1)
+    return rot.from_matrix(dst @ np.swapaxes(src, -1, -2))
+
+
+def _arc(a: np.ndarray, b: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Shortest rotations ``(N, 4)`` taking unit ``a`` to unit ``b``; a half turn about ``axis``
+    where they are opposite."""
+    q = np.concatenate([1.0 + np.sum(a * b, axis=-1, keepdims=True), np.cross(a, b)], axis=-1)
+    flat = np.linalg.norm(q, axis=-1) < 1e-12
+    q[flat] = np.concatenate([np.zeros((int(flat.sum()), 1)), axis[flat]], axis=-1)
+    return rot.normalize(q)

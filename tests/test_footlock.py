@@ -1,0 +1,369 @@
+"""msxfer.footlock: feet pinned during the content's contacts by two-bone IK, on synthetic legs
+whose contacts are known, and on a perturbed real walk (skipped without the Xia data)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from msxfer import footlock as FL
+from msxfer import rotations as rot
+from msxfer.bvh import read_bvh
+from msxfer.evaluation import metrics as M
+from msxfer.judge import skeleton_height
+from msxfer.motion import Motion, Skeleton, forward_kinematics, world_positions
+
+FPS = 30.0
+T = 90
+X, Z = np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0])
+ROOT_CH = ("Xposition", "Yposition", "Zposition", "Zrotation", "Yrotation", "Xrotation")
+ROT_CH = ("Zrotation", "Yrotation", "Xrotation")
+# name, parent, offset: legs hang along -Y, toes point +Z (forward)
+JOINTS = (
+    ("Hips", -1, (0.0, 0.0, 0.0)),
+    ("Spine", 0, (0.0, 10.0, 0.0)),
+    ("Head", 1, (0.0, 30.0, 0.0)),
+    ("LeftUpLeg", 0, (9.0, -5.0, 0.0)),
+    ("LeftLeg", 3, (0.0, -42.0, 0.0)),
+    ("LeftFoot", 4, (0.0, -40.0, 0.0)),
+    ("LeftToeBase", 5, (0.0, -4.0, 12.0)),
+    ("RightUpLeg", 0, (-9.0, -5.0, 0.0)),
+    ("RightLeg", 7, (0.0, -42.0, 0.0)),
+    ("RightFoot", 8, (0.0, -40.0, 0.0)),
+    ("RightToeBase", 9, (0.0, -4.0, 12.0)),
+)
+LEGS = {"left": (3, 4, 5), "right": (7, 8, 9)}
+PLANTED = {"left": (30, 60), "right": (10, 22)}  # frames where the content's foot does not move
+
+
+def _skeleton(joints=JOINTS) -> Skeleton:
+    return Skeleton(tuple(j[0] for j in joints), np.array([j[1] for j in joints]),
+                    np.array([j[2] for j in joints], dtype=float),
+                    tuple(ROOT_CH if j[1] < 0 else ROT_CH for j in joints))
+
+
+def _motion(sk: Skeleton, rotations: np.ndarray) -> Motion:
+    trans = np.tile(sk.offsets, (len(rotations), 1, 1))
+    trans[:, 0] = (3.0, 88.0, -2.0)
+    return Motion(sk, rotations, trans, 1.0 / FPS)
+
+
+def _lift(start: int, end: int) -> np.ndarray:
+    """0 on frames [start, end), easing up to 1 within 8 frames outside."""
+    f = np.arange(T)
+    x = np.clip(np.maximum(start - f, f - (end - 1)) / 8.0, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def _leg_rotations(hip_x, knee_x, hip_z=0.0) -> tuple[np.ndarray, np.ndarray]:
+    zeros = np.zeros(T)
+    hip = rot.multiply(rot.from_axis_angle(np.tile(X, (T, 1)), hip_x + zeros),
+                       rot.from_axis_angle(np.tile(Z, (T, 1)), hip_z + zeros))
+    return hip, rot.from_axis_angle(np.tile(X, (T, 1)), knee_x + zeros)
+
+
+def _content_and_output(sideways: float = 0.15) -> tuple[Motion, Motion]:
+    """A content whose feet are planted on ``PLANTED`` (knees bent forward, root still, turned 0.4
+    rad), and an output whose leg rotations swing (``sideways``: also out of the leg's plane)."""
+    sk = _skeleton()
+    q = np.tile([1.0, 0.0, 0.0, 0.0], (T, sk.n_joints, 1))
+    q[:, 0] = rot.from_axis_angle(np.tile([0.0, 1.0, 0.0], (T, 1)), np.full(T, 0.4))
+    out = q.copy()
+    t = np.arange(T) / FPS
+    for k, (side, (hip, knee, _)) in enumerate(LEGS.items()):
+        lift = _lift(*PLANTED[side])
+        q[:, hip], q[:, knee] = _leg_rotations(-(0.3 + 0.5 * lift), 0.6 + 1.0 * lift)
+        wobble = np.sin(2 * np.pi * 1.3 * t + k)
+        out[:, hip], out[:, knee] = _leg_rotations(-(0.3 + 0.5 * lift) + 0.25 * wobble,
+                                                   0.6 + 1.0 * lift + 0.2 * np.cos(2 * np.pi * 1.1 * t),
+                                                   sideways * wobble)
+    return _motion(sk, q), _motion(sk, out)
+
+
+def _contacts(content: Motion, side: str) -> np.ndarray:
+    """The content's contact frames of one foot: its ankle's or its toe's."""
+    ankle = LEGS[side][2]
+    pos = world_positions(content)[:, [ankle, ankle + 1]]
+    return FL.contact_mask(pos, content.fps, skeleton_height(content.skeleton)).any(axis=1)
+
+
+def _segments(mask: np.ndarray) -> list[tuple[int, int]]:
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
+    return list(zip(edges[::2], edges[1::2]))
+
+
+def _same_rotation_error(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.minimum(np.abs(a - b).max(-1), np.abs(a + b).max(-1)).max())
+
+
+@pytest.fixture(scope="module")
+def locked():
+    content, output = _content_and_output()
+    before = (content.rotations.copy(), output.rotations.copy(), output.translations.copy())
+    result, info = FL.lock_feet(output, content, blend=0.1)
+    return content, output, result, info, before
+
+
+# ------------------------------------------------------------------------------------- contacts
+
+def test_contact_mask_is_one_definition_and_finds_the_planted_frames(locked):
+    assert M.contact_mask is FL.contact_mask
+    content = locked[0]
+    for side, (s, e) in PLANTED.items():
+        mask = _contacts(content, side)
+        assert mask[s:e].all()
+        assert not mask[np.abs(np.arange(T) - (s + e) / 2) > (e - s) / 2 + 8].any()  # lifted: no contact
+        assert len(_segments(mask)) == 1
+
+
+def test_lock_weights_ramp_smoothly_and_only_near_segments():
+    contact = np.zeros(40, dtype=bool)
+    contact[10:20] = True
+    contact[23:30] = True  # 3 frames after the first segment: its ramp would reach into this one
+    pos = np.arange(40.0)[:, None] * np.array([1.0, 0.0, 2.0])
+    w, goal = FL.lock_weights(contact, pos, frame_time=0.01, blend=0.05)
+    assert np.all(w[:6] == 0) and np.all(w[34:] == 0)  # 5 frames = 0.05 s: the ramp ends at weight 0
+    assert np.all(np.diff(w[5:11]) > 0) and 0 < w[6] < w[9] < 1
+    assert np.all(w[contact] == 1)
+    first, second = pos[10:20].mean(axis=0), pos[23:30].mean(axis=0)
+    assert np.allclose(goal[10:20], first) and np.allclose(goal[23:30], second)
+    assert np.allclose(goal[6:10], first) and np.allclose(goal[30:34], second)
+    # between two near segments the goal passes from one to the other by weight, without a jump
+    between = goal[20:23, 0]
+    assert first[0] < between.min() and np.all(np.diff(between) > 0) and between.max() < second[0]
+    assert np.all(FL.lock_weights(contact, pos, 0.01, 0.0)[0] == contact)
+
+
+# ----------------------------------------------------------------------------- synthetic legs
+
+def test_planted_feet_stop_sliding_and_follow_the_contents_feet(locked):
+    content, output, result, info, _ = locked
+    p_con, p_out, p_res = world_positions(content), world_positions(output), world_positions(result)
+    assert set(info["legs"]) == {"left", "right"} and info["skipped"] == {} and "reason" not in info
+    for side, (_, _, ankle) in LEGS.items():
+        mask = _contacts(content, side)
+        assert info["legs"][side]["contact_frames"] == mask.sum() and info["legs"][side]["segments"] == 1
+        before = M.horizontal_speed(p_out[:, [ankle]], FPS)[mask, 0].mean()
+        after = M.horizontal_speed(p_res[:, [ankle]], FPS)[mask, 0].mean()
+        assert before > 20.0  # the output really slides (file units / s)
+        assert after < 0.1 * before, (side, before, after)
+        for s, e in _segments(mask):  # the content's ankle, shifted by the mean output - content
+            goal = p_con[s:e, ankle] + (p_out[s:e, ankle] - p_con[s:e, ankle]).mean(axis=0)
+            assert np.abs(p_res[s:e, ankle] - goal).max() < 1e-6
+
+
+def test_only_the_legs_rotate_and_far_frames_are_bitwise_identical(locked):
+    content, output, result, _, (c_rot, o_rot, o_trans) = locked
+    assert np.array_equal(content.rotations, c_rot) and np.array_equal(output.rotations, o_rot)
+    assert np.array_equal(output.translations, o_trans)  # inputs untouched
+    assert np.array_equal(result.translations, output.translations)
+    assert result.n_frames == output.n_frames and result.frame_time == output.frame_time
+    legs = [j for chain in LEGS.values() for j in chain]
+    others = [j for j in range(len(JOINTS)) if j not in legs]
+    assert np.array_equal(result.rotations[:, others], output.rotations[:, others])
+    assert np.abs(np.linalg.norm(result.rotations, axis=-1) - 1.0).max() < 1e-9
+    ramp = 3  # 0.1 s at 30 fps
+    near = np.zeros(T, dtype=bool)
+    for side in LEGS:
+        for s, e in _segments(_contacts(content, side)):
+            near[max(0, s - ramp):e + ramp] = True
+    assert (~near).sum() >= 10
+    assert np.array_equal(result.rotations[~near], output.rotations[~near])
+    changed = np.abs(result.rotations - output.rotations).max(axis=(1, 2)) > 1e-6
+    assert changed[near].mean() > 0.9
+    bones = M.bone_lengths(world_positions(result), result.skeleton.parents)
+    assert np.allclose(bones, M.bone_lengths(world_positions(output), output.skeleton.parents), atol=1e-9)
+
+
+def test_ankles_keep_their_world_orientation(locked):
+    _, output, result, _, _ = locked
+    r_out, r_res = forward_kinematics(output)[0], forward_kinematics(result)[0]
+    for _, _, ankle in LEGS.values():
+        assert _same_rotation_error(r_out[:, ankle], r_res[:, ankle]) < 1e-6
+        assert not np.allclose(result.rotations[:, ankle], output.rotations[:, ankle])  # its local one changed
+
+
+def test_the_knee_keeps_bending_in_its_plane():
+    content, output = _content_and_output(sideways=0.0)  # the legs swing within their own plane
+    result, _ = FL.lock_feet(output, content)
+    p_out, p_res = world_positions(output), world_positions(result)
+    for hip, knee, ankle in LEGS.values():
+        def normal(p):
+            n = np.cross(p[:, knee] - p[:, hip], p[:, ankle] - p[:, hip])
+            return n / np.linalg.norm(n, axis=-1, keepdims=True)
+        assert np.einsum("ti,ti->t", normal(p_out), normal(p_res)).min() > 1 - 1e-9
+        # and it still bends forward (+Z of the hips, turned 0.4 rad about +Y): no knee flipped back
+        forward = rot.rotate(output.rotations[:, 0], np.tile(Z, (T, 1)))
+        mid = 0.5 * (p_res[:, hip] + p_res[:, ankle])
+        assert np.einsum("ti,ti->t", p_res[:, knee] - mid, forward).min() > 0
+
+
+def test_the_knee_stays_a_hinge(locked):
+    """Seen from the thigh, the leg plane's normal (the knee's bend axis) does not move."""
+    _, output, result, _, _ = locked
+    (r_out, p_out), (r_res, p_res) = forward_kinematics(output), forward_kinematics(result)
+    for hip, knee, ankle in LEGS.values():
+        def axis(r, p):
+            n = np.cross(p[:, knee] - p[:, hip], p[:, ankle] - p[:, hip])
+            return rot.rotate(rot.conjugate(r[:, hip]), n / np.linalg.norm(n, axis=-1, keepdims=True))
+        assert np.abs(axis(r_out, p_out) - axis(r_res, p_res)).max() < 1e-9
+
+
+def _one_frame(pose_knee: float) -> Motion:
+    sk = _skeleton()
+    q = np.tile([1.0, 0.0, 0.0, 0.0], (1, sk.n_joints, 1))
+    q[0, 3] = rot.from_axis_angle(X, -0.5 * pose_knee)
+    q[0, 4] = rot.from_axis_angle(X, pose_knee)
+    trans = sk.offsets[None].copy()
+    trans[0, 0] = (0.0, 88.0, 0.0)
+    return Motion(sk, q, trans, 1.0 / FPS)
+
+
+def _solve(m: Motion, target) -> tuple[Motion, np.ndarray]:
+    legs, _ = FL.find_legs(m)
+    leg = next(leg for leg in legs if leg.label == "left")
+    wr, wp = forward_kinematics(m)
+    new, unreachable = FL.two_bone_ik(wr, wp, m.skeleton.parents, leg, np.asarray(target, float)[None])
+    q = m.rotations.copy()
+    for j, r in zip((leg.hip, leg.knee, leg.ankle), new):
+        q[:, j] = r
+    return m.copy(rotations=q), unreachable
+
+
+def test_the_knee_bends_the_way_it_bent_for_a_target_off_the_leg_line():
+    m = _one_frame(0.1)  # nearly straight, knee slightly forward (+Z)
+    p0 = world_positions(m)[0]
+    target = p0[5] + np.array([0.0, 6.0, 20.0])  # well forward: the old knee is behind the new hip-target line
+    out, unreachable = _solve(m, target)
+    p1 = world_positions(out)[0]
+    assert not unreachable.any() and np.linalg.norm(p1[5] - target) < 1e-6
+    line = (target - p1[3]) / np.linalg.norm(target - p1[3])
+    bend = (p1[4] - p1[3]) - np.dot(p1[4] - p1[3], line) * line
+    assert bend[2] > 1.0 and abs(bend[0]) < 1e-9  # forward, in the leg's own plane (x = const)
+
+
+@pytest.mark.parametrize("knee", [0.7, 0.0])
+def test_an_unreachable_target_stretches_the_leg_toward_it_without_nan(knee):
+    m = _one_frame(knee)
+    p0 = world_positions(m)[0]
+    hip, ankle = p0[3], p0[5]
+    target = hip + np.array([60.0, -150.0, 80.0])  # far beyond the 82 units of the leg
+    out, unreachable = _solve(m, target)
+    p1 = world_positions(out)[0]
+    assert unreachable.all() and np.isfinite(out.rotations).all()
+    assert np.linalg.norm(p1[5] - target) < np.linalg.norm(ankle - target) - 1.0
+    direction = (target - hip) / np.linalg.norm(target - hip)
+    assert np.allclose(p1[5], hip + 82.0 * direction, atol=1e-6)  # straight, pointing at the target
+    assert np.allclose(np.linalg.norm(p1[[4, 5]] - p1[[3, 4]], axis=-1), [42.0, 40.0])
+
+
+@pytest.mark.parametrize("knee, offset", [(0.0, (0.0, 20.0, 0.0)),  # straight leg, target on its line
+                                          (0.7, None),                # target at the hip itself
+                                          (0.7, (0.0, 10.0, -30.0))])  # reachable, behind
+def test_degenerate_targets_give_finite_unit_rotations(knee, offset):
+    m = _one_frame(knee)
+    p0 = world_positions(m)[0]
+    target = p0[3] if offset is None else p0[5] + np.array(offset)
+    out, _ = _solve(m, target)
+    assert np.isfinite(out.rotations).all()
+    assert np.abs(np.linalg.norm(out.rotations, axis=-1) - 1.0).max() < 1e-9
+    p1 = world_positions(out)[0]
+    assert np.allclose(np.linalg.norm(p1[[4, 5]] - p1[[3, 4]], axis=-1), [42.0, 40.0])
+    if offset is not None:  # reachable: reached
+        assert np.linalg.norm(p1[5] - target) < 1e-6
+    else:  # as close as the leg folds (|42 - 40| = 2)
+        assert np.linalg.norm(p1[5] - target) == pytest.approx(2.0, abs=1e-6)
+
+
+def test_an_output_equal_to_its_content_is_left_bit_for_bit(xia_dir):
+    content = read_bvh(xia_dir / "angry_01_000.bvh")
+    result, info = FL.lock_feet(content.copy(), content)
+    assert sum(leg["contact_frames"] for leg in info["legs"].values()) > 0
+    assert np.array_equal(result.rotations, content.rotations)
+    assert all(leg["changed_frames"] == 0 for leg in info["legs"].values())
+
+
+def test_the_feet_move_during_a_contact_as_the_contents_do():
+    """A content foot that creeps while planted: the locked output creeps the same way, shifted."""
+    content, output = _content_and_output()
+    creep = content.copy()
+    creep.translations[:, 0, 0] += np.linspace(0.0, 3.0, T)  # the whole body drifts 3 units in x
+    shifted = output.copy()
+    shifted.translations[:, 0, 0] += np.linspace(0.0, 3.0, T)
+    result, _ = FL.lock_feet(shifted, creep)
+    p_c, p_o, p_r = world_positions(creep), world_positions(shifted), world_positions(result)
+    for side, (_, _, ankle) in LEGS.items():
+        for s, e in _segments(_contacts(creep, side)):
+            goal = p_c[s:e, ankle] + (p_o[s:e, ankle] - p_c[s:e, ankle]).mean(axis=0)
+            assert np.abs(p_r[s:e, ankle] - goal).max() < 1e-6
+
+
+# ------------------------------------------------------------------------------ which legs
+
+def test_a_skeleton_without_legs_comes_back_unchanged_with_a_reason():
+    joints = (("Root", -1, (0.0, 0.0, 0.0)), ("Spine", 0, (0.0, 10.0, 0.0)), ("Head", 1, (0.0, 30.0, 0.0)),
+              ("LeftArm", 1, (15.0, 25.0, 0.0)), ("LeftHand", 3, (20.0, 0.0, 0.0)))
+    sk = _skeleton(joints)
+    rng = np.random.default_rng(0)
+    q = rot.normalize(rng.normal(size=(T, sk.n_joints, 4)))
+    content, output = _motion(sk, q), _motion(sk, rot.normalize(q + 0.1))
+    result, info = FL.lock_feet(output, content)
+    assert result is not output
+    assert np.array_equal(result.rotations, output.rotations)
+    assert np.array_equal(result.translations, output.translations)
+    assert info["legs"] == {} and "no leg" in info["reason"]
+    assert set(info["skipped"]) == {"left", "right"}
+    cut = output.copy(rotations=output.rotations[:10], translations=output.translations[:10])
+    short, reason = FL.lock_feet(cut, content)
+    assert np.array_equal(short.rotations, output.rotations[:10]) and "frame count" in reason["reason"]
+
+
+def test_a_side_that_cannot_be_used_is_skipped_and_said():
+    joints = list(JOINTS)
+    joints[9] = ("RightFoot", 0, (-9.0, -87.0, 0.0))  # hangs from the root: no knee, no hip
+    joints[4] = ("LeftLeg", 3, (0.0, 0.0, 0.0))  # a thigh of zero length
+    rest = np.tile([1.0, 0, 0, 0], (T, len(joints), 1))
+    legs, skipped = FL.find_legs(_motion(_skeleton(tuple(joints)), rest))
+    assert legs == []
+    assert "too short" in skipped["right"] and "zero length" in skipped["left"]
+    content, output = _content_and_output()
+    joints = list(JOINTS)
+    joints[9] = ("RightFoot", 0, (-9.0, -87.0, 0.0))
+    sk = _skeleton(tuple(joints))
+    result, info = FL.lock_feet(_motion(sk, output.rotations), _motion(sk, content.rotations))
+    assert set(info["legs"]) == {"left"} and "too short" in info["skipped"]["right"]
+    assert np.array_equal(result.rotations[:, 9], output.rotations[:, 9])
+    assert not np.array_equal(result.rotations[:, 4], output.rotations[:, 4])
+
+
+@pytest.mark.parametrize("name, side", [("LeftFoot", "left"), ("RightAnkle", "right"), ("l_ankle", "left"),
+                                        ("LFoot", "left"), ("foot.R", "right"), ("Foot", "Foot")])
+def test_sides_are_read_from_joint_names(name, side):
+    assert FL.side_of(name) == side
+
+
+# ------------------------------------------------------------------------------- real data
+
+def test_a_perturbed_real_walk_stops_sliding(xia_dir):
+    content = read_bvh(xia_dir / "angry_01_000.bvh")
+    sk = content.skeleton
+    output = content.copy()
+    t = np.arange(content.n_frames) * content.frame_time
+    n = content.n_frames
+    for j in ("LeftUpLeg", "LeftLeg", "RightUpLeg", "RightLeg"):
+        k = sk.index(j)
+        wobble = rot.from_axis_angle(np.tile(X, (n, 1)), 0.15 * np.sin(2 * np.pi * 1.7 * t + k))
+        output.rotations[:, k] = rot.multiply(output.rotations[:, k], wobble)
+    result, info = FL.lock_feet(output, content)
+    assert {leg["ankle"] for leg in info["legs"].values()} == {"LeftFoot", "RightFoot"}
+    scale, feet = skeleton_height(sk), M.foot_joints(sk.names)
+    pc, po, pr = world_positions(content), world_positions(output), world_positions(result)
+    _, slide_out, _ = M.foot_sliding(pc, po, feet, content.fps, scale)
+    _, slide_res, _ = M.foot_sliding(pc, pr, feet, content.fps, scale)
+    assert slide_out > 10.0 and slide_res < 0.15 * slide_out, (slide_out, slide_res)
+    # the ankles move during contacts as the content's do, no more
+    ankles = [sk.index("LeftFoot"), sk.index("RightFoot")]
+    ankle_content, ankle_out, _ = M.foot_sliding(pc, po, ankles, content.fps, scale)
+    assert M.foot_sliding(pc, pr, ankles, content.fps, scale)[1] < min(1.2 * ankle_content, 0.2 * ankle_out)
+    assert np.isfinite(result.rotations).all() and M.quat_norm_error(result) < 1e-9
+    assert np.array_equal(result.translations, output.translations)
+    assert M.bone_length_error(result, content, pr, pc) < 1e-9
