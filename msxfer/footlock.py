@@ -148,6 +148,10 @@ def lock_feet(output: Motion, content: Motion, blend: float = 0.1) -> tuple[Moti
     rotations = output.rotations.copy()
     names = output.skeleton.names
     for leg in legs:
+        hinge = knee_hinge(np.concatenate([content.rotations[:, leg.knee], output.rotations[:, leg.knee]]))
+        if hinge is None:
+            info["skipped"][leg.label] = f"{names[leg.knee]}: the knee never bends, so its hinge axis is unknown"
+            continue
         feet = [leg.ankle] if leg.toe is None else [leg.ankle, leg.toe]
         contact = contact_mask(content_pos[:, feet], content.fps, scale).any(axis=1)
         world_rot, world_pos = forward_kinematics(output.copy(rotations=rotations))
@@ -165,91 +169,79 @@ def lock_feet(output: Motion, content: Motion, blend: float = 0.1) -> tuple[Moti
         info["legs"][leg.label] = entry
         if not len(f):
             continue
-        new, unreachable = two_bone_ik(world_rot[f], world_pos[f], output.skeleton.parents, leg, target[f])
+        new, unreachable = two_bone_ik(world_rot[f], world_pos[f], output.skeleton.parents, leg, target[f],
+                                       hinge)
         for j, q in zip((leg.hip, leg.knee, leg.ankle), new):
             rotations[f, j] = q
         entry["unreachable_frames"] = int(unreachable.sum())
-    if not any(e["contact_frames"] for e in info["legs"].values()):
+    if not info["legs"]:
+        info["reason"] = "no usable leg: " + "; ".join(info["skipped"].values())
+    elif not any(e["contact_frames"] for e in info["legs"].values()):
         info["reason"] = "no foot contact in the content"
     return output.copy(rotations=rotations), info
 
 
+def knee_hinge(knee_rotations: np.ndarray) -> np.ndarray | None:
+    """The knee's hinge axis ``(3,)`` in its parent's (the hip's) frame: the mean axis of its local
+    rotations ``(T, 4)`` over the clip, weighted by how far each bends; None if it never bends."""
+    q = knee_rotations * np.where(knee_rotations[:, :1] < 0, -1.0, 1.0)  # the short way round
+    v = q[:, 1:].sum(axis=0)  # sum of sin(angle / 2) * axis
+    n = np.linalg.norm(v)
+    return v / n if n > 1e-3 * len(q) else None
+
+
 def two_bone_ik(world_rot: np.ndarray, world_pos: np.ndarray, parents: np.ndarray, leg: Leg,
-                target: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+                target: np.ndarray, hinge: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
     """New local rotations ``(N, 4)`` of the hip, knee and ankle that put the ankle at ``target (N, 3)``.
 
-    ``world_rot (N, J, 4)`` and ``world_pos (N, J, 3)`` are the pose's forward kinematics. The knee
-    bends toward where it bends now: the pole is the knee's current offset from the hip-ankle line,
-    so the new leg plane (through the hip, the target and that direction) is the current plane when
-    the target lies in it, and the knee turns about that plane's normal. The ankle keeps its world
-    rotation. A target out of reach
-    gets the leg stretched (or folded) as far as it goes toward it. Also returns which frames were
-    out of reach ``(N,)``.
+    ``world_rot (N, J, 4)`` and ``world_pos (N, J, 3)`` are the pose's forward kinematics; ``hinge
+    (3,)`` is the knee's axis in the hip's frame (``knee_hinge``). The knee turns about its hinge only
+    (whatever twist it had stays) by the least angle that gives the hip-ankle distance the target
+    needs; then the hip swings the leg, by the shortest arc, to point at the target. The ankle keeps
+    its world rotation. A target out of reach gets the knee as far as it goes and the leg pointed at
+    it. Also returns which frames were out of reach ``(N,)``.
     """
     ph, pk, pa = world_pos[:, leg.hip], world_pos[:, leg.knee], world_pos[:, leg.ankle]
-    l1 = np.linalg.norm(pk - ph, axis=-1)
-    l2 = np.linalg.norm(pa - pk, axis=-1)
-    thigh, shin = (pk - ph) / l1[:, None], (pa - pk) / l2[:, None]
-    reach = target - ph
-    dist = np.linalg.norm(reach, axis=-1)
-    lo, hi = np.abs(l1 - l2), l1 + l2
-    unreachable = (dist > hi) | (dist < lo)
-    d = np.clip(dist, np.maximum(lo, _TINY * hi), hi)
-    u = _unit(reach, pa - ph, _TINY * hi)
-    # the new thigh: angle alpha from the hip-target line (law of cosines), toward the pole
-    cos_a = np.clip((l1 * l1 + d * d - l2 * l2) / (2.0 * l1 * d), -1.0, 1.0)
-    sin_a = np.sqrt(1.0 - cos_a * cos_a)
-    # the pole: the knee's offset from the hip-ankle line (its bend direction), else the knee itself
-    along = _unit(pa - ph, -thigh, _TINY * hi)
-    bend = (pk - ph) - np.sum((pk - ph) * along, axis=-1, keepdims=True) * along
-    v = _perp_unit(u, bend / hi[:, None], (pk - ph) / hi[:, None])
-    new_thigh = cos_a[:, None] * u + sin_a[:, None] * v
-    normal_new = np.cross(v, u)  # the leg plane's normal, oriented as cross(thigh, hip->ankle)
-    normal_old = _perp_unit(thigh, np.cross(thigh, (pa - ph) / hi[:, None]), normal_new)
-    d_hip = _frame_rotation(thigh, normal_old, new_thigh, normal_new)
-    new_knee = ph + l1[:, None] * new_thigh
-    new_shin = _unit(ph + d[:, None] * u - new_knee, new_thigh, _TINY * hi)
-    d_knee = _arc(rot.rotate(d_hip, shin), new_shin, normal_new)
-    hip_world = rot.multiply(d_hip, world_rot[:, leg.hip])
-    knee_world = rot.multiply(d_knee, rot.multiply(d_hip, world_rot[:, leg.knee]))
-    hip_parent = world_rot[:, parents[leg.hip]]
-    local = (rot.multiply(rot.conjugate(hip_parent), hip_world),
-             rot.multiply(rot.conjugate(hip_world), knee_world),
-             rot.multiply(rot.conjugate(knee_world), world_rot[:, leg.ankle]))
+    hip_world, knee_world = world_rot[:, leg.hip], world_rot[:, leg.knee]
+    h = rot.rotate(hip_world, np.broadcast_to(hinge, ph.shape))  # the hinge in the world, per frame
+    k, sh = pk - ph, pa - pk
+    s_par = np.sum(sh * h, axis=-1, keepdims=True) * h
+    s_perp = sh - s_par
+    # |k + R(h, t) sh|^2 = |k|^2 + |sh|^2 + 2 (a + b cos t + c sin t)
+    a = np.sum(k * s_par, axis=-1)
+    b = np.sum(k * s_perp, axis=-1)
+    c = np.sum(k * np.cross(h, s_perp), axis=-1)
+    r = np.hypot(b, c)
+    d = np.linalg.norm(target - ph, axis=-1)
+    want = (0.5 * (d * d - np.sum(k * k, axis=-1) - np.sum(sh * sh, axis=-1)) - a) / np.maximum(r, _TINY)
+    unreachable = np.abs(want) > 1.0
+    phi = np.arctan2(c, b)
+    turn = np.arccos(np.clip(want, -1.0, 1.0))
+    options = np.stack([_wrap(phi + turn), _wrap(phi - turn)])
+    bend = np.where(r > _TINY, options[np.argmin(np.abs(options), axis=0), np.arange(len(r))], 0.0)
+    d_knee = rot.from_axis_angle(h, bend)  # in the world, about the knee
+    new_ankle = pk + rot.rotate(d_knee, sh)
+    d_hip = _arc(_unit(new_ankle - ph, -k, _TINY), _unit(target - ph, new_ankle - ph, _TINY), h)
+    hip_new = rot.multiply(d_hip, hip_world)
+    knee_new = rot.multiply(d_hip, rot.multiply(d_knee, knee_world))
+    local = (rot.multiply(rot.conjugate(world_rot[:, parents[leg.hip]]), hip_new),
+             rot.multiply(rot.conjugate(hip_new), knee_new),
+             rot.multiply(rot.conjugate(knee_new), world_rot[:, leg.ankle]))
     return tuple(rot.normalize(q) for q in local), unreachable
 
 
-def _perp_unit(axis: np.ndarray, *candidates: np.ndarray) -> np.ndarray:
-    """Unit part ``(N, 3)`` perpendicular to unit ``axis (N, 3)`` of the first candidate (per row)
-    whose perpendicular part is longer than ``_TINY``; candidates are at most about unit length.
-    World X and Z come last, so there always is one."""
-    out = np.zeros_like(axis)
-    found = np.zeros(len(axis), dtype=bool)
-    for c in (*candidates, np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0])):
-        c = np.broadcast_to(c, axis.shape)
-        p = c - np.sum(c * axis, axis=-1, keepdims=True) * axis
-        n = np.linalg.norm(p, axis=-1)
-        ok = ~found & (n > _TINY)
-        out[ok] = p[ok] / n[ok, None]
-        found |= ok
-    return out
+def _wrap(t: np.ndarray) -> np.ndarray:
+    return (t + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def _unit(x: np.ndarray, fallback: np.ndarray, eps: np.ndarray) -> np.ndarray:
-    """``x (N, 3)`` normalised; rows not longer than ``eps (N,)`` take ``fallback`` normalised, or -Y."""
+    """``x (N, 3)`` normalised; rows not longer than ``eps`` take ``fallback`` normalised, or -Y."""
     out = np.tile([0.0, -1.0, 0.0], (len(x), 1))
     for c in (fallback, x):
         n = np.linalg.norm(c, axis=-1)
         ok = n > eps
         out[ok] = c[ok] / n[ok, None]
     return out
-
-
-def _frame_rotation(a: np.ndarray, n: np.ndarray, b: np.ndarray, m: np.ndarray) -> np.ndarray:
-    """Rotations ``(N, 4)`` taking each orthonormal pair ``(a, n)`` to ``(b, m)`` (all ``(N, 3)``)."""
-    src = np.stack([a, n, np.cross(a, n)], axis=-1)
-    dst = np.stack([b, m, np.cross(b, m)], axis=-1)
-    return rot.from_matrix(dst @ np.swapaxes(src, -1, -2))
 
 
 def _arc(a: np.ndarray, b: np.ndarray, axis: np.ndarray) -> np.ndarray:

@@ -222,7 +222,7 @@ def _solve(m: Motion, target) -> tuple[Motion, np.ndarray]:
     legs, _ = FL.find_legs(m)
     leg = next(leg for leg in legs if leg.label == "left")
     wr, wp = forward_kinematics(m)
-    new, unreachable = FL.two_bone_ik(wr, wp, m.skeleton.parents, leg, np.asarray(target, float)[None])
+    new, unreachable = FL.two_bone_ik(wr, wp, m.skeleton.parents, leg, np.asarray(target, float)[None], X)
     q = m.rotations.copy()
     for j, r in zip((leg.hip, leg.knee, leg.ankle), new):
         q[:, j] = r
@@ -295,6 +295,64 @@ def test_the_feet_move_during_a_contact_as_the_contents_do():
         for s, e in _segments(_contacts(creep, side)):
             goal = p_c[s:e, ankle] + (p_o[s:e, ankle] - p_c[s:e, ankle]).mean(axis=0)
             assert np.abs(p_r[s:e, ankle] - goal).max() < 1e-6
+
+
+def test_knee_hinge_is_the_axis_the_knee_turns_about():
+    h = np.array([0.96, 0.1, -0.26])
+    h /= np.linalg.norm(h)
+    rng = np.random.default_rng(1)
+    angles = rng.uniform(0.05, 1.5, 200)
+    q = rot.from_axis_angle(np.tile(h, (200, 1)), angles)
+    q[::3] *= -1  # the same rotations written the other way round
+    assert np.allclose(FL.knee_hinge(q), h)
+    assert FL.knee_hinge(np.tile([1.0, 0.0, 0.0, 0.0], (50, 1))) is None  # a knee that never bends
+
+
+def test_a_knee_whose_hinge_is_not_the_leg_planes_normal_stays_on_its_hinge():
+    """The shin hangs a little forward of the thigh's line and the knee turns about a tilted axis, so
+    the hip-knee-ankle plane's normal is not the hinge: only the hinge angle may change."""
+    joints = list(JOINTS)
+    joints[5] = ("LeftFoot", 4, (0.0, -40.0, 6.0))
+    joints[9] = ("RightFoot", 8, (0.0, -40.0, 6.0))
+    sk = _skeleton(tuple(joints))
+    content, output = _content_and_output()
+    h = np.array([np.cos(0.3), np.sin(0.3) * 0.2, np.sin(0.3)])
+    h /= np.linalg.norm(h)
+    q_c, q_o = content.rotations.copy(), output.rotations.copy()
+    for _, knee, _ in LEGS.values():
+        for q in (q_c, q_o):
+            angle = 2 * np.arctan2(np.linalg.norm(q[:, knee, 1:], axis=-1), q[:, knee, 0]) * np.sign(q[:, knee, 1])
+            q[:, knee] = rot.from_axis_angle(np.tile(h, (T, 1)), angle)
+    content, output = _motion(sk, q_c), _motion(sk, q_o)
+    result, info = FL.lock_feet(output, content)
+    assert all(leg["changed_frames"] > 0 for leg in info["legs"].values())
+    for _, knee, _ in LEGS.values():
+        v = result.rotations[:, knee, 1:]
+        off_axis = v - np.outer(v @ h, h)
+        assert np.abs(off_axis).max() < 1e-9
+        assert not np.allclose(result.rotations[:, knee], output.rotations[:, knee])
+
+
+def test_locked_real_legs_stay_within_the_training_data(xia_dir):
+    """The knees of locked transfers turn as captured knees do (a twist would show as rotations many
+    standard deviations away from the training data's)."""
+    import msxfer
+    from msxfer import features as feat
+    from msxfer.transfer import style_from_motions, transfer
+
+    ck = msxfer.load_checkpoint()
+    content = read_bvh(xia_dir / "neutral_01_000.bvh")
+    style = style_from_motions([(read_bvh(xia_dir / "childlike_13_000.bvh"), "style")], ck)
+    legs = [content.skeleton.index(n) for n in ("LeftUpLeg", "LeftLeg", "RightUpLeg", "RightLeg")]
+
+    def farthest(m):
+        x, _, _ = feat.motion_to_features(feat.resample(m, ck.fps), ck.tj)
+        return np.abs(ck.x_norm.transform(x)).max(axis=1).reshape(-1, 4)[legs].max()
+
+    free = transfer(content, style, ck, 1.0, "c", foot_lock=False)
+    locked, info = FL.lock_feet(free, content)
+    assert sum(leg["changed_frames"] for leg in info["legs"].values()) > 50
+    assert farthest(locked) < max(8.0, 2.0 * farthest(free)), (farthest(free), farthest(locked))
 
 
 # ------------------------------------------------------------------------------ which legs
