@@ -44,13 +44,17 @@ class Leg:
 
 
 def side_of(name: str) -> str:
-    """The side a joint name says (``LeftFoot``, ``l_ankle``, ``foot.R``): "left", "right", else the name."""
+    """The side a joint name says (``LeftFoot``, ``l_ankle``, ``lFoot``, ``Bip01_R_Foot``, ``foot.R``):
+    "left", "right", else the name itself."""
     low = name.lower()
     for side in ("left", "right"):
         if side in low:
             return side
-    # a leading l/r before a separator or a capital (l_ankle, LFoot), or a trailing one (foot.R)
-    m = re.match(r"([lr])(?:[_.\-\s]|(?=[A-Z]))", low[:1] + name[1:]) or re.search(r"[_.\-\s]([lr])$", low)
+    sep = r"[_.:\-\s]"
+    m = (re.match(rf"([lr])(?:{sep}|(?=[A-Z]))", low[:1] + name[1:])  # l_ankle, LFoot, lFoot
+         or re.match(r"([lr])(?:foot|ankle|shin|thigh|leg|knee|toe|hip)", low)  # lfoot, rthigh
+         or re.search(rf"{sep}([lr]){sep}", low)  # bip01_r_foot
+         or re.search(rf"{sep}([lr])$", low))  # foot.r
     return {"l": "left", "r": "right"}[m.group(1)] if m else name
 
 
@@ -116,7 +120,8 @@ def lock_weights(contact: np.ndarray, pos: np.ndarray, frame_time: float, blend:
     return np.minimum(total, 1.0), goal
 
 
-def lock_feet(output: Motion, content: Motion, blend: float = 0.1) -> tuple[Motion, dict]:
+def lock_feet(output: Motion, content: Motion, blend: float = 0.1,
+              typical: np.ndarray | None = None) -> tuple[Motion, dict]:
     """``output`` with its ankles held to the content's during the content's foot contacts, and
     what was done.
 
@@ -127,7 +132,9 @@ def lock_feet(output: Motion, content: Motion, blend: float = 0.1) -> tuple[Moti
     its own foot placement, and its foot moves during the contact only as the content's did, so the
     sliding the transfer added goes and an output equal to the content is left as it is. ``blend``
     seconds before and after, the ankle eases from its own path to that goal (``lock_weights``).
-    Only the local rotations of each leg's hip, knee and ankle change, and only on those frames
+    Each knee turns about its hinge (``knee_hinge``): that of ``typical (J, 4)``, a typical local
+    rotation per joint (a model's training mean, say) when given, else of this clip's knee. Only the
+    local rotations of each leg's hip, knee and ankle change, and only on those frames
     (``two_bone_ik``); the ankle keeps its world orientation. Returns a new Motion (the inputs are
     not changed) and an info dict: ``legs`` (per leg label: joint names, ``contact_frames``,
     ``segments``, ``changed_frames``, ``unreachable_frames`` where the goal was out of the leg's
@@ -148,9 +155,13 @@ def lock_feet(output: Motion, content: Motion, blend: float = 0.1) -> tuple[Moti
     rotations = output.rotations.copy()
     names = output.skeleton.names
     for leg in legs:
-        hinge = knee_hinge(np.concatenate([content.rotations[:, leg.knee], output.rotations[:, leg.knee]]))
+        if typical is not None:
+            hinge = knee_hinge(typical[leg.knee][None], min_bend=1e-3)
+        else:
+            hinge = knee_hinge(np.concatenate([content.rotations[:, leg.knee], output.rotations[:, leg.knee]]))
         if hinge is None:
-            info["skipped"][leg.label] = f"{names[leg.knee]}: the knee never bends, so its hinge axis is unknown"
+            info["skipped"][leg.label] = (f"{names[leg.knee]}: the knee hardly bends, so its hinge axis is unknown "
+                                          "(the feet are left as they are)")
             continue
         feet = [leg.ankle] if leg.toe is None else [leg.ankle, leg.toe]
         contact = contact_mask(content_pos[:, feet], content.fps, scale).any(axis=1)
@@ -181,13 +192,16 @@ def lock_feet(output: Motion, content: Motion, blend: float = 0.1) -> tuple[Moti
     return output.copy(rotations=rotations), info
 
 
-def knee_hinge(knee_rotations: np.ndarray) -> np.ndarray | None:
+def knee_hinge(knee_rotations: np.ndarray, min_bend: float = np.radians(15.0)) -> np.ndarray | None:
     """The knee's hinge axis ``(3,)`` in its parent's (the hip's) frame: the mean axis of its local
-    rotations ``(T, 4)`` over the clip, weighted by how far each bends; None if it never bends."""
+    rotations ``(N, 4)``, weighted by how far each bends; None if none bends ``min_bend`` radians
+    (a nearly straight knee's rotations are about any axis, so they do not tell its hinge)."""
     q = knee_rotations * np.where(knee_rotations[:, :1] < 0, -1.0, 1.0)  # the short way round
+    sin_half = np.linalg.norm(q[:, 1:], axis=-1)
+    if not len(q) or sin_half.max() < np.sin(min_bend / 2):
+        return None
     v = q[:, 1:].sum(axis=0)  # sum of sin(angle / 2) * axis
-    n = np.linalg.norm(v)
-    return v / n if n > 1e-3 * len(q) else None
+    return v / np.linalg.norm(v)
 
 
 def two_bone_ik(world_rot: np.ndarray, world_pos: np.ndarray, parents: np.ndarray, leg: Leg,

@@ -184,8 +184,8 @@ def transfer(content: Motion, style: StyleStats, ck: Checkpoint, strength: float
     out = content.copy(rotations=rotations)
     if not np.all(np.isfinite(out.rotations)):
         raise TransferError(f"{name}: the model produced non-finite rotations; nothing was written")
-    if foot_lock:
-        out, info = lock_feet(out, content)
+    if foot_lock:  # the knees turn about the hinge of the training data's mean knee rotation
+        out, info = lock_feet(out, content, typical=ck.x_norm.mean.reshape(-1, 4))
         if not info["legs"]:
             warnings.warn(f"{name}: feet not locked: {info.get('reason', 'no leg found')}", FootLockWarning,
                           stacklevel=2)

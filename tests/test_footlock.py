@@ -306,6 +306,25 @@ def test_knee_hinge_is_the_axis_the_knee_turns_about():
     q[::3] *= -1  # the same rotations written the other way round
     assert np.allclose(FL.knee_hinge(q), h)
     assert FL.knee_hinge(np.tile([1.0, 0.0, 0.0, 0.0], (50, 1))) is None  # a knee that never bends
+    # a knee that stays nearly straight (5 degrees at most) tells nothing: its axes are noise
+    wobble = rot.from_axis_angle(rot.normalize(rng.normal(size=(200, 3))), rng.uniform(0, np.radians(5), 200))
+    assert FL.knee_hinge(wobble) is None
+
+
+def test_a_typical_pose_gives_the_hinge_of_knees_that_hardly_bend():
+    content, output = _content_and_output()
+    straight = content.rotations.copy()
+    for _, knee, _ in LEGS.values():
+        straight[:, knee] = rot.from_axis_angle(np.tile(X, (T, 1)), np.full(T, 0.05))
+    content = content.copy(rotations=straight)
+    _, info = FL.lock_feet(content.copy(rotations=straight.copy()), content)
+    assert info["legs"] == {} and "hardly bends" in info["skipped"]["left"]
+    typical = np.tile([1.0, 0.0, 0.0, 0.0], (len(JOINTS), 1))
+    typical[[4, 8]] = rot.from_axis_angle(X, 0.4)
+    out = content.copy(rotations=straight.copy())
+    out.rotations[:, 4] = output.rotations[:, 4]  # the left knee bends in the output
+    result, info = FL.lock_feet(out, content, typical=typical)
+    assert set(info["legs"]) == {"left", "right"} and info["legs"]["left"]["changed_frames"] > 0
 
 
 def test_a_knee_whose_hinge_is_not_the_leg_planes_normal_stays_on_its_hinge():
@@ -394,7 +413,9 @@ def test_a_side_that_cannot_be_used_is_skipped_and_said():
 
 
 @pytest.mark.parametrize("name, side", [("LeftFoot", "left"), ("RightAnkle", "right"), ("l_ankle", "left"),
-                                        ("LFoot", "left"), ("foot.R", "right"), ("Foot", "Foot")])
+                                        ("LFoot", "left"), ("foot.R", "right"), ("Foot", "Foot"),
+                                        ("lFoot", "left"), ("rfoot", "right"), ("Bip01_R_Foot", "right"),
+                                        ("mixamorig:LeftFoot", "left"), ("rotation", "rotation")])
 def test_sides_are_read_from_joint_names(name, side):
     assert FL.side_of(name) == side
 
