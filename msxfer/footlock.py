@@ -18,6 +18,7 @@ from .motion import Motion, Skeleton, forward_kinematics, world_positions
 
 ANKLE_WORDS = ("foot", "ankle")
 _TINY = 1e-9
+SETTLED = 1e-4  # an ankle this close to its goal (in skeleton heights) is left as it is
 
 
 def contact_mask(pos: np.ndarray, fps: float, scale: float, height: float = 0.05,
@@ -171,8 +172,10 @@ def lock_feet(output: Motion, content: Motion, blend: float = 0.1,
         goal = content_pos[:, leg.ankle] + offset
         pa = world_pos[:, leg.ankle]
         target = pa + shift[:, None] * (goal - pa)
-        # frames whose ankle is already there are left bit for bit (an output equal to the content)
-        f = np.flatnonzero((shift > 0) & (np.linalg.norm(target - pa, axis=-1) > _TINY * scale))
+        # frames whose ankle is already there (within 1e-4 heights: an output equal to the content up
+        # to float error) are left bit for bit; near a straight knee, solving for such a step would
+        # bend the knee by its square root
+        f = np.flatnonzero((shift > 0) & (np.linalg.norm(target - pa, axis=-1) > SETTLED * scale))
         entry = dict(hip=names[leg.hip], knee=names[leg.knee], ankle=names[leg.ankle],
                      toe=None if leg.toe is None else names[leg.toe], contact_frames=int(contact.sum()),
                      segments=int(np.sum(np.diff(np.concatenate([[0], contact.astype(np.int8)])) == 1)),

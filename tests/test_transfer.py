@@ -330,7 +330,7 @@ def test_a_skeleton_whose_legs_are_not_found_is_warned_about(clips, style_stats,
     import importlib
 
     T = importlib.import_module("msxfer.transfer")  # the module (msxfer.transfer is the function)
-    monkeypatch.setattr(T, "lock_feet", lambda out, content: (out, {"legs": {}, "reason": "no leg found: test"}))
+    monkeypatch.setattr(T, "lock_feet", lambda out, content, **kw: (out, {"legs": {}, "reason": "no leg found: test"}))
     _, s, m = clips[0]
     with pytest.warns(T.FootLockWarning, match="feet not locked: no leg found"):
         out = transfer(m, style_stats["old" if s != "old" else "sexy"], ck, 1.0, "walk.bvh")
