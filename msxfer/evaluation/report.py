@@ -137,7 +137,8 @@ def _separation_md(result: dict) -> list[str]:
              f"Per test clip, `f = concat(mean, std)` of its latent (`transfer.encode` over the whole clip at "
              f"the model's fps), by style label ({s['clips']} clips). Higher is better for both. The per-window "
              "row computes the same over every training-length window of the clips' latents, overlapping: "
-             "Calinski-Harabasz grows with the number of points, silhouette does not.", ""]
+             "near-duplicate windows of one clip raise the silhouette, and Calinski-Harabasz grows with the "
+             "number of points, so compare figures only over the same kind of points.", ""]
             + _table(["features", "silhouette", "Calinski-Harabasz"], rows)
             + ["", f"![t-SNE]({result['figures']['tsne']})"])
 
