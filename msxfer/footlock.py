@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import rotations as rot
-from .motion import Motion, Skeleton, forward_kinematics, world_positions
+from .motion import Motion, Skeleton, forward_kinematics
 
 ANKLE_WORDS = ("foot", "ankle")
 _TINY = 1e-9
@@ -152,10 +152,14 @@ def lock_feet(output: Motion, content: Motion, blend: float = 0.1,
     from .judge import skeleton_height  # the project's body scale (judge imports torch: only when needed)
 
     scale = skeleton_height(content.skeleton)
-    content_pos = world_positions(content)
+    chains = [j for leg in legs for j in (leg.ankle, leg.toe) if j is not None]  # and their ancestors
+    content_pos = forward_kinematics(content, chains)[1]
     rotations = output.rotations.copy()
     names = output.skeleton.names
-    for leg in legs:
+    world_rot, world_pos = forward_kinematics(output, chains)
+    for k, leg in enumerate(legs):
+        if k and _moved_by(legs[:k], leg, output.skeleton.parents):  # an earlier leg carries this one
+            world_rot, world_pos = forward_kinematics(output.copy(rotations=rotations), chains)
         if typical is not None:
             hinge = knee_hinge(typical[leg.knee][None], min_bend=1e-3)
         else:
@@ -166,7 +170,6 @@ def lock_feet(output: Motion, content: Motion, blend: float = 0.1,
             continue
         feet = [leg.ankle] if leg.toe is None else [leg.ankle, leg.toe]
         contact = contact_mask(content_pos[:, feet], content.fps, scale).any(axis=1)
-        world_rot, world_pos = forward_kinematics(output.copy(rotations=rotations))
         shift, offset = lock_weights(contact, world_pos[:, leg.ankle] - content_pos[:, leg.ankle],
                                      output.frame_time, blend)
         goal = content_pos[:, leg.ankle] + offset
@@ -193,6 +196,17 @@ def lock_feet(output: Motion, content: Motion, blend: float = 0.1,
     elif not any(e["contact_frames"] for e in info["legs"].values()):
         info["reason"] = "no foot contact in the content"
     return output.copy(rotations=rotations), info
+
+
+def _moved_by(earlier: list[Leg], leg: Leg, parents: np.ndarray) -> bool:
+    """Whether a joint of an earlier leg is an ancestor of ``leg``'s hip (its pose then changed)."""
+    changed = {j for e in earlier for j in (e.hip, e.knee, e.ankle)}
+    p = int(parents[leg.hip])
+    while p >= 0:
+        if p in changed:
+            return True
+        p = int(parents[p])
+    return False
 
 
 def knee_hinge(knee_rotations: np.ndarray, min_bend: float = np.radians(15.0)) -> np.ndarray | None:

@@ -85,13 +85,23 @@ class Motion:
         return replace(self, **base)
 
 
-def forward_kinematics(motion: Motion) -> tuple[np.ndarray, np.ndarray]:
-    """World rotations ``(T, J, 4)`` and world positions ``(T, J, 3)`` of every joint."""
+def forward_kinematics(motion: Motion, joints=None) -> tuple[np.ndarray, np.ndarray]:
+    """World rotations ``(T, J, 4)`` and world positions ``(T, J, 3)`` of every joint, or with
+    ``joints`` (indices) of those and their ancestors only (the other entries are NaN)."""
     sk = motion.skeleton
     t = motion.n_frames
-    world_rot = np.empty((t, sk.n_joints, 4))
-    world_pos = np.empty((t, sk.n_joints, 3))
+    need = np.ones(sk.n_joints, dtype=bool)
+    if joints is not None:
+        need[:] = False
+        for j in joints:
+            while j >= 0 and not need[j]:
+                need[j] = True
+                j = sk.parents[j]
+    world_rot = np.full((t, sk.n_joints, 4), np.nan)
+    world_pos = np.full((t, sk.n_joints, 3), np.nan)
     for j, p in enumerate(sk.parents):
+        if not need[j]:
+            continue
         if p < 0:
             world_rot[:, j] = motion.rotations[:, j]
             world_pos[:, j] = motion.translations[:, j]

@@ -446,3 +446,20 @@ def test_a_perturbed_real_walk_stops_sliding(xia_dir):
     assert np.isfinite(result.rotations).all() and M.quat_norm_error(result) < 1e-9
     assert np.array_equal(result.translations, output.translations)
     assert M.bone_length_error(result, content, pr, pc) < 1e-9
+
+
+def test_a_leg_carried_by_an_earlier_legs_joints_is_seen():
+    parents = np.array([-1, 0, 1, 2, 3, 2, 5, 6])  # root, hip 1, knee 1, ankle 1, toe; hip 2 under knee 1
+    first = FL.Leg("a", 1, 2, 3, 4)
+    assert FL._moved_by([first], FL.Leg("b", 5, 6, 7, None), parents)
+    assert not FL._moved_by([FL.Leg("b", 5, 6, 7, None)], first, parents)
+
+
+def test_forward_kinematics_of_some_joints_is_that_of_all_there():
+    content, _ = _content_and_output()
+    full_rot, full_pos = forward_kinematics(content)
+    some_rot, some_pos = forward_kinematics(content, [5])  # the left ankle: root, hip, knee, ankle
+    chain = [0, 3, 4, 5]
+    assert np.array_equal(some_rot[:, chain], full_rot[:, chain]) and np.array_equal(some_pos[:, chain], full_pos[:, chain])
+    others = [j for j in range(len(JOINTS)) if j not in chain]
+    assert np.isnan(some_pos[:, others]).all() and np.isnan(some_rot[:, others]).all()
