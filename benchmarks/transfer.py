@@ -71,6 +71,9 @@ torch.set_num_threads(1)
 ck = msxfer.load_checkpoint(sys.argv[2] or None)
 m = msxfer.read_bvh(sys.argv[1])
 style = msxfer.style_from_bank(ck.style_names[0], ck)
+short = m.copy(rotations=m.rotations[:240], translations=m.translations[:240])
+msxfer.transfer(short, style, ck, foot_lock=False)  # warm-up (caches, lazy imports), not timed
+msxfer.transfer(short, style, ck)
 t0 = time.perf_counter()
 out = msxfer.transfer(m, style, ck)
 dt = time.perf_counter() - t0

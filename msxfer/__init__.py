@@ -12,10 +12,11 @@ __version__ = "0.1.0"
 
 from .bvh import BvhError, parse_bvh, read_bvh, write_bvh  # noqa: E402
 from .checkpoint import Checkpoint, CheckpointError, load_checkpoint  # noqa: E402
+from .footlock import lock_feet  # noqa: E402
 from .motion import Motion, Skeleton, world_positions  # noqa: E402
 # The function shadows the submodule of the same name on purpose: ``msxfer.transfer(...)``.
 from .transfer import StyleStats, TransferError, style_from_bank, style_from_motions, transfer  # noqa: E402
 
 __all__ = ["BvhError", "Checkpoint", "CheckpointError", "Motion", "Skeleton", "StyleStats", "TransferError",
-           "load_checkpoint", "parse_bvh", "read_bvh", "style_from_bank", "style_from_motions", "transfer",
+           "load_checkpoint", "lock_feet", "parse_bvh", "read_bvh", "style_from_bank", "style_from_motions", "transfer",
            "world_positions", "write_bvh", "__version__"]
