@@ -5,7 +5,7 @@
 Prints, in one run: (1) end-to-end CLI wall time for one 10 s 120 fps clip next to a bare
 ``python -c "import torch"`` (target: at most 1.5x); (2) model milliseconds per 1000 content frames
 for 10 s, 1 min and 10 min takes at 120 fps, with the peak memory of each and the share of the time
-the foot lock takes (the same transfer is timed again with ``foot_lock=False``; target: the 10-minute
+warm timings with and without the foot lock (best of two each, alternating; target: the 10-minute
 take costs at most 11x the 1-minute one, under 2 GB); (3) folder throughput in content frames/s for
 the 56 Xia test clips with --jobs 1 and --jobs 2. Long takes are made by concatenating Xia clips in
 memory and written to a temporary folder, never into the project.
@@ -71,17 +71,17 @@ torch.set_num_threads(1)
 ck = msxfer.load_checkpoint(sys.argv[2] or None)
 m = msxfer.read_bvh(sys.argv[1])
 style = msxfer.style_from_bank(ck.style_names[0], ck)
-short = m.copy(rotations=m.rotations[:240], translations=m.translations[:240])
-msxfer.transfer(short, style, ck, foot_lock=False)  # warm-up (caches, lazy imports), not timed
-msxfer.transfer(short, style, ck)
 t0 = time.perf_counter()
 out = msxfer.transfer(m, style, ck)
-dt = time.perf_counter() - t0
+first = time.perf_counter() - t0
 peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-t0 = time.perf_counter()
-msxfer.transfer(m, style, ck, foot_lock=False)
-free = time.perf_counter() - t0
-print(json.dumps(dict(frames=m.n_frames, seconds=dt, seconds_no_lock=free, peak_mb=peak)))
+best = {True: first, False: float("inf")}
+for lock in (False, True, False):  # alternate: the attention mask of this length is now cached
+    t0 = time.perf_counter()
+    msxfer.transfer(m, style, ck, foot_lock=lock)
+    best[lock] = min(best[lock], time.perf_counter() - t0)
+dt, free = first, best[False]
+print(json.dumps(dict(frames=m.n_frames, seconds=dt, seconds_lock=best[True], seconds_no_lock=free, peak_mb=peak)))
 """
 
 
@@ -113,8 +113,7 @@ def main() -> None:
             costs[sec] = r
             print(f"    {label:>6}: {r['frames']:>6} frames  {r['seconds']:7.2f} s  "
                   f"{1000 * r['seconds'] / r['frames'] * 1000:8.1f} ms/1000 frames  peak {r['peak_mb']:.0f} MB  "
-                  f"(foot lock {100 * (1 - r['seconds_no_lock'] / r['seconds']):.0f}% of it: "
-                  f"{r['seconds_no_lock']:.2f} s without)")
+                  f"(warm: {r['seconds_lock']:.2f} s, {r['seconds_no_lock']:.2f} s without the foot lock)")
         if 600 in costs:
             print(f"    10 min / 1 min cost ratio: {costs[600]['seconds'] / costs[60]['seconds']:.2f}x (target <= 11x)")
         files = xia_test_files()

@@ -160,10 +160,10 @@ class Trainer:
                  x_sty=pick(self.x, n), r_sty=pick(self.r, n), style=labels(self.ds.style, a),
                  style_sty=labels(self.ds.style, n), content=labels(self.ds.content, a))
         if self.cfg.strength_mix > 0:  # a dial that works: intermediate strengths are trained too
-            a = np.ones(self.cfg.batch, dtype=np.float32)
-            n = int(round(self.cfg.strength_mix * self.cfg.batch))
-            a[:n] = self.rng.uniform(0.0, 1.0, n)
-            b["strength"] = torch.from_numpy(a).to(self.device)
+            alpha = np.ones(self.cfg.batch, dtype=np.float32)
+            mixed = int(round(self.cfg.strength_mix * self.cfg.batch))
+            alpha[:mixed] = self.rng.uniform(0.0, 1.0, mixed)
+            b["strength"] = torch.from_numpy(alpha).to(self.device)
         if self.offsets is not None:
             # the change of style as it shows in the anchor's action (label -1: the last slot, additive)
             b["delta"] = self.offsets[b["style_sty"], b["content"]] - self.offsets[b["style"], b["content"]]

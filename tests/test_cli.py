@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
@@ -82,6 +83,27 @@ def test_transfer_single_file(work):
     out, src = read_bvh(work / "out" / "styled.bvh"), read_bvh(work / "walk.bvh")
     assert out.n_frames == src.n_frames and out.skeleton.names == src.skeleton.names
     assert sorted(p.name for p in (work / "out").iterdir()) == ["styled.bvh"]
+
+
+def test_no_foot_lock_gives_the_models_output_as_it_is(work):
+    import msxfer
+
+    (work / "takes").mkdir()
+    for name in ("walk.bvh", "run.bvh"):
+        shutil.copy(work / "walk.bvh", work / "takes" / name)
+    for jobs in ("1", "2"):  # in this process and in worker processes
+        assert _invoke("transfer", "takes", "style.bvh", "-o", f"out/{jobs}", "--jobs", jobs).exit_code == 0
+        assert _invoke("transfer", "takes", "style.bvh", "-o", f"free{jobs}", "--no-foot-lock", "--jobs", jobs,
+                       ).exit_code == 0
+    ck = msxfer.load_checkpoint()
+    content = read_bvh(work / "walk.bvh")
+    free = msxfer.transfer(content, msxfer.style_from_motions([(read_bvh(work / "style.bvh"), "s")], ck), ck,
+                           foot_lock=False)
+    pos = msxfer.world_positions
+    for jobs in ("1", "2"):
+        locked, unlocked = read_bvh(work / "out" / jobs / "walk.bvh"), read_bvh(work / f"free{jobs}" / "walk.bvh")
+        assert np.abs(pos(unlocked) - pos(free)).max() < 1e-3  # file units, as written
+        assert np.abs(pos(locked) - pos(unlocked)).max() > 0.1
 
 
 def test_transfer_into_an_existing_folder_and_new_subfolder(work):
