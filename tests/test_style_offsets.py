@@ -173,9 +173,10 @@ def test_transfer_with_a_style_map_keeps_identity_and_changes_the_motion(dataset
     st = style_from_motions([(style, "style")], ck)
     assert st.weights is not None
     base = world_positions(content)
-    assert np.abs(world_positions(transfer(content, st, ck, 0.0)) - base).max() < 1e-9
+    go = lambda s, a: transfer(content, s, ck, a, foot_lock=False)  # noqa: E731  (the synthetic body has no legs)
+    assert np.abs(world_positions(go(st, 0.0)) - base).max() < 1e-9
     own = style_from_motions([(content, "content")], ck)
-    assert np.abs(world_positions(transfer(content, own, ck, 1.0)) - base).max() < 1e-3
+    assert np.abs(world_positions(go(own, 1.0)) - base).max() < 1e-3
     bank = style_from_bank(ck.style_names[-1], ck)
     assert bank.weights is not None and bank.weights.max() == 1.0
-    assert np.abs(world_positions(transfer(content, bank, ck, 1.0)) - base).max() > 1e-3
+    assert np.abs(world_positions(go(bank, 1.0)) - base).max() > 1e-3
