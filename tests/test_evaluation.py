@@ -200,6 +200,7 @@ def test_report_files_exist_and_parse(run):
     md = (out / "report.md").read_text()
     assert "| strength |" in md and "![t-SNE](tsne.png)" in md and "(curves_1.png)" in md
     assert "(sheet_1.png)" in md
+    assert "foot sliding at strength 1: output / content (foot lock on)" in md and report["transfer"]["foot_lock"]
     sheets = [c["sheet"] for c in report["figures"]["curves"]]
     for png in ["tsne.png"] + [c["file"] for c in report["figures"]["curves"]] + sheets:
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

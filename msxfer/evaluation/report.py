@@ -74,6 +74,11 @@ def summary_rows(result: dict) -> list[tuple[str, str]]:
     for p in t["per_strength"]:
         out.append((f"strength {p['strength']:g}: style accuracy / content kept",
                     f"{pct(p['style_accuracy'])} / {pct(p['content_kept'])}"))
+    top = max(t["per_strength"], key=lambda p: p["strength"], default=None)
+    if top is not None:
+        lock = "on" if t.get("foot_lock", True) else "off"
+        out.append((f"foot sliding at strength {top['strength']:g}: output / content (foot lock {lock})",
+                    f"{num(top['foot_slide_output'])} / {num(top['foot_slide_content'])}"))
     out.append(("content consistency: same / different / all",
                 f"{num(cc['same_content'])} / {num(cc['different_content'])} / {num(cc['all'])}"))
     out.append(("run time (s)", num(result["seconds"]["total"], 4)))
