@@ -1,5 +1,5 @@
 """Foot lock: while the content's feet are planted, the output's feet move as the content's do
-(two-bone leg IK), so a transfer adds no foot sliding.
+(two-bone leg IK), so a transfer adds almost no foot sliding.
 
 ``lock_feet(output, content)`` is a post-process for a transfer's output (which keeps the content's
 frame count, root path and bone lengths but not its joint rotations, so planted feet slide). Also
