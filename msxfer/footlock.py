@@ -137,11 +137,13 @@ def lock_feet(output: Motion, content: Motion, blend: float = 0.1,
     Each knee turns about its hinge (``knee_hinge``): that of ``typical (J, 4)``, a typical local
     rotation per joint (a model's training mean, say) when given, else of this clip's knee. Only the
     local rotations of each leg's hip, knee and ankle change, and only on those frames
-    (``two_bone_ik``); the ankle keeps its world orientation. Returns a new Motion (the inputs are
-    not changed) and an info dict: ``legs`` (per leg label: joint names, ``contact_frames``,
-    ``segments``, ``changed_frames``, ``unreachable_frames`` where the goal was out of the leg's
-    reach and the leg was stretched toward it), ``skipped`` (side -> why), and ``reason`` when
-    nothing was changed.
+    (``two_bone_ik``); the ankle keeps its world orientation, except while the content's toe is
+    planted: then the foot turns so that the toe follows the content's toe in the same way
+    (``_hold_toe``). Returns a new Motion (the inputs are not changed) and an info dict: ``legs``
+    (per leg label: joint names, ``contact_frames``, ``segments``, ``changed_frames``,
+    ``unreachable_frames`` where the goal was out of the leg's reach and the leg was stretched
+    toward it, ``toe_frames`` where the foot was turned), ``skipped`` (side -> why), and
+    ``reason`` when nothing was changed.
     """
     if output.n_frames != content.n_frames or not output.skeleton.same_topology(content.skeleton):
         return output.copy(), {"legs": {}, "skipped": {},
@@ -185,18 +187,42 @@ def lock_feet(output: Motion, content: Motion, blend: float = 0.1,
                      segments=int(np.sum(np.diff(np.concatenate([[0], contact.astype(np.int8)])) == 1)),
                      changed_frames=int(len(f)), unreachable_frames=0)
         info["legs"][leg.label] = entry
-        if not len(f):
-            continue
-        new, unreachable = two_bone_ik(world_rot[f], world_pos[f], output.skeleton.parents, leg, target[f],
-                                       hinge)
-        for j, q in zip((leg.hip, leg.knee, leg.ankle), new):
-            rotations[f, j] = q
-        entry["unreachable_frames"] = int(unreachable.sum())
+        if len(f):
+            new, unreachable = two_bone_ik(world_rot[f], world_pos[f], output.skeleton.parents, leg, target[f],
+                                           hinge)
+            for j, q in zip((leg.hip, leg.knee, leg.ankle), new):
+                rotations[f, j] = q
+            entry["unreachable_frames"] = int(unreachable.sum())
+        if leg.toe is not None:
+            entry["toe_frames"] = _hold_toe(leg, output.copy(rotations=rotations), content_pos, scale, blend,
+                                            rotations)
     if not info["legs"]:
         info["reason"] = "no usable leg: " + "; ".join(info["skipped"].values())
     elif not any(e["contact_frames"] for e in info["legs"].values()):
         info["reason"] = "no foot contact in the content"
     return output.copy(rotations=rotations), info
+
+
+def _hold_toe(leg: Leg, output: Motion, content_pos: np.ndarray, scale: float, blend: float,
+              rotations: np.ndarray) -> int:
+    """While the content's toe is planted, turn the output's foot (its ankle's world rotation, by
+    the shortest arc about the ankle) so that its toe follows the content's toe as the ankle follows
+    the content's ankle; writes the ankle's new local rotations into ``rotations`` and returns how
+    many frames changed. Without this the toe turns with the model's foot while the heel lifts."""
+    world_rot, world_pos = forward_kinematics(output, [leg.toe])
+    pa, pt = world_pos[:, leg.ankle], world_pos[:, leg.toe]
+    contact = contact_mask(content_pos[:, [leg.toe]], output.fps, scale)[:, 0]
+    shift, offset = lock_weights(contact, pt - content_pos[:, leg.toe], output.frame_time, blend)
+    target = pt + shift[:, None] * (content_pos[:, leg.toe] + offset - pt)
+    f = np.flatnonzero((shift > 0) & (np.linalg.norm(target - pt, axis=-1) > SETTLED * scale))
+    if not len(f):
+        return 0
+    now = _unit(pt[f] - pa[f], np.broadcast_to([0.0, 0.0, 1.0], pt[f].shape), _TINY)
+    side = _unit(np.cross(now, [0.0, 1.0, 0.0]), np.broadcast_to([1.0, 0.0, 0.0], now.shape), _TINY)
+    turn = _arc(now, _unit(target[f] - pa[f], now, _TINY), side)
+    ankle_world = rot.multiply(turn, world_rot[f, leg.ankle])
+    rotations[f, leg.ankle] = rot.normalize(rot.multiply(rot.conjugate(world_rot[f, leg.knee]), ankle_world))
+    return int(len(f))
 
 
 def _moved_by(earlier: list[Leg], leg: Leg, parents: np.ndarray) -> bool:

@@ -174,12 +174,35 @@ def test_only_the_legs_rotate_and_far_frames_are_bitwise_identical(locked):
     assert np.allclose(bones, M.bone_lengths(world_positions(output), output.skeleton.parents), atol=1e-9)
 
 
-def test_ankles_keep_their_world_orientation(locked):
-    _, output, result, _, _ = locked
+def _without_toes(m: Motion) -> Motion:
+    names = tuple(n.replace("ToeBase", "Tip") for n in m.skeleton.names)  # no child named "toe"
+    return m.copy(skeleton=Skeleton(names, m.skeleton.parents, m.skeleton.offsets, m.skeleton.channels))
+
+
+def test_ankles_keep_their_world_orientation_where_no_toe_is_held():
+    content, output = map(_without_toes, _content_and_output())
+    result, info = FL.lock_feet(output, content)
+    assert all(leg["toe"] is None and leg["changed_frames"] > 0 for leg in info["legs"].values())
     r_out, r_res = forward_kinematics(output)[0], forward_kinematics(result)[0]
     for _, _, ankle in LEGS.values():
         assert _same_rotation_error(r_out[:, ankle], r_res[:, ankle]) < 1e-6
         assert not np.allclose(result.rotations[:, ankle], output.rotations[:, ankle])  # its local one changed
+
+
+def test_planted_toes_follow_the_contents_toes(locked):
+    """The model's foot turns while the toe is planted; the lock turns it back so the toe stays."""
+    content, output, result, info, _ = locked
+    p_con, p_out, p_res = world_positions(content), world_positions(output), world_positions(result)
+    for side, (_, _, ankle) in LEGS.items():
+        toe = ankle + 1
+        assert info["legs"][side]["toe_frames"] > 0
+        mask = FL.contact_mask(p_con[:, [toe]], FPS, skeleton_height(content.skeleton))[:, 0]
+        before = M.horizontal_speed(p_out[:, [toe]], FPS)[mask, 0].mean()
+        after = M.horizontal_speed(p_res[:, [toe]], FPS)[mask, 0].mean()
+        assert before > 5.0 and after < 0.1 * before, (side, before, after)
+        # the foot keeps its length: only its direction changed
+        assert np.allclose(np.linalg.norm(p_res[:, toe] - p_res[:, ankle], axis=-1),
+                           np.linalg.norm(JOINTS[toe][2]), atol=1e-9)
 
 
 def test_the_knee_keeps_bending_in_its_plane():
