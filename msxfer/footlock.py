@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import rotations as rot
-from .motion import Motion, Skeleton, forward_kinematics
+from .motion import Motion, Skeleton, forward_kinematics, skeleton_height
 
 ANKLE_WORDS = ("foot", "ankle")
 _TINY = 1e-9
@@ -128,7 +128,7 @@ def lock_feet(output: Motion, content: Motion, blend: float = 0.1,
     what was done.
 
     Contacts are detected on the content with ``contact_mask`` at the content's skeleton height
-    (``judge.skeleton_height``, as the evaluation does): a foot is in contact where its ankle or its
+    (``motion.skeleton_height``, as the evaluation does): a foot is in contact where its ankle or its
     toe (the ankle's child named "toe", if any) is. Per contact segment, the output's ankle follows
     the content's ankle, shifted by the mean of (output - content) over the segment: the output keeps
     its own foot placement, and its foot moves during the contact only as the content's did, so the
@@ -152,8 +152,6 @@ def lock_feet(output: Motion, content: Motion, blend: float = 0.1,
     info: dict = {"legs": {}, "skipped": skipped}
     if not legs:
         return output.copy(), info | {"reason": "no leg found: " + "; ".join(skipped.values())}
-    from .judge import skeleton_height  # the project's body scale (judge imports torch: only when needed)
-
     scale = skeleton_height(content.skeleton)
     chains = [j for leg in legs for j in (leg.ankle, leg.toe) if j is not None]  # and their ancestors
     content_pos = forward_kinematics(content, chains)[1]

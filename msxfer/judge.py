@@ -29,7 +29,7 @@ from torch import nn
 
 from . import features as feat
 from .data import DataError, Labelled, pad_reflect, windows
-from .motion import Motion, Skeleton, local_positions, world_positions
+from .motion import Motion, Skeleton, local_positions, skeleton_height  # noqa: F401 (skeleton_height: also here)
 from .fileio import atomic_path
 
 FORMAT = "msxfer-judge"
@@ -56,15 +56,6 @@ class JudgeConfig:
     weight_decay: float = 1e-3
     noise: float = 0.05  # std of Gaussian noise on the normalised input, training only
     seed: int = 0
-
-
-def skeleton_height(skeleton: Skeleton) -> float:
-    """Height of the rest pose (offsets, no rotation), in file units: the body's size."""
-    t = skeleton.offsets[None]
-    rest = Motion(skeleton, np.tile([1.0, 0.0, 0.0, 0.0], (1, skeleton.n_joints, 1)), t.copy(), 1.0)
-    y = world_positions(rest)[0, :, 1]
-    height = float(y.max() - y.min())
-    return height if height > 0 else float(np.linalg.norm(skeleton.offsets, axis=-1).sum()) or 1.0
 
 
 def judge_joints(skeleton: Skeleton) -> list[int]:

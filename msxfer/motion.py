@@ -116,6 +116,15 @@ def world_positions(motion: Motion) -> np.ndarray:
     return forward_kinematics(motion)[1]
 
 
+def skeleton_height(skeleton: Skeleton) -> float:
+    """Height of the rest pose (offsets, no rotation), in file units: the body's size."""
+    t = skeleton.offsets[None]
+    rest = Motion(skeleton, np.tile([1.0, 0.0, 0.0, 0.0], (1, skeleton.n_joints, 1)), t.copy(), 1.0)
+    y = world_positions(rest)[0, :, 1]
+    height = float(y.max() - y.min())
+    return height if height > 0 else float(np.linalg.norm(skeleton.offsets, axis=-1).sum()) or 1.0
+
+
 def local_positions(motion: Motion) -> np.ndarray:
     """Root-local joint positions ``(T, J, 3)``: root x/z removed, heading turned to face +Z."""
     pos = world_positions(motion)

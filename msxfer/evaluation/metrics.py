@@ -1,7 +1,7 @@
 """Metrics of a transfer, as pure functions of motions and arrays.
 
 Units: positions in the file's units; speeds in file units per second. ``scale`` arguments are the
-skeleton's rest height (``judge.skeleton_height``), so thresholds hold for any skeleton size.
+skeleton's rest height (``motion.skeleton_height``), so thresholds hold for any skeleton size.
 """
 from __future__ import annotations
 
