@@ -19,7 +19,7 @@ from .motion import Motion, Skeleton, forward_kinematics, skeleton_height
 
 ANKLE_WORDS = ("foot", "ankle")
 _TINY = 1e-9
-SETTLED = 1e-4  # an ankle this close to its goal (in skeleton heights) is left as it is
+SETTLED = 1e-4  # an ankle or toe this close to its goal (in skeleton heights) is left as it is
 
 
 def contact_mask(pos: np.ndarray, fps: float, scale: float, height: float = 0.05,
@@ -68,7 +68,7 @@ def find_legs(motion: Motion) -> tuple[list[Leg], dict[str, str]]:
     lengths = np.linalg.norm(motion.translations, axis=-1).min(axis=0, initial=np.inf)
     legs, skipped = [], {}
     for a in range(sk.n_joints):
-        if not is_ankle[a] or _has_ankle_above(sk.parents, is_ankle, a):
+        if not is_ankle[a] or any(is_ankle[p] for p in _ancestors(sk.parents, a)):
             continue
         label = side_of(sk.names[a])
         if label in skipped or any(leg.label == label for leg in legs):
@@ -88,13 +88,12 @@ def find_legs(motion: Motion) -> tuple[list[Leg], dict[str, str]]:
     return legs, skipped
 
 
-def _has_ankle_above(parents: np.ndarray, is_ankle: list[bool], j: int) -> bool:
-    p = parents[j]
+def _ancestors(parents: np.ndarray, j: int):
+    """The joints above ``j``, nearest first."""
+    p = int(parents[j])
     while p >= 0:
-        if is_ankle[p]:
-            return True
-        p = parents[p]
-    return False
+        yield p
+        p = int(parents[p])
 
 
 def lock_weights(contact: np.ndarray, pos: np.ndarray, frame_time: float, blend: float
@@ -171,15 +170,8 @@ def lock_feet(output: Motion, content: Motion, blend: float = 0.1,
             continue
         feet = [leg.ankle] if leg.toe is None else [leg.ankle, leg.toe]
         contact = contact_mask(content_pos[:, feet], content.fps, scale).any(axis=1)
-        shift, offset = lock_weights(contact, world_pos[:, leg.ankle] - content_pos[:, leg.ankle],
-                                     output.frame_time, blend)
-        goal = content_pos[:, leg.ankle] + offset
-        pa = world_pos[:, leg.ankle]
-        target = pa + shift[:, None] * (goal - pa)
-        # frames whose ankle is already there (within 1e-4 heights: an output equal to the content up
-        # to float error) are left bit for bit; near a straight knee, solving for such a step would
-        # bend the knee by its square root
-        f = np.flatnonzero((shift > 0) & (np.linalg.norm(target - pa, axis=-1) > SETTLED * scale))
+        target, f = _follow(contact, world_pos[:, leg.ankle], content_pos[:, leg.ankle], output.frame_time,
+                            blend, scale)
         entry = dict(hip=names[leg.hip], knee=names[leg.knee], ankle=names[leg.ankle],
                      toe=None if leg.toe is None else names[leg.toe], contact_frames=int(contact.sum()),
                      segments=int(np.sum(np.diff(np.concatenate([[0], contact.astype(np.int8)])) == 1)),
@@ -201,6 +193,19 @@ def lock_feet(output: Motion, content: Motion, blend: float = 0.1,
     return output.copy(rotations=rotations), info
 
 
+def _follow(contact: np.ndarray, out: np.ndarray, content: np.ndarray, frame_time: float, blend: float,
+            scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """Where a joint at ``out (T, 3)`` should be: during each contact segment, ``content (T, 3)``
+    shifted by the segment's mean ``out - content``, eased in and out (``lock_weights``); elsewhere
+    where it is. Returns those targets and the frames that need moving. A joint already within
+    ``SETTLED`` heights of its target (an output equal to the content up to float error) is left as
+    it is: near a straight knee, solving for such a step would bend the knee by its square root."""
+    shift, offset = lock_weights(contact, out - content, frame_time, blend)
+    target = out + shift[:, None] * (content + offset - out)
+    moved = (shift > 0) & (np.linalg.norm(target - out, axis=-1) > SETTLED * scale)
+    return target, np.flatnonzero(moved)
+
+
 def _hold_toe(leg: Leg, output: Motion, content_pos: np.ndarray, scale: float, blend: float,
               rotations: np.ndarray) -> int:
     """While the content's toe is planted, turn the output's foot (its ankle's world rotation, by
@@ -210,9 +215,7 @@ def _hold_toe(leg: Leg, output: Motion, content_pos: np.ndarray, scale: float, b
     world_rot, world_pos = forward_kinematics(output, [leg.toe])
     pa, pt = world_pos[:, leg.ankle], world_pos[:, leg.toe]
     contact = contact_mask(content_pos[:, [leg.toe]], output.fps, scale)[:, 0]
-    shift, offset = lock_weights(contact, pt - content_pos[:, leg.toe], output.frame_time, blend)
-    target = pt + shift[:, None] * (content_pos[:, leg.toe] + offset - pt)
-    f = np.flatnonzero((shift > 0) & (np.linalg.norm(target - pt, axis=-1) > SETTLED * scale))
+    target, f = _follow(contact, pt, content_pos[:, leg.toe], output.frame_time, blend, scale)
     if not len(f):
         return 0
     now = _unit(pt[f] - pa[f], np.broadcast_to([0.0, 0.0, 1.0], pt[f].shape), _TINY)
@@ -226,12 +229,7 @@ def _hold_toe(leg: Leg, output: Motion, content_pos: np.ndarray, scale: float, b
 def _moved_by(earlier: list[Leg], leg: Leg, parents: np.ndarray) -> bool:
     """Whether a joint of an earlier leg is an ancestor of ``leg``'s hip (its pose then changed)."""
     changed = {j for e in earlier for j in (e.hip, e.knee, e.ankle)}
-    p = int(parents[leg.hip])
-    while p >= 0:
-        if p in changed:
-            return True
-        p = int(parents[p])
-    return False
+    return any(p in changed for p in _ancestors(parents, leg.hip))
 
 
 def knee_hinge(knee_rotations: np.ndarray, min_bend: float = np.radians(15.0)) -> np.ndarray | None:
