@@ -30,6 +30,7 @@ from torch import nn
 from . import features as feat
 from .data import DataError, Labelled, pad_reflect, windows
 from .motion import Motion, Skeleton, local_positions, skeleton_height  # noqa: F401 (skeleton_height: also here)
+from .cache import cache_file
 from .fileio import atomic_path
 
 FORMAT = "msxfer-judge"
@@ -247,9 +248,9 @@ def _fit(seqs: list[np.ndarray], labels: list[int], classes: int, cfg: JudgeConf
 
 
 def judge_path(checkpoint_path: str | Path) -> Path:
-    """Where the judge of a checkpoint is cached: ``<checkpoint stem>.judge.pt`` beside it."""
-    p = Path(checkpoint_path)
-    return p.with_name(f"{p.stem}.judge.pt")
+    """Where the judge of a checkpoint is cached: in the user's cache directory (``msxfer.cache``),
+    never beside the checkpoint."""
+    return cache_file("judges", checkpoint_path)
 
 
 def load_cached(path: Path, expected: str) -> Judge | None:
@@ -272,6 +273,7 @@ def load_cached(path: Path, expected: str) -> Judge | None:
 
 def save_judge(judge: Judge, path: Path) -> None:
     """Write atomically (a temporary file in the same folder, then a rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
         torch.save(judge.to_payload(), tmp)
 

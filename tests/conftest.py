@@ -9,6 +9,15 @@ import pytest
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _private_cache(tmp_path_factory):
+    """The tests' caches (judges, ...) go to a temporary folder, never to the user's own cache."""
+    mp = pytest.MonkeyPatch()
+    mp.setenv("MSXFER_CACHE_DIR", str(tmp_path_factory.mktemp("msxfer-cache")))
+    yield
+    mp.undo()
+
+
 def _require(path: Path) -> Path:
     if not path.exists():
         msg = f"shared dataset {path} is absent (it lives beside the project in ../shared/data)"

@@ -2,6 +2,7 @@
 (reused when the training data is the same, rebuilt when it is not, kept in memory when unwritable)."""
 from __future__ import annotations
 
+import sys
 from dataclasses import replace
 
 import numpy as np
@@ -113,6 +114,19 @@ def _few(subset, n: int = 3):
     return [train[k] for k in pick], [motions[k] for k in pick]
 
 
+def test_judge_cache_lives_in_the_user_cache_not_beside_the_checkpoint(tmp_path, monkeypatch):
+    monkeypatch.setenv("MSXFER_CACHE_DIR", str(tmp_path / "cache"))
+    ck = tmp_path / "ckpts" / "model.pt"
+    path = judge_path(ck)
+    assert path.parent.parent == tmp_path / "cache" and path.parent.name == "judges"
+    assert ck.parent not in path.parents
+    assert judge_path(tmp_path / "other" / "model.pt") != path  # same stem, another checkpoint
+    monkeypatch.delenv("MSXFER_CACHE_DIR")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    if sys.platform.startswith("linux"):
+        assert (tmp_path / "xdg" / "msxfer") in judge_path(ck).parents
+
+
 def test_foreign_cache_file_is_stale(subset, tmp_path):
     items, motions = _few(subset)
     path = tmp_path / "model.judge.pt"
@@ -124,7 +138,8 @@ def test_foreign_cache_file_is_stale(subset, tmp_path):
 def test_unwritable_cache_keeps_the_judge_in_memory(subset, tmp_path):
     items, motions = _few(subset)
     test_motions = subset[3]
-    path = tmp_path / "no-such-folder" / "model.judge.pt"
+    (tmp_path / "a-file").write_text("")  # a folder that cannot be made: its name is a file's
+    path = tmp_path / "a-file" / "model.judge.pt"
     judge, status = load_or_train(path, items, lambda: motions, replace(SMALL, epochs=1), log=lambda m: None)
     assert status.startswith("trained (not cached")
     assert not path.exists()
