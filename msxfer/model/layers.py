@@ -103,8 +103,22 @@ class InvConv1x1(nn.Module):
 
     def forward(self, x: Tensor) -> Tensor:
         """(B, C, T) -> (B, C, T)."""
-        return torch.matmul(self.weight().to(x.dtype), x)
+        return torch.matmul(self._cached("weight", x), x)
 
     def inverse(self, y: Tensor) -> Tensor:
         """(B, C, T) -> (B, C, T)."""
-        return torch.matmul(self.inverse_weight().to(y.dtype), y)
+        return torch.matmul(self._cached("inverse_weight", y), y)
+
+    def _cached(self, which: str, like: Tensor) -> Tensor:
+        """``weight()`` or ``inverse_weight()`` in ``like``'s dtype. Without gradients it is kept until a
+        factor changes (their version counters): rebuilding W and solving for W^-1 in float64 at every
+        call was a fifth of a short clip's inference."""
+        if torch.is_grad_enabled():
+            return getattr(self, which)().to(like.dtype)
+        key = (which, like.dtype, like.device) + tuple((p._version, p.data_ptr()) for p in
+                                                       (self.lower, self.upper, self.log_s, self.perm, self.sign_s))
+        cache = self.__dict__.setdefault("_weight_cache", {})
+        hit = cache.get(which)
+        if hit is None or hit[0] != key:
+            hit = cache[which] = (key, getattr(self, which)().to(like.dtype))
+        return hit[1]
