@@ -7,6 +7,8 @@ model was trained for them), step and data fingerprint.
 """
 from __future__ import annotations
 
+import importlib.util
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -23,7 +25,56 @@ from .style_offsets import StyleMap
 
 FORMAT = "msxfer-checkpoint"
 VERSION = 1
-DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "checkpoints" / "xia.pt"
+DEFAULT_NAME = "xia"
+ENV_VAR = "MSXFER_CHECKPOINT"  # a checkpoint file to use instead of the shipped default
+
+
+def shipped_dir() -> Path:
+    """The folder of the checkpoints shipped with msxfer: the package ``msxfer.shipped`` (the
+    repository's ``checkpoints/``, mapped by setup.cfg), for an editable and a regular install alike.
+    A source tree used without any install falls back to its ``checkpoints/`` folder."""
+    try:
+        spec = importlib.util.find_spec("msxfer.shipped")
+    except (ImportError, ValueError):
+        spec = None
+    if spec is not None and spec.submodule_search_locations:
+        return Path(list(spec.submodule_search_locations)[0])
+    return Path(__file__).resolve().parent.parent / "checkpoints"
+
+
+def shipped_checkpoints() -> dict[str, Path]:
+    """Shipped checkpoints by name (file stem), e.g. ``{"xia": .../xia.pt, ...}``."""
+    folder = shipped_dir()
+    return {p.stem: p for p in sorted(folder.glob("*.pt"))} if folder.is_dir() else {}
+
+
+DEFAULT_CHECKPOINT = shipped_dir() / f"{DEFAULT_NAME}.pt"
+
+
+def resolve_checkpoint(spec: str | Path | None = None) -> Path:
+    """The checkpoint file meant by ``spec``: a path; or the name of a shipped checkpoint
+    (``xia-unseen-strutting``); or, with no spec, ``$MSXFER_CHECKPOINT``, else the shipped default.
+    Raises ``CheckpointError`` saying where it looked and what to do."""
+    if spec is None or str(spec) == "":
+        env = os.environ.get(ENV_VAR)
+        if env:
+            path = Path(env).expanduser()
+            if not path.is_file():
+                raise CheckpointError(f"{path}: checkpoint not found (set by {ENV_VAR}; point it at a checkpoint "
+                                      f"file, or unset it to use the shipped default)")
+            return path
+        spec = DEFAULT_NAME
+    path = Path(spec).expanduser()
+    if path.is_file():
+        return path
+    shipped = shipped_checkpoints()
+    name = path.name[:-3] if path.name.endswith(".pt") else path.name
+    if len(path.parts) == 1 and name in shipped:
+        return shipped[name]
+    known = ", ".join(shipped) or "none"
+    raise CheckpointError(f"{path}: checkpoint not found; looked for that file and for a shipped checkpoint of that "
+                          f"name in {shipped_dir()} (shipped: {known}). Give --checkpoint a checkpoint file or a "
+                          f"shipped name, or set {ENV_VAR}; if the shipped ones are missing, reinstall msxfer")
 
 
 class CheckpointError(ValueError):
@@ -80,10 +131,9 @@ def save_checkpoint(ck: Checkpoint, path: str | Path) -> None:
 
 
 def load_checkpoint(path: str | Path | None = None, device: str = "cpu") -> Checkpoint:
-    """Load a checkpoint (default: the one shipped in ``checkpoints/``)."""
-    path = Path(path) if path else DEFAULT_CHECKPOINT
-    if not path.is_file():
-        raise CheckpointError(f"{path}: checkpoint not found")
+    """Load a checkpoint: a file, a shipped checkpoint's name, or by default ``$MSXFER_CHECKPOINT``
+    or the shipped ``xia`` (``resolve_checkpoint``)."""
+    path = resolve_checkpoint(path)
     try:
         p = torch.load(path, map_location=device, weights_only=True)
     except Exception as e:  # torch raises many types for a file that is not a checkpoint
