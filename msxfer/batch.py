@@ -138,47 +138,104 @@ def resolve_style(style: StyleRequest, ck):
     return style_from_motions([(read_bvh(f), f) for f in style.files], ck)
 
 
-def _run_job(job: Job) -> Result:
-    from .transfer import TransferError, transfer
+GROUP_FILES = 32  # files styled together: the flow runs on them as one batch
+GROUP_BYTES = 64 << 20  # ... unless they are large: a group holds at most this much BVH text
 
-    t0 = time.time()
+
+def groups(jobs: list[Job]) -> list[list[Job]]:
+    """Consecutive jobs in groups of at most ``GROUP_FILES`` files and ``GROUP_BYTES`` of input.
+
+    The groups depend only on the job list, never on the number of workers, and a clip's result
+    does not depend on its group (``MPFN.encode_batch``), so outputs are the same to the byte
+    with any ``--jobs``."""
+    out: list[list[Job]] = []
+    size = 0
+    for j in jobs:
+        try:
+            n = os.path.getsize(j.input)
+        except OSError:
+            n = 0  # reported when it is read
+        if not out or len(out[-1]) >= GROUP_FILES or (size + n > GROUP_BYTES and out[-1]):
+            out.append([])
+            size = 0
+        out[-1].append(j)
+        size += n
+    return out
+
+
+def _failed(job: Job, t0: float, e: BaseException) -> Result:
+    return Result(job.input, job.output, "failed", seconds=round(time.time() - t0, 3), error=" ".join(str(e).split()))
+
+
+def _run_group(group: list[Job]) -> list[Result]:
+    """Style a group of files: each read and prepared alone, the flow on all at once, each finished
+    and written alone. One bad file fails alone; its warnings stay with its own result."""
+    from .transfer import TransferError, prepare, stylize
+
+    ck, errors = _WORKER["ck"], (BvhError, TransferError, OSError, ValueError)
+    results: dict[int, Result] = {}
+    ready = []  # (index, job, prepared, start time, warnings)
+    for k, job in enumerate(group):
+        t0 = time.time()
+        try:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                item = prepare(read_bvh(job.input), ck, job.input)
+            ready.append((k, job, item, t0, list(caught)))
+        except errors as e:
+            results[k] = _failed(job, t0, e)
+    t_flow = time.time()
     try:
-        content = read_bvh(job.input)
-        with warnings.catch_warnings(record=True) as caught:  # kept with the file's result
+        decoded = stylize([r[2] for r in ready], _WORKER["style"], ck, _WORKER["strength"]) if ready else []
+    except errors as e:  # the whole batch failed: every file in it says why
+        for k, job, _, t0, _ in ready:
+            results[k] = _failed(job, t0, e)
+        ready, decoded = [], []
+    share = (time.time() - t_flow) / max(1, len(ready))
+    for (k, job, item, t0, caught), dec in zip(ready, decoded):
+        results[k] = _finish_one(job, item, dec, caught, t0 - share)
+    return [results[k] for k in range(len(group))]
+
+
+def _finish_one(job: Job, item, decoded, caught: list, t0: float) -> Result:
+    from .transfer import TransferError, finish
+
+    try:
+        with warnings.catch_warnings(record=True) as more:
             warnings.simplefilter("always")
-            out = transfer(content, _WORKER["style"], _WORKER["ck"], _WORKER["strength"], job.input,
-                           foot_lock=_WORKER["foot_lock"])
+            out = finish(item, decoded, _WORKER["ck"], _WORKER["foot_lock"])
         Path(job.output).parent.mkdir(parents=True, exist_ok=True)
         write_bvh(job.output, out)
-        note = " ".join(str(w.message) for w in caught)
-        return Result(job.input, job.output, "done", content.n_frames, round(time.time() - t0, 3), warning=note)
     except (BvhError, TransferError, OSError, ValueError) as e:
-        msg = " ".join(str(e).split())
-        return Result(job.input, job.output, "failed", seconds=round(time.time() - t0, 3), error=msg)
+        return _failed(job, t0, e)
+    note = " ".join(str(w.message) for w in caught + list(more))
+    return Result(job.input, job.output, "done", item.content.n_frames, round(time.time() - t0, 3), warning=note)
 
 
 def run_jobs(jobs: list[Job], ck, stats, strength: float, workers: int = 1,
              progress: bool = True, foot_lock: bool = True) -> list[Result]:
     """Run jobs in this process (workers=1) or in worker processes; results in job order.
 
-    ``ck`` is the loaded checkpoint (workers reload it from ``ck.path``); ``stats`` the style."""
+    ``ck`` is the loaded checkpoint (workers reload it from ``ck.path``, once each); ``stats`` the
+    style. Jobs go in ``groups``, which are the unit of work of a worker."""
     from tqdm import tqdm
 
     bar = tqdm(total=len(jobs), unit="file", file=sys.stderr, disable=not progress or len(jobs) < 2)
     results: list[Result] = []
+    parts = groups(jobs)
     try:
-        if workers <= 1 or len(jobs) < 2:
+        if workers <= 1 or len(parts) < 2:
             _init_worker(None, stats, strength, 0, ck, foot_lock)
-            for j in jobs:
-                results.append(_run_job(j))
-                bar.update(1)
+            for g in parts:
+                results += _run_group(g)
+                bar.update(len(g))
             return results
         ctx = mp.get_context("spawn")
-        with cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
+        with cf.ProcessPoolExecutor(min(workers, len(parts)), mp_context=ctx, initializer=_init_worker,
                                     initargs=(ck.path, stats, strength, 1, None, foot_lock)) as pool:
-            for r in pool.map(_run_job, jobs):
-                results.append(r)
-                bar.update(1)
+            for g, r in zip(parts, pool.map(_run_group, parts)):
+                results += r
+                bar.update(len(g))
         return results
     finally:
         bar.close()

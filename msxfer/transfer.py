@@ -72,8 +72,20 @@ def check_skeleton(sk: Skeleton, ck: Checkpoint, name: str) -> None:
                         f"({len(ck.skeleton.names)} joints, root {ck.skeleton.names[0]}): {'; '.join(detail)}")
 
 
-def _prepare(motion: Motion, ck: Checkpoint, name: str):
-    """Model-rate features of ``motion``: (x (1, C, T) normalised tensor, r tensor, heading, resampled)."""
+@dataclass
+class Prepared:
+    """A content clip ready for the flow (``prepare``): its model-rate features and what ``finish`` needs."""
+
+    content: Motion
+    name: str
+    x: torch.Tensor  # (C, T) normalised features at the model's fps
+    r: torch.Tensor  # (Cr, T) normalised control signal
+    heading: np.ndarray  # (T,) the content's heading at the model's fps
+    resampled: Motion  # the content at the model's fps
+
+
+def prepare(motion: Motion, ck: Checkpoint, name: str) -> Prepared:
+    """Check ``motion`` against the checkpoint and compute its model-rate features (raises TransferError)."""
     check_skeleton(motion.skeleton, ck, name)
     m = feat.resample(motion, ck.fps)
     if m.n_frames < min_frames(ck):
@@ -84,25 +96,26 @@ def _prepare(motion: Motion, ck: Checkpoint, name: str):
     dtype = next(ck.model.parameters()).dtype
     xn = ck.x_norm.transform(x)
     _warn_if_unusual(xn, ck, name)
-    xt = torch.as_tensor(xn[None], dtype=dtype)
-    rt = torch.as_tensor(ck.r_norm.transform(r)[None], dtype=dtype)
-    return xt, rt, h, m
+    return Prepared(motion, name, torch.as_tensor(xn, dtype=dtype), torch.as_tensor(ck.r_norm.transform(r), dtype=dtype),
+                    h, m)
+
+
+def _even(ck: Checkpoint, t: torch.Tensor) -> torch.Tensor:
+    """(C, T) as the flow takes it: the squeeze needs an even frame count (the last frame repeated)."""
+    return torch.cat([t, t[..., -1:]], -1) if ck.config.temporal == "squeeze" and t.shape[-1] % 2 else t
 
 
 @torch.no_grad()
-def encode(ck: Checkpoint, x: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
-    if ck.config.temporal == "squeeze" and x.shape[-1] % 2:
-        x, r = torch.cat([x, x[..., -1:]], -1), torch.cat([r, r[..., -1:]], -1)
-    return ck.model.encode_chunked(x, r, CHUNK)
+def encode_many(ck: Checkpoint, items: list[tuple[torch.Tensor, torch.Tensor]]) -> list[torch.Tensor]:
+    """Latents ``(C', T')`` of clips ``(x (C, T), r (Cr, T))``, batched (``MPFN.encode_batch``)."""
+    return ck.model.encode_batch([_even(ck, x) for x, _ in items], [_even(ck, r) for _, r in items], CHUNK)
 
 
 @torch.no_grad()
-def decode(ck: Checkpoint, z: torch.Tensor, r: torch.Tensor, frames: int) -> np.ndarray:
-    """Raw features ``(B, C, frames)`` of latents ``z (B, C', T')`` decoded under condition ``r (1, 4, T)``."""
-    if ck.config.temporal == "squeeze" and r.shape[-1] % 2:
-        r = torch.cat([r, r[..., -1:]], -1)
-    x = ck.model.decode_chunked(z, r.expand(z.shape[0], -1, -1), CHUNK)[:, :, :frames]
-    return ck.x_norm.inverse(x.double().numpy())
+def decode_many(ck: Checkpoint, items: list[tuple[torch.Tensor, torch.Tensor, int]]) -> list[np.ndarray]:
+    """Raw features ``(C, frames)`` of latents ``(z (C', T'), r (Cr, T), frames)``, batched."""
+    xs = ck.model.decode_batch([z for z, _, _ in items], [_even(ck, r) for _, r, _ in items], CHUNK)
+    return [ck.x_norm.inverse(x[:, :n].double().numpy()) for x, (_, _, n) in zip(xs, items)]
 
 
 def _warn_if_unusual(xn: np.ndarray, ck: Checkpoint, name: str) -> None:
@@ -119,8 +132,8 @@ def _warn_if_unusual(xn: np.ndarray, ck: Checkpoint, name: str) -> None:
 
 def encode_motion(motion: Motion, ck: Checkpoint, name: str) -> torch.Tensor:
     """The latent ``(1, C', T')`` of a whole motion at the model's frame rate."""
-    x, r, _, _ = _prepare(motion, ck, name)
-    return encode(ck, x, r)
+    p = prepare(motion, ck, name)
+    return encode_many(ck, [(p.x, p.r)])[0][None]
 
 
 def style_from_motions(motions: list[tuple[Motion, str]], ck: Checkpoint) -> StyleStats:
@@ -159,15 +172,34 @@ def transfer(content: Motion, style: StyleStats, ck: Checkpoint, strength: float
 
     ``foot_lock``: during the content's foot contacts, the output's feet move as the content's do
     (``msxfer.footlock``: two-bone IK on the legs), so the transfer adds no foot sliding; a
-    skeleton whose legs cannot be found by joint name gets a warning and no lock."""
+    skeleton whose legs cannot be found by joint name gets a warning and no lock.
+
+    The three stages, ``prepare`` -> ``stylize`` -> ``finish``, can also be run on many clips at
+    once: ``stylize`` batches the flow, and a clip's result does not depend on its batch."""
+    item = prepare(content, ck, name)
+    return finish(item, stylize([item], style, ck, strength)[0], ck, foot_lock)
+
+
+def stylize(items: list[Prepared], style: StyleStats, ck: Checkpoint, strength: float = 1.0
+            ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The flow's part, batched: per clip the decoded features ``(C, T)`` of the styled latent and
+    of the unchanged one (``q_rec``: the flow's own decoding, which the change is measured from)."""
     if not np.isfinite(strength):
         raise TransferError(f"strength must be a number, got {strength}")
-    x, r, h, m = _prepare(content, ck, name)
-    z_c = encode(ck, x, r)
-    z = adain(z_c, *target_stats(z_c, style, ck), strength, channels=style_channel_mask(ck))
+    z_cs = encode_many(ck, [(p.x, p.r) for p in items])
+    mask = style_channel_mask(ck)
+    zs = [adain(z_c[None], *target_stats(z_c[None], style, ck), strength, channels=mask)[0] for z_c in z_cs]
+    frames = [p.x.shape[-1] for p in items]
+    decoded = decode_many(ck, [(z, p.r, n) for z, p, n in zip(zs + z_cs, items + items, frames + frames)])
+    return list(zip(decoded[:len(items)], decoded[len(items):]))
+
+
+def finish(item: Prepared, decoded: tuple[np.ndarray, np.ndarray], ck: Checkpoint, foot_lock: bool = True) -> Motion:
+    """The content with the change between the two decodings applied at its own frames, its
+    heading kept, and its feet locked during its contacts."""
+    content, name, h, m = item.content, item.name, item.heading, item.resampled
+    x_out, x_rec = decoded
     parents = content.skeleton.parents
-    # the styled latent and the unchanged one in one batch: q_rec is the flow's own decoding
-    x_out, x_rec = decode(ck, torch.cat([z, z_c]), r, m.n_frames)
     q_out = _decoded_rotations(x_out, parents, ck.tj, h)
     q_rec = _decoded_rotations(x_rec, parents, ck.tj, h)
     delta = rot.multiply(q_out, rot.conjugate(q_rec))

@@ -190,7 +190,8 @@ def test_shard_is_deterministic_and_complete():
     assert parts == [batch.shard(items, f"{i}/3") for i in (1, 2, 3)]
 
 
-def test_two_workers_write_the_same_files_as_one(work):
+def test_two_workers_write_the_same_files_as_one(work, monkeypatch):
+    monkeypatch.setattr(batch, "GROUP_FILES", 2)  # two groups, so that two workers really run
     r1 = _run("in", "style.bvh", "-o", "one", "--jobs", "1")
     r2 = _run("in", "style.bvh", "-o", "two", "--jobs", "2")
     assert r1.exit_code == 0 and r2.exit_code == 0, r2.output
@@ -226,3 +227,48 @@ def test_unusual_input_is_written_with_a_warning(work, xia_dir):
     assert "Warning:" in res.stderr and (work / "odd_out.bvh").exists()
     plain = _run("in/neutral_18_000.bvh", "style.bvh", "-o", "plain.bvh", "--json")
     assert _report(plain)["files"][0]["warning"] == ""
+
+
+def test_a_file_styled_alone_is_the_same_bytes_as_in_a_folder(work, monkeypatch):
+    """Batching never changes a result: alone, in a group of 4 or in groups of 3 (other batch mates)."""
+    assert _run("in", "style.bvh", "-o", "four").exit_code == 0
+    monkeypatch.setattr(batch, "GROUP_FILES", 3)
+    assert _run("in", "style.bvh", "-o", "three").exit_code == 0
+    for rel in _relative_inputs():
+        assert _run(f"in/{rel}", "style.bvh", "-o", "alone.bvh", "--force").exit_code == 0
+        alone = (work / "alone.bvh").read_bytes()
+        assert (work / "four" / rel).read_bytes() == alone == (work / "three" / rel).read_bytes(), rel
+
+
+def test_groups_are_bounded_and_depend_only_on_the_jobs(tmp_path, monkeypatch):
+    files = []
+    for k, size in enumerate([10, 10, 50, 10, 10, 10, 10]):
+        files.append(tmp_path / f"{k}.bvh")
+        files[-1].write_bytes(b"x" * size)
+    jobs = [batch.Job(str(f), str(f) + ".out") for f in files]
+    monkeypatch.setattr(batch, "GROUP_FILES", 3)
+    monkeypatch.setattr(batch, "GROUP_BYTES", 60)
+    parts = batch.groups(jobs)
+    assert [len(g) for g in parts] == [2, 2, 3]  # 10+10 (50 more is over 60), 50+10, then 3 files at most
+    assert sum(parts, []) == jobs and batch.groups(jobs) == parts
+
+
+def test_warnings_stay_with_their_own_file_in_a_folder(work, xia_dir):
+    import numpy as np
+
+    from msxfer import rotations as rot
+    from msxfer import write_bvh
+
+    m = read_bvh(xia_dir / "neutral_18_000.bvh")
+    j = m.skeleton.index("RightHand")
+    t = np.arange(m.n_frames)
+    twist = rot.euler_to_quat(np.stack([0 * t, 0 * t, np.radians(15.0) * np.sin(t / 10)], -1), "ZYX")
+    m.rotations[:, j] = rot.multiply(m.rotations[:, j], twist)
+    write_bvh(work / "in" / "odd.bvh", m)
+    (work / "in" / "broken.bvh").write_text("HIERARCHY\n")
+    res = _run("in", "style.bvh", "-o", "out", "--json")
+    rows = {Path(r["input"]).name: r for r in _report(res)["files"]}
+    assert rows["odd.bvh"]["status"] == "done" and "RightHand" in rows["odd.bvh"]["warning"]
+    assert rows["broken.bvh"]["status"] == "failed" and "broken.bvh" in rows["broken.bvh"]["error"]
+    others = [r for name, r in rows.items() if name not in ("odd.bvh", "broken.bvh")]
+    assert len(others) == 4 and all(r["status"] == "done" and not r["warning"] for r in others)

@@ -59,14 +59,34 @@ class LocalSelfAttention(nn.Module):
         neg_inf = torch.tensor(float("-inf"), dtype=like.dtype, device=like.device)
         return torch.where(inside, bias.to(like.dtype), neg_inf)[None]
 
-    def forward(self, h: Tensor) -> Tensor:
-        """(B, T, W) -> (B, T, W)."""
+    def forward(self, h: Tensor, padding: Padding | None = None) -> Tensor:
+        """(B, T, W) -> (B, T, W); ``padding``: which frames of a padded batch are real."""
         b, t, w = h.shape
         q, k, v = self.qkv(h).reshape(b, t, 3, self.heads, w // self.heads).unbind(2)
         q, k, v = (a.transpose(1, 2) for a in (q, k, v))  # (B, H, T, W/H)
         p = self.dropout if self.training else 0.0
-        out = F.scaled_dot_product_attention(q, k, v, attn_mask=self.mask(t, q), dropout_p=p)
+        mask = self.mask(t, q)
+        if padding is not None:
+            mask = mask + padding.key_bias  # (B, H, T, T)
+        out = F.scaled_dot_product_attention(q, k, v, attn_mask=mask, dropout_p=p)
         return self.proj(out.transpose(1, 2).reshape(b, t, w))
+
+
+PAD_SCORE = -1e4  # added to attention scores of padding keys: exp() of it is exactly 0, never NaN
+
+
+class Padding:
+    """Which frames of a zero-padded batch (B, ., T) are real: the first ``lengths[b]`` of each.
+
+    Built once per pass and handed to every coupling: attention adds ``key_bias`` to its scores,
+    so no real frame attends to padding (its weight is exactly 0); a finite bias rather than -inf
+    keeps the padding frames' own rows finite, since 0 * NaN would reach the real frames. The conv
+    net zeroes padding with ``keep``, which is what its own zero padding at a sequence's end reads."""
+
+    def __init__(self, lengths: Tensor, frames: int, like: Tensor) -> None:
+        real = torch.arange(frames, device=like.device)[None] < lengths.to(like.device)[:, None]  # (B, T)
+        self.key_bias = torch.where(real, 0.0, PAD_SCORE).to(like.dtype)[:, None, None, :]  # (B, 1, 1, T)
+        self.keep = real[:, None].to(like.dtype)  # (B, 1, T)
 
 
 class EncoderBlock(nn.Module):
@@ -82,9 +102,9 @@ class EncoderBlock(nn.Module):
         )
         self.drop = nn.Dropout(dropout)
 
-    def forward(self, h: Tensor) -> Tensor:
+    def forward(self, h: Tensor, padding: Padding | None = None) -> Tensor:
         """(B, T, W) -> (B, T, W)."""
-        h = h + self.drop(self.attn(self.norm1(h)))
+        h = h + self.drop(self.attn(self.norm1(h), padding))
         return h + self.drop(self.ffn(self.norm2(h)))
 
 
@@ -103,10 +123,10 @@ class TransformerNet(nn.Module):
         _zero(self.out)
         self.receptive_field = cfg.layers * (cfg.band // 2)
 
-    def forward(self, x: Tensor) -> Tensor:
+    def forward(self, x: Tensor, padding: Padding | None = None) -> Tensor:
         h = self.inp(x.transpose(1, 2))  # (B, T, W)
         for block in self.blocks:
-            h = block(h)
+            h = block(h, padding)
         return self.out(self.norm(h)).transpose(1, 2)  # (B, Cout, T)
 
 
@@ -126,8 +146,12 @@ class ConvNet(nn.Module):
         # Each kernel-3 conv reaches one frame further on each side.
         self.receptive_field = cfg.layers
 
-    def forward(self, x: Tensor) -> Tensor:
-        return self.out(self.body(x))
+    def forward(self, x: Tensor, padding: Padding | None = None) -> Tensor:
+        if padding is None:
+            return self.out(self.body(x))
+        for layer in self.body:  # padding read as zeros, as a sequence's own end is by padding=1
+            x = layer(x * padding.keep) if isinstance(layer, nn.Conv1d) else layer(x)
+        return self.out(x)
 
 
 def _zero(layer: nn.Module) -> None:
@@ -161,17 +185,17 @@ class AdditiveCoupling(nn.Module):
         """Frames on each side that one output frame depends on."""
         return self.net.receptive_field
 
-    def _shift(self, z1: Tensor, r: Tensor | None) -> Tensor:
+    def _shift(self, z1: Tensor, r: Tensor | None, padding: Padding | None) -> Tensor:
         if self.cond_channels:
             z1 = torch.cat([z1, r], dim=1)  # (B, C'/2 + Cr', T')
-        return self.net(z1)
+        return self.net(z1) if padding is None else self.net(z1, padding)
 
-    def forward(self, x: Tensor, r: Tensor | None = None) -> Tensor:
-        """(B, C', T') -> (B, C', T')."""
+    def forward(self, x: Tensor, r: Tensor | None = None, padding: Padding | None = None) -> Tensor:
+        """(B, C', T') -> (B, C', T'); ``padding``: which frames of a padded batch are real."""
         z1, z2 = x[:, : self.split], x[:, self.split :]
-        return torch.cat([z1, z2 + self._shift(z1, r)], dim=1)
+        return torch.cat([z1, z2 + self._shift(z1, r, padding)], dim=1)
 
-    def inverse(self, y: Tensor, r: Tensor | None = None) -> Tensor:
+    def inverse(self, y: Tensor, r: Tensor | None = None, padding: Padding | None = None) -> Tensor:
         """(B, C', T') -> (B, C', T'); z1 passed through unchanged, so the shift is recomputable."""
         z1, z2 = y[:, : self.split], y[:, self.split :]
-        return torch.cat([z1, z2 - self._shift(z1, r)], dim=1)
+        return torch.cat([z1, z2 - self._shift(z1, r, padding)], dim=1)

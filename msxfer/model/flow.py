@@ -22,9 +22,13 @@ import torch
 from torch import Tensor, nn
 
 from msxfer.model.config import FlowConfig
-from msxfer.model.coupling import AdditiveCoupling
+from msxfer.model.coupling import AdditiveCoupling, Padding
 from msxfer.model.layers import ActNorm, InvConv1x1
 from msxfer.model.temporal import make_temporal
+
+
+BUCKET = 16  # model frames: batched clips are padded to a multiple of this (see MPFN.encode_batch)
+ATTENTION_BUDGET = 1 << 24  # attention-mask entries per batched pass (B * heads * T'^2; 64 MB in float32)
 
 
 class FlowStep(nn.Module):
@@ -36,11 +40,11 @@ class FlowStep(nn.Module):
         self.invconv = InvConv1x1(cfg.flow_channels)
         self.coupling = AdditiveCoupling(cfg)
 
-    def forward(self, x: Tensor, r: Tensor | None) -> Tensor:
-        return self.coupling(self.invconv(self.actnorm(x)), r)
+    def forward(self, x: Tensor, r: Tensor | None, padding: Padding | None = None) -> Tensor:
+        return self.coupling(self.invconv(self.actnorm(x)), r, padding)
 
-    def inverse(self, y: Tensor, r: Tensor | None) -> Tensor:
-        return self.actnorm.inverse(self.invconv.inverse(self.coupling.inverse(y, r)))
+    def inverse(self, y: Tensor, r: Tensor | None, padding: Padding | None = None) -> Tensor:
+        return self.actnorm.inverse(self.invconv.inverse(self.coupling.inverse(y, r, padding)))
 
 
 class MPFN(nn.Module):
@@ -58,23 +62,36 @@ class MPFN(nn.Module):
 
     # ----- one pass -------------------------------------------------------
 
-    def forward(self, x: Tensor, r: Tensor | None = None) -> Tensor:
-        """Encode x (B, C, T) conditioned on r (B, Cr, T) -> z (B, C', T')."""
+    def forward(self, x: Tensor, r: Tensor | None = None, lengths: Tensor | None = None) -> Tensor:
+        """Encode x (B, C, T) conditioned on r (B, Cr, T) -> z (B, C', T').
+
+        ``lengths (B,)``: model frames of each sequence in a padded batch (None: all T). Every
+        layer is pointwise in time but attention, which then never reaches past a sequence's end,
+        so each sequence is encoded as on its own (``encode_batch``)."""
         self._check(x, r, self.cfg.channels, x.shape[-1], x.shape[-1])
         z = self.temporal.to_flow(x)
         rf = self._cond_to_flow(r)
+        pad = self._padding(lengths, z)
         for step in self.steps:
-            z = step(z, rf)
+            z = step(z, rf, pad)
         return z
 
-    def inverse(self, z: Tensor, r: Tensor | None = None) -> Tensor:
+    def inverse(self, z: Tensor, r: Tensor | None = None, lengths: Tensor | None = None) -> Tensor:
         """Decode z (B, C', T') with the ORIGINAL condition r (B, Cr, T) -> x (B, C, T)."""
         frames = self._model_frames(z, r)
         self._check(z, r, self.cfg.flow_channels, self.temporal.flow_frames(frames), frames)
         rf = self._cond_to_flow(r)
+        pad = self._padding(lengths, z)
         for step in reversed(self.steps):
-            z = step.inverse(z, rf)
+            z = step.inverse(z, rf, pad)
         return self.temporal.from_flow(z)
+
+    def _padding(self, lengths: Tensor | None, z: Tensor) -> Padding | None:
+        """Model-frame lengths (B,) -> the real flow frames of z (B, C', T'); None when all are real."""
+        if lengths is None or bool((lengths == self.temporal.model_frames(z.shape[-1])).all()):
+            return None
+        flow = torch.tensor([self.temporal.flow_frames(int(n)) for n in lengths])
+        return Padding(flow, z.shape[-1], z)
 
     def project(self, x2: Tensor) -> Tensor:
         """(B, C', T') -> (B, C', T'): average each frame pair and repeat it (interpolate);
@@ -122,6 +139,58 @@ class MPFN(nn.Module):
             x = self.inverse(z[..., self.temporal.flow_slice(a, b)], _cut(r, a, b))
             pieces.append(x[..., lo:hi])
         return torch.cat(pieces, dim=-1)
+
+    def encode_batch(self, xs: list[Tensor], rs: list[Tensor | None], chunk: int) -> list[Tensor]:
+        """Encode clips x (C, T_i) with r (Cr, T_i) -> z (C', T_i'), many at a time.
+
+        Several times faster for short clips than one by one. A clip's result does not depend on
+        what it is batched with: each clip up to ``chunk`` frames is padded to a multiple of
+        ``BUCKET`` frames and batched only with clips of that padded length (measured: at one
+        padded length the Transformer's results are the same to the bit for any batch; the conv
+        coupling's are not, so it runs them one at a time); longer clips go through
+        ``encode_chunked`` alone."""
+        return self._batched(xs, rs, chunk, encode=True)
+
+    def decode_batch(self, zs: list[Tensor], rs: list[Tensor | None], chunk: int) -> list[Tensor]:
+        """Decode latents z (C', T_i') with r (Cr, T_i) -> x (C, T_i), batched as ``encode_batch``."""
+        return self._batched(zs, rs, chunk, encode=False)
+
+    def _batched(self, items: list[Tensor], rs: list[Tensor | None], chunk: int, encode: bool) -> list[Tensor]:
+        frames = [t.shape[-1] if encode else self.temporal.model_frames(t.shape[-1]) for t in items]
+        out: list[Tensor | None] = [None] * len(items)
+        groups: dict[int, list[int]] = {}
+        for i, n in enumerate(frames):
+            padded = -(-n // BUCKET) * BUCKET
+            if n > chunk or padded > chunk:
+                one = None if rs[i] is None else rs[i][None]
+                run = self.encode_chunked if encode else self.decode_chunked
+                out[i] = run(items[i][None], one, chunk)[0]
+            else:
+                groups.setdefault(padded, []).append(i)
+        for padded, members in sorted(groups.items()):
+            per = max(1, ATTENTION_BUDGET // (self.cfg.heads * self.temporal.flow_frames(padded) ** 2))
+            if self.cfg.coupling == "conv":  # CPU convolutions change their rounding with the batch size
+                per = 1
+            for k in range(0, len(members), per):
+                part = members[k:k + per]
+                for i, res in zip(part, self._padded_pass(items, rs, part, frames, padded, encode)):
+                    out[i] = res
+        return out  # type: ignore[return-value]
+
+    def _padded_pass(self, items, rs, part, frames, padded, encode):
+        """One pass of the clips ``part``, zero-padded to ``padded`` model frames."""
+        first = items[part[0]]
+        width = padded if encode else self.temporal.flow_frames(padded)
+        batch = first.new_zeros(len(part), first.shape[0], width)  # (B, C or C', width)
+        cond = None if rs[part[0]] is None else first.new_zeros(len(part), rs[part[0]].shape[0], padded)
+        for k, i in enumerate(part):
+            batch[k, :, : items[i].shape[-1]] = items[i]
+            if cond is not None:
+                cond[k, :, : frames[i]] = rs[i]
+        lengths = torch.tensor([frames[i] for i in part])
+        res = self(batch, cond, lengths) if encode else self.inverse(batch, cond, lengths)
+        return [res[k, :, : (self.temporal.flow_frames(frames[i]) if encode else frames[i])]
+                for k, i in enumerate(part)]
 
     def _windows(self, frames: int, chunk: int) -> Iterator[tuple[int, int, int, int]]:
         """Model-frame windows [a, b) = chunk [start, stop) plus a receptive-field margin

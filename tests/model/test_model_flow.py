@@ -92,9 +92,9 @@ def test_chunked_float32_and_bounded_attention(small_cfg, trained_like, monkeypa
     model = trained_like(small_cfg(), x, r)
     seen = []
     original = LocalSelfAttention.forward
-    def spy(self, h):
+    def spy(self, h, lengths=None):
         seen.append(h.shape[1])  # (B, T', W): frames one attention call sees
-        return original(self, h)
+        return original(self, h, lengths)
 
     monkeypatch.setattr(LocalSelfAttention, "forward", spy)
     with torch.no_grad():
@@ -135,3 +135,23 @@ def test_every_parameter_gets_a_gradient(coupling, small_cfg, trained_like):
     loss.backward()
     missing = [n for n, p in model.named_parameters() if p.grad is None or p.grad.abs().max() == 0]
     assert not missing, missing
+
+
+@pytest.mark.parametrize("coupling", ["transformer", "conv"])
+def test_batched_passes_equal_one_clip_at_a_time(small_cfg, trained_like, coupling):
+    """encode_batch / decode_batch: a clip's result does not depend on its batch (to the bit), it
+    matches the unpadded pass to float rounding, and long clips take the chunked path."""
+    torch.manual_seed(1)
+    lengths, chunk = [5, 16, 17, 31, 40, 3, 70], 48
+    xs, rs = [torch.randn(6, n) for n in lengths], [torch.randn(2, n) for n in lengths]
+    model = trained_like(small_cfg(coupling=coupling), torch.randn(2, 6, 40), torch.randn(2, 2, 40))
+    with torch.no_grad():
+        zs = model.encode_batch(xs, rs, chunk)
+        alone = [model.encode_batch([x], [r], chunk)[0] for x, r in zip(xs, rs)]
+        assert all(torch.equal(a, b) for a, b in zip(zs, alone))
+        for x, r, z in zip(xs, rs, zs):
+            assert z.shape == model(x[None], r[None]).shape[1:]
+            assert (z - model.encode_chunked(x[None], r[None], chunk)[0]).abs().max() < 1e-4
+        back = model.decode_batch(zs, rs, chunk)
+        assert all(torch.equal(a, model.decode_batch([z], [r], chunk)[0]) for a, z, r in zip(back, zs, rs))
+        assert max((a - x).abs().max().item() for a, x in zip(back, xs)) < 1e-4
