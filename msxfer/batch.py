@@ -174,32 +174,33 @@ def _run_group(group: list[Job]) -> list[Result]:
 
     ck, errors = _WORKER["ck"], (BvhError, TransferError, OSError, ValueError)
     results: dict[int, Result] = {}
-    ready = []  # (index, job, prepared, start time, warnings)
+    ready = []  # (index, job, prepared, seconds so far, warnings)
     for k, job in enumerate(group):
         t0 = time.time()
         try:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
                 item = prepare(read_bvh(job.input), ck, job.input)
-            ready.append((k, job, item, t0, list(caught)))
+            ready.append((k, job, item, time.time() - t0, list(caught)))
         except errors as e:
             results[k] = _failed(job, t0, e)
     t_flow = time.time()
     try:
         decoded = stylize([r[2] for r in ready], _WORKER["style"], ck, _WORKER["strength"]) if ready else []
     except errors as e:  # the whole batch failed: every file in it says why
-        for k, job, _, t0, _ in ready:
-            results[k] = _failed(job, t0, e)
+        for k, job, _, _, _ in ready:
+            results[k] = _failed(job, t_flow, e)
         ready, decoded = [], []
-    share = (time.time() - t_flow) / max(1, len(ready))
-    for (k, job, item, t0, caught), dec in zip(ready, decoded):
-        results[k] = _finish_one(job, item, dec, caught, t0 - share)
+    share = (time.time() - t_flow) / max(1, len(ready))  # each file's part of the batched flow
+    for (k, job, item, spent, caught), dec in zip(ready, decoded):
+        results[k] = _finish_one(job, item, dec, caught, spent + share)
     return [results[k] for k in range(len(group))]
 
 
-def _finish_one(job: Job, item, decoded, caught: list, t0: float) -> Result:
+def _finish_one(job: Job, item, decoded, caught: list, spent: float) -> Result:
     from .transfer import TransferError, finish
 
+    t0 = time.time() - spent  # its seconds: its own reading, preparing, finishing and writing, and its share
     try:
         with warnings.catch_warnings(record=True) as more:
             warnings.simplefilter("always")

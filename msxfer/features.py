@@ -183,14 +183,24 @@ def sample_at(motion: Motion, times: np.ndarray) -> tuple[np.ndarray, np.ndarray
 def sample_arrays(rotations: np.ndarray, translations: np.ndarray, frame_time: float,
                   times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Interpolate ``rotations (T, J, 4)`` (slerp) and ``translations (T, J, 3)`` (lerp) at ``times``."""
-    t = rotations.shape[0]
+    i0, i1, w = _neighbours(rotations.shape[0], frame_time, times)
+    rots = rot.slerp(rotations[i0], rotations[i1], np.broadcast_to(w, (len(w), rotations.shape[1])))
+    trans = translations[i0] * (1 - w[..., None]) + translations[i1] * w[..., None]
+    return rots, trans
+
+
+def sample_rotations(rotations: np.ndarray, frame_time: float, times: np.ndarray) -> np.ndarray:
+    """``sample_arrays``' rotations alone: ``rotations (T, J, 4)`` slerped at ``times (N,)``."""
+    i0, i1, w = _neighbours(rotations.shape[0], frame_time, times)
+    return rot.slerp(rotations[i0], rotations[i1], np.broadcast_to(w, (len(w), rotations.shape[1])))
+
+
+def _neighbours(t: int, frame_time: float, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The frames before and after each time ``(N,)``, (N,), and the weight of the later one ``(N, 1)``."""
     f = np.clip(np.asarray(times, dtype=float) / frame_time, 0.0, max(t - 1, 0))
     i0 = np.minimum(np.floor(f).astype(np.int64), max(t - 2, 0))
     i1 = np.minimum(i0 + 1, t - 1)
-    w = (f - i0)[:, None]
-    rots = rot.slerp(rotations[i0], rotations[i1], np.broadcast_to(w, (len(f), rotations.shape[1])))
-    trans = translations[i0] * (1 - w[..., None]) + translations[i1] * w[..., None]
-    return rots, trans
+    return i0, i1, (f - i0)[:, None]
 
 
 @dataclass

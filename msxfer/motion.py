@@ -4,6 +4,7 @@ Quaternions follow the convention of ``msxfer.rotations`` (w, x, y, z; +Y up).
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -87,7 +88,10 @@ class Motion:
 
 def forward_kinematics(motion: Motion, joints=None) -> tuple[np.ndarray, np.ndarray]:
     """World rotations ``(T, J, 4)`` and world positions ``(T, J, 3)`` of every joint, or with
-    ``joints`` (indices) of those and their ancestors only (the other entries are NaN)."""
+    ``joints`` (indices) of those and their ancestors only (the other entries are NaN).
+
+    One vectorised step per depth of the hierarchy rather than per joint: the same products as a
+    walk joint by joint (so the same bits), with a tenth of the numpy calls on a mocap skeleton."""
     sk = motion.skeleton
     t = motion.n_frames
     need = np.ones(sk.n_joints, dtype=bool)
@@ -99,16 +103,27 @@ def forward_kinematics(motion: Motion, joints=None) -> tuple[np.ndarray, np.ndar
                 j = sk.parents[j]
     world_rot = np.full((t, sk.n_joints, 4), np.nan)
     world_pos = np.full((t, sk.n_joints, 3), np.nan)
-    for j, p in enumerate(sk.parents):
-        if not need[j]:
+    for level in _levels(tuple(int(p) for p in sk.parents)):
+        js = level[need[level]]
+        if not len(js):
             continue
-        if p < 0:
-            world_rot[:, j] = motion.rotations[:, j]
-            world_pos[:, j] = motion.translations[:, j]
-        else:
-            world_rot[:, j] = rot.multiply(world_rot[:, p], motion.rotations[:, j])
-            world_pos[:, j] = world_pos[:, p] + rot.rotate(world_rot[:, p], motion.translations[:, j])
+        ps = sk.parents[js]
+        if ps[0] < 0:  # the roots (depth 0)
+            world_rot[:, js] = motion.rotations[:, js]
+            world_pos[:, js] = motion.translations[:, js]
+            continue
+        world_rot[:, js] = rot.multiply(world_rot[:, ps], motion.rotations[:, js])
+        world_pos[:, js] = world_pos[:, ps] + rot.rotate(world_rot[:, ps], motion.translations[:, js])
     return world_rot, world_pos
+
+
+@functools.lru_cache(maxsize=64)
+def _levels(parents: tuple[int, ...]) -> tuple[np.ndarray, ...]:
+    """Joint indices by depth in the hierarchy (parents come before children in a BVH file)."""
+    depth = np.zeros(len(parents), dtype=int)
+    for j, p in enumerate(parents):
+        depth[j] = depth[p] + 1 if p >= 0 else 0
+    return tuple(np.flatnonzero(depth == d) for d in range(int(depth.max(initial=0)) + 1))
 
 
 def world_positions(motion: Motion) -> np.ndarray:

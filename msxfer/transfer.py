@@ -22,7 +22,8 @@ from .footlock import lock_feet
 from .model import adain, style_stats
 from .motion import Motion, Skeleton
 
-CHUNK = 1024  # model frames per chunk for long clips; results equal one pass (local attention)
+CHUNK = 256  # model frames per chunk for long clips; results equal one pass (local attention)
+BLOCK = 4096  # content frames the change is applied to at a time (memory, not results)
 
 
 class TransferError(ValueError):
@@ -204,15 +205,12 @@ def finish(item: Prepared, decoded: tuple[np.ndarray, np.ndarray], ck: Checkpoin
     q_rec = _decoded_rotations(x_rec, parents, ck.tj, h)
     delta = rot.multiply(q_out, rot.conjugate(q_rec))
     # the trajectory joint's ancestors carry placement, not style: they stay the content's
-    up = feat.ancestors_of(parents, ck.tj)
-    delta[:, up] = np.array([1.0, 0.0, 0.0, 0.0])
-    times = np.arange(content.n_frames) * content.frame_time
-    delta_c, _ = feat.sample_arrays(delta, np.zeros(delta.shape[:2] + (3,)), m.frame_time, times)
-    if up:  # the trajectory joint's delta is in the world frame (its ancestors are folded into it)
-        p = feat._ancestors_world(content.rotations, parents, ck.tj)
-        delta_c[:, ck.tj] = rot.multiply(rot.conjugate(p), rot.multiply(delta_c[:, ck.tj], p))
-    rotations = rot.normalize(rot.multiply(delta_c, content.rotations))
-    rotations = _keep_heading(rotations, content.rotations, parents, ck.tj)
+    delta[:, feat.ancestors_of(parents, ck.tj)] = np.array([1.0, 0.0, 0.0, 0.0])
+    rotations = np.empty_like(content.rotations)
+    for a in range(0, content.n_frames, BLOCK):  # in blocks of frames: a 10-minute take needs no GBs
+        b = min(content.n_frames, a + BLOCK)
+        rotations[a:b] = _apply_change(delta, m.frame_time, content.rotations[a:b],
+                                       np.arange(a, b) * content.frame_time, parents, ck.tj)
     out = content.copy(rotations=rotations)
     if not np.all(np.isfinite(out.rotations)):
         raise TransferError(f"{name}: the model produced non-finite rotations; nothing was written")
@@ -222,6 +220,17 @@ def finish(item: Prepared, decoded: tuple[np.ndarray, np.ndarray], ck: Checkpoin
             warnings.warn(f"{name}: feet not locked: {info.get('reason', 'no leg found')}", FootLockWarning,
                           stacklevel=2)
     return out
+
+
+def _apply_change(delta: np.ndarray, model_frame_time: float, q: np.ndarray, times: np.ndarray,
+                  parents: np.ndarray, tj: int) -> np.ndarray:
+    """The content's rotations ``q (N, J, 4)`` at ``times (N,)`` with the change ``delta (T', J, 4)``
+    (at the model's frame rate) interpolated there and applied, and the heading kept exactly."""
+    delta_c = feat.sample_rotations(delta, model_frame_time, times)
+    if feat.ancestors_of(parents, tj):  # the trajectory joint's delta is in the world frame (its ancestors are folded into it)
+        p = feat._ancestors_world(q, parents, tj)
+        delta_c[:, tj] = rot.multiply(rot.conjugate(p), rot.multiply(delta_c[:, tj], p))
+    return _keep_heading(rot.normalize(rot.multiply(delta_c, q)), q, parents, tj)
 
 
 def style_channel_mask(ck: Checkpoint) -> torch.Tensor | None:
