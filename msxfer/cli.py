@@ -19,10 +19,11 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     from .checkpoint import CheckpointError
     from .data import DataError
     from .preview import PreviewError
+    from .reports import ReportError
     from .training import TrainError
     from .transfer import TransferError
 
-    return (BvhError, CheckpointError, DataError, PreviewError, TrainError, TransferError, OSError)
+    return (BvhError, CheckpointError, DataError, PreviewError, ReportError, TrainError, TransferError, OSError)
 
 
 def friendly(fn):
@@ -262,6 +263,33 @@ def _report(results, as_json: bool, single: bool) -> None:
     for r in results:  # the table shortens long paths: each failure in full, one line each
         if r.status == "failed":
             click.echo(f"Error: {r.error if r.input in r.error else f'{r.input}: {r.error}'}", err=True)
+
+
+@main.group()
+def report() -> None:
+    """Work with the JSON reports of transfer --json."""
+
+
+@report.command("merge")
+@click.argument("reports", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), help="Write the merged report here.")
+@click.option("--force", is_flag=True, help="Overwrite an existing output file.")
+@click.option("--json", "as_json", is_flag=True, help="The merged report on stdout.")
+@friendly
+def report_merge(reports, output, force, as_json):
+    """Merge the --json reports of shards (a job array) into one; exit 1 if any file failed."""
+    from .fileio import atomic_path
+    from .reports import merge, summary_line
+
+    if output is not None and output.exists() and not force:
+        raise click.ClickException(f"{output}: already exists (use --force to overwrite)")
+    merged = merge(list(reports))
+    if output is not None:
+        with atomic_path(output) as tmp:
+            Path(tmp).write_text(json.dumps(merged, indent=2), encoding="utf-8")
+    _emit(merged, as_json, summary_line(merged))
+    if merged["failed"]:
+        sys.exit(1)
 
 
 def _print_styles(ck, as_json: bool) -> None:
