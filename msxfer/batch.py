@@ -215,28 +215,94 @@ def _finish_one(job: Job, item, decoded, caught: list, spent: float) -> Result:
 
 def run_jobs(jobs: list[Job], ck, stats, strength: float, workers: int = 1,
              progress: bool = True, foot_lock: bool = True) -> list[Result]:
-    """Run jobs in this process (workers=1) or in worker processes; results in job order.
+    """Run jobs in this process and ``workers - 1`` worker processes; results in job order.
 
     ``ck`` is the loaded checkpoint (workers reload it from ``ck.path``, once each); ``stats`` the
-    style. Jobs go in ``groups``, which are the unit of work of a worker."""
+    style. Jobs go in ``groups``, the unit of work, which this process and the workers take in turn
+    as each finishes one: this process works too rather than wait, from the start, while the
+    workers are still importing torch. Every process computes with one thread (throughput comes
+    from processes; several threads per process only contend), and a group's result is the same
+    whoever computes it."""
+    import torch
     from tqdm import tqdm
 
-    bar = tqdm(total=len(jobs), unit="file", file=sys.stderr, disable=not progress or len(jobs) < 2)
-    results: list[Result] = []
     parts = groups(jobs)
+    bar = tqdm(total=len(jobs), unit="file", file=sys.stderr, disable=not progress or len(jobs) < 2)
+    threads = torch.get_num_threads()
+    _init_worker(None, stats, strength, 1, ck, foot_lock)
     try:
         if workers <= 1 or len(parts) < 2:
-            _init_worker(None, stats, strength, 0, ck, foot_lock)
-            for g in parts:
-                results += _run_group(g)
-                bar.update(len(g))
-            return results
-        ctx = mp.get_context("spawn")
-        with cf.ProcessPoolExecutor(min(workers, len(parts)), mp_context=ctx, initializer=_init_worker,
-                                    initargs=(ck.path, stats, strength, 1, None, foot_lock)) as pool:
-            for g, r in zip(parts, pool.map(_run_group, parts)):
-                results += r
-                bar.update(len(g))
-        return results
+            done = [_run_group(g) for g in _counted(parts, bar)]
+        else:
+            done = _run_shared(parts, ck.path, stats, strength, foot_lock, min(workers, len(parts)) - 1, bar)
+        return [r for rs in done for r in rs]
     finally:
+        torch.set_num_threads(threads)
         bar.close()
+
+
+def _ready() -> None:
+    """A worker's first task: it is up once it has run its initializer."""
+
+
+def _counted(parts: list[list[Job]], bar):
+    for g in parts:
+        yield g
+        bar.update(len(g))
+
+
+def _run_shared(parts: list[list[Job]], path: str, stats, strength: float, foot_lock: bool, extra: int,
+                bar) -> list[list[Result]]:
+    """Groups taken in turn by this process and ``extra`` worker processes. A group whose worker
+    died is done here instead, so nothing is lost or left waiting."""
+    import threading
+
+    results: list[list[Result] | None] = [None] * len(parts)
+    lock, todo = threading.Lock(), list(range(len(parts)))[::-1]
+    finished = threading.Event()
+    pending = [0]
+
+    def take() -> int | None:
+        with lock:
+            return todo.pop() if todo else None
+
+    def give_back(index: int) -> None:  # a worker died or the pool broke: this process does the group
+        with lock:
+            todo.append(index)
+            pool_ok[0] = False
+
+    def feed(pool, future=None, index=None) -> None:  # runs in the pool's own thread as a task ends
+        if future is not None and index is not None:
+            try:
+                results[index] = future.result()
+                bar.update(len(parts[index]))
+            except BaseException:
+                give_back(index)
+        while (i := take() if pool_ok[0] else None) is not None:
+            try:
+                f = pool.submit(_run_group, parts[i])
+            except BaseException:
+                give_back(i)
+                continue
+            f.add_done_callback(lambda fut, i=i: feed(pool, fut, i))
+            return
+        with lock:  # this chain of tasks has ended
+            pending[0] -= 1
+            if pending[0] == 0:
+                finished.set()
+
+    pool_ok = [True]
+    ctx = mp.get_context("spawn")
+    with cf.ProcessPoolExecutor(extra, mp_context=ctx, initializer=_init_worker,
+                                initargs=(path, stats, strength, 1, None, foot_lock)) as pool:
+        pending[0] = extra
+        for _ in range(extra):  # a worker takes a group only once it is up (a small folder may be done first)
+            pool.submit(_ready).add_done_callback(lambda fut: feed(pool, fut))
+        while (i := take()) is not None:
+            results[i] = _run_group(parts[i])
+            bar.update(len(parts[i]))
+        finished.wait()
+        while (i := take()) is not None:  # groups given back by a worker that died
+            results[i] = _run_group(parts[i])
+            bar.update(len(parts[i]))
+    return results  # type: ignore[return-value]

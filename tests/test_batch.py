@@ -191,9 +191,21 @@ def test_shard_is_deterministic_and_complete():
 
 
 def test_two_workers_write_the_same_files_as_one(work, monkeypatch):
-    monkeypatch.setattr(batch, "GROUP_FILES", 2)  # two groups, so that two workers really run
     r1 = _run("in", "style.bvh", "-o", "one", "--jobs", "1")
+    monkeypatch.setattr(batch, "GROUP_FILES", 1)  # four groups
+    here = []
+    original = batch.read_bvh
+
+    def slow_here(path):  # this process dawdles, so that the worker (unpatched) takes groups too
+        if str(path).startswith("in"):
+            here.append(path)
+        import time
+        time.sleep(4)
+        return original(path)
+
+    monkeypatch.setattr(batch, "read_bvh", slow_here)
     r2 = _run("in", "style.bvh", "-o", "two", "--jobs", "2")
+    assert len(here) < 4, "the worker process styled none of the files"
     assert r1.exit_code == 0 and r2.exit_code == 0, r2.output
     assert _tree(work / "one") == _tree(work / "two") == _relative_inputs()
     for rel in _relative_inputs():
