@@ -1,19 +1,26 @@
-"""Transfer benchmark: CLI start-up, model cost against clip length, folder throughput.
+"""Transfer benchmark: CLI start-up, cost and memory against clip length, folder throughput.
 
-    python benchmarks/transfer.py [--checkpoint CKPT] [--skip-long]
+    python benchmarks/transfer.py [--checkpoint CKPT] [--skip-long] [--compare SRC_DIR] [--repeat N]
 
-Prints, in one run: (1) end-to-end CLI wall time for one 10 s 120 fps clip next to a bare
-``python -c "import torch"`` (target: at most 1.5x); (2) model milliseconds per 1000 content frames
-for 10 s, 1 min and 10 min takes at 120 fps, with the peak memory of each and the share of the time
-warm timings with and without the foot lock (best of two each, alternating; target: the 10-minute
-take costs at most 11x the 1-minute one, under 2 GB); (3) folder throughput in content frames/s for
-the 56 Xia test clips with --jobs 1 and --jobs 2. Long takes are made by concatenating Xia clips in
-memory and written to a temporary folder, never into the project.
+Prints, in one run, each figure next to its baseline measured the same way:
+(1) CLI start-up: one 10 s 120 fps clip through ``msxfer transfer``, next to a bare
+    ``python -c "import torch"`` (target: the ratio no worse than before, 1.2-1.3x);
+(2) cost against length: ``transfer()`` on 10 s, 1 min and 10 min takes at 120 fps, one thread,
+    with the peak memory of the process (targets: the 10-minute take under 1 GB, its cost at most
+    11x the 1-minute one);
+(3) folder throughput on all 572 Xia files (79,829 frames) and on the 56 test files, with --jobs 1
+    and 2, start-up included, in content frames/s (targets: 12,000 with 2 jobs, 8,000 with 1, and
+    within 10% of linear scaling), next to the floor of reading and writing the same files with the
+    project's own BVH I/O, and checks that --jobs 1 and 2 write the same bytes.
+``--compare SRC_DIR`` runs (1) and (3) with another source tree too (``PYTHONPATH=SRC_DIR``, a
+``git worktree`` of an earlier commit, say), interleaved with this one. Long takes are made by
+concatenating Xia clips in memory and written to a temporary folder, never into the project.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -27,10 +34,10 @@ ROOT = Path(__file__).resolve().parents[1]
 XIA = ROOT.parent / "shared" / "data" / "xia"
 
 
-def xia_test_files() -> list[Path]:
+def xia_files(split: str | None = None) -> list[Path]:
     rows = [r.split("\t") for r in (XIA / "MANIFEST.tsv").read_text().splitlines()]
     fi, si = rows[0].index("file"), rows[0].index("aberman_split")
-    return [XIA / r[fi] for r in rows[1:] if r[si] == "test"]
+    return [XIA / r[fi] for r in rows[1:] if split is None or r[si] == split]
 
 
 def long_take(seconds: float, out: Path) -> Path:
@@ -54,11 +61,19 @@ def long_take(seconds: float, out: Path) -> Path:
     return out
 
 
-def timed(cmd: list[str], repeat: int = 3) -> float:
+def env_for(src: Path | None) -> dict:
+    env = dict(os.environ)
+    env.pop("MSXFER_CHECKPOINT", None)
+    if src is not None:
+        env["PYTHONPATH"] = str(src)
+    return env
+
+
+def timed(cmd: list[str], env: dict, repeat: int) -> float:
     best = float("inf")
     for _ in range(repeat):
         t0 = time.perf_counter()
-        subprocess.run(cmd, check=True, capture_output=True)
+        subprocess.run(cmd, check=True, capture_output=True, env=env, cwd=env.get("PYTHONPATH", ROOT))
         best = min(best, time.perf_counter() - t0)
     return best
 
@@ -76,57 +91,92 @@ out = msxfer.transfer(m, style, ck)
 first = time.perf_counter() - t0
 peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 best = {True: first, False: float("inf")}
-for lock in (False, True, False):  # alternate: the attention mask of this length is now cached
+for lock in (False, True, False):  # alternate; the attention masks are now cached
     t0 = time.perf_counter()
     msxfer.transfer(m, style, ck, foot_lock=lock)
     best[lock] = min(best[lock], time.perf_counter() - t0)
-dt, free = first, best[False]
-print(json.dumps(dict(frames=m.n_frames, seconds=dt, seconds_lock=best[True], seconds_no_lock=free, peak_mb=peak)))
+print(json.dumps(dict(frames=m.n_frames, seconds=first, seconds_lock=best[True], seconds_no_lock=best[False],
+                      peak_mb=peak)))
+"""
+
+IO_FLOOR = r"""
+import sys, time
+from pathlib import Path
+from msxfer.bvh import read_bvh, write_bvh
+src, dst = Path(sys.argv[1]), Path(sys.argv[2])
+for f in sorted(src.glob("*.bvh")):
+    write_bvh(dst / f.name, read_bvh(f))
 """
 
 
 def model_cost(path: Path, ckpt: str) -> dict:
-    out = subprocess.run([sys.executable, "-c", MODEL_COST, str(path), ckpt], check=True, capture_output=True, text=True)
+    out = subprocess.run([sys.executable, "-c", MODEL_COST, str(path), ckpt], check=True, capture_output=True,
+                         text=True, env=env_for(None))
     return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def folder(files: list[Path], dest: Path) -> tuple[Path, int]:
+    dest.mkdir()
+    for f in files:
+        shutil.copyfile(f, dest / f.name)  # copies in a temporary folder (links out of it are not followed)
+    frames = sum(int(line.split()[1]) for f in files for line in f.read_text().splitlines()[:400]
+                 if line.startswith("Frames:"))
+    return dest, frames
+
+
+def same_bytes(a: Path, b: Path) -> bool:
+    fa, fb = sorted(a.rglob("*.bvh")), sorted(b.rglob("*.bvh"))
+    return [p.name for p in fa] == [p.name for p in fb] and all(x.read_bytes() == y.read_bytes() for x, y in zip(fa, fb))
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--checkpoint", default="")
     ap.add_argument("--skip-long", action="store_true", help="Leave out the 10-minute take.")
+    ap.add_argument("--compare", type=Path, default=None, help="Another source tree to time the same way.")
+    ap.add_argument("--repeat", type=int, default=3, help="Best of N for the start-up timings.")
     args = ap.parse_args()
     ck_args = ["--checkpoint", args.checkpoint] if args.checkpoint else []
+    trees = [("this", None)] + ([("compare", args.compare.resolve())] if args.compare else [])
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         ten = long_take(10, tmp / "take_10s.bvh")
-        base = timed([sys.executable, "-c", "import torch"])
-        cli = timed([sys.executable, "-m", "msxfer", "transfer", str(ten), "--style", "old", "-o",
-                     str(tmp / "o.bvh"), "--force"] + ck_args)
-        print("(1) CLI start-up, one 10 s 120 fps clip (best of 3)")
-        print(f"    python -c 'import torch': {base:.2f} s   msxfer transfer: {cli:.2f} s   ratio {cli / base:.2f}x (target <= 1.5x)")
-        print("(2) model cost (transfer() only, 1 thread)")
+        print(f"(1) CLI start-up, one 10 s 120 fps clip (best of {args.repeat})")
+        base = timed([sys.executable, "-c", "import torch"], env_for(None), args.repeat)
+        print(f"    python -c 'import torch': {base:.2f} s")
+        for label, src in trees:
+            cli = timed([sys.executable, "-m", "msxfer", "transfer", str(ten), "--style", "old", "-o",
+                         str(tmp / "o.bvh"), "--force"] + ck_args, env_for(src), args.repeat)
+            print(f"    msxfer transfer ({label}): {cli:.2f} s   ratio {cli / base:.2f}x")
+        print("(2) cost against length (transfer() only, 1 thread)")
         lengths = [("10 s", 10), ("1 min", 60)] + ([] if args.skip_long else [("10 min", 600)])
         costs = {}
         for label, sec in lengths:
             f = ten if sec == 10 else long_take(sec, tmp / f"take_{sec}.bvh")
-            r = model_cost(f, args.checkpoint)
-            costs[sec] = r
+            r = costs[sec] = model_cost(f, args.checkpoint)
             print(f"    {label:>6}: {r['frames']:>6} frames  {r['seconds']:7.2f} s  "
-                  f"{1000 * r['seconds'] / r['frames'] * 1000:8.1f} ms/1000 frames  peak {r['peak_mb']:.0f} MB  "
+                  f"{1e6 * r['seconds'] / r['frames']:8.1f} ms/1000 frames  peak {r['peak_mb']:.0f} MB  "
                   f"(warm: {r['seconds_lock']:.2f} s, {r['seconds_no_lock']:.2f} s without the foot lock)")
         if 600 in costs:
-            print(f"    10 min / 1 min cost ratio: {costs[600]['seconds'] / costs[60]['seconds']:.2f}x (target <= 11x)")
-        files = xia_test_files()
-        inp = tmp / "xia_test"
-        inp.mkdir()
-        for f in files:
-            shutil.copyfile(f, inp / f.name)  # copies in a temporary folder (links out of it are not followed)
-        frames = sum(int(l.split()[1]) for f in files for l in f.read_text().splitlines()[:400] if l.startswith("Frames:"))
-        print(f"(3) folder throughput, {len(files)} Xia test clips, {frames} frames")
-        for jobs in (1, 2):
-            t = timed([sys.executable, "-m", "msxfer", "transfer", str(inp), "--style", "old", "-o",
-                       str(tmp / f"out{jobs}"), "--force", "--jobs", str(jobs)] + ck_args, repeat=1)
-            print(f"    --jobs {jobs}: {t:6.2f} s  {frames / t:8.0f} content frames/s")
+            print(f"    10 min / 1 min cost: {costs[600]['seconds'] / costs[60]['seconds']:.2f}x (target <= 11x); "
+                  f"peak {costs[600]['peak_mb']:.0f} MB (target <= 1024)")
+        for name, files in (("all 572 Xia files", xia_files()), ("the 56 Xia test files", xia_files("test"))):
+            inp, frames = folder(files, tmp / f"in_{len(files)}")
+            print(f"(3) folder throughput, {name}, {frames} frames (start-up included)")
+            floor = tmp / f"io_{len(files)}"
+            floor.mkdir()
+            t_io = timed([sys.executable, "-c", IO_FLOOR, str(inp), str(floor)], env_for(None), 1)
+            print(f"    read + write with msxfer.bvh only: {t_io:6.2f} s  {frames / t_io:8.0f} frames/s")
+            for label, src in trees:
+                t = {}
+                for jobs in (1, 2):
+                    out = tmp / f"out_{label}_{len(files)}_{jobs}"
+                    t[jobs] = timed([sys.executable, "-m", "msxfer", "transfer", str(inp), "--style", "old", "-o",
+                                     str(out), "--force", "--jobs", str(jobs)] + ck_args, env_for(src), 1)
+                    print(f"    {label:>7} --jobs {jobs}: {t[jobs]:6.2f} s  {frames / t[jobs]:8.0f} content frames/s")
+                same = same_bytes(tmp / f"out_{label}_{len(files)}_1", tmp / f"out_{label}_{len(files)}_2")
+                print(f"    {label:>7} scaling 1 -> 2 jobs: {t[1] / t[2]:.2f}x ({100 * t[1] / (2 * t[2]):.0f}% of linear); "
+                      f"same bytes with 1 and 2 jobs: {same}")
 
 
 if __name__ == "__main__":

@@ -159,7 +159,7 @@ def lock_feet(output: Motion, content: Motion, blend: float = 0.1,
     world_rot, world_pos = forward_kinematics(output, chains)
     for k, leg in enumerate(legs):
         if k and _moved_by(legs[:k], leg, output.skeleton.parents):  # an earlier leg carries this one
-            world_rot, world_pos = forward_kinematics(output.copy(rotations=rotations), chains)
+            world_rot, world_pos = forward_kinematics(_posed(output, rotations), chains)
         if typical is not None:
             hinge = knee_hinge(typical[leg.knee][None], min_bend=1e-3)
         else:
@@ -184,13 +184,19 @@ def lock_feet(output: Motion, content: Motion, blend: float = 0.1,
                 rotations[f, j] = q
             entry["unreachable_frames"] = int(unreachable.sum())
         if leg.toe is not None:
-            entry["toe_frames"] = _hold_toe(leg, output.copy(rotations=rotations), content_pos, scale, blend,
+            entry["toe_frames"] = _hold_toe(leg, _posed(output, rotations), content_pos, scale, blend,
                                             rotations)
     if not info["legs"]:
         info["reason"] = "no usable leg: " + "; ".join(info["skipped"].values())
     elif not any(e["contact_frames"] for e in info["legs"].values()):
         info["reason"] = "no foot contact in the content"
     return output.copy(rotations=rotations), info
+
+
+def _posed(motion: Motion, rotations: np.ndarray) -> Motion:
+    """``motion`` with ``rotations`` (T, J, 4), sharing its arrays: for reading poses only (a copy of
+    a 10-minute take is 120 MB)."""
+    return Motion(motion.skeleton, rotations, motion.translations, motion.frame_time)
 
 
 def _follow(contact: np.ndarray, out: np.ndarray, content: np.ndarray, frame_time: float, blend: float,
