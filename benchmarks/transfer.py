@@ -69,11 +69,14 @@ def env_for(src: Path | None) -> dict:
     return env
 
 
-def timed(cmd: list[str], env: dict, repeat: int) -> float:
+def timed(cmd: list[str], env: dict, repeat: int, ok=(0,)) -> float:
+    """Best wall time of ``repeat`` runs; exit statuses other than ``ok`` stop the benchmark."""
     best = float("inf")
     for _ in range(repeat):
         t0 = time.perf_counter()
-        subprocess.run(cmd, check=True, capture_output=True, env=env, cwd=env.get("PYTHONPATH", ROOT))
+        run = subprocess.run(cmd, capture_output=True, env=env, cwd=env.get("PYTHONPATH", ROOT))
+        if run.returncode not in ok:
+            raise SystemExit(f"{' '.join(cmd)} exited {run.returncode}: {run.stderr.decode()[-500:]}")
         best = min(best, time.perf_counter() - t0)
     return best
 
@@ -172,7 +175,8 @@ def main() -> None:
                 for jobs in (1, 2):
                     out = tmp / f"out_{label}_{len(files)}_{jobs}"
                     t[jobs] = timed([sys.executable, "-m", "msxfer", "transfer", str(inp), "--style", "old", "-o",
-                                     str(out), "--force", "--jobs", str(jobs)] + ck_args, env_for(src), 1)
+                                     str(out), "--force", "--jobs", str(jobs)] + ck_args, env_for(src), 1,
+                                    ok=(0, 1))  # 1: three Xia clips are too short for the model, and say so
                     print(f"    {label:>7} --jobs {jobs}: {t[jobs]:6.2f} s  {frames / t[jobs]:8.0f} content frames/s")
                 same = same_bytes(tmp / f"out_{label}_{len(files)}_1", tmp / f"out_{label}_{len(files)}_2")
                 print(f"    {label:>7} scaling 1 -> 2 jobs: {t[1] / t[2]:.2f}x ({100 * t[1] / (2 * t[2]):.0f}% of linear); "
