@@ -23,15 +23,16 @@ SETTLED = 1e-4  # an ankle or toe this close to its goal (in skeleton heights) i
 
 
 def contact_mask(pos: np.ndarray, fps: float, scale: float, height: float = 0.05,
-                 speed: float = 0.5) -> np.ndarray:
+                 speed: float = 0.5, up: np.ndarray | None = None) -> np.ndarray:
     """Contact frames ``(T, F)`` of foot joints with world positions ``pos (T, F, 3)``: lower than
     ``height`` x scale above that joint's lowest point in the clip, and slower than ``speed`` x scale
     per second."""
-    ground = pos[..., 1].min(axis=0)
+    elevation = pos[..., 1] if up is None else pos @ up  # up (3,): the file's up axis, default +Y
+    ground = elevation.min(axis=0)
     v = np.linalg.norm(np.diff(pos, axis=0, prepend=pos[:1]), axis=-1) * fps
     if len(pos) > 1:
         v[0] = v[1]
-    return (pos[..., 1] - ground < height * scale) & (v < speed * scale)
+    return (elevation - ground < height * scale) & (v < speed * scale)
 
 
 @dataclass(frozen=True)
@@ -121,8 +122,9 @@ def lock_weights(contact: np.ndarray, pos: np.ndarray, frame_time: float, blend:
     return np.minimum(total, 1.0), goal
 
 
-def lock_feet(output: Motion, content: Motion, blend: float = 0.1,
-              typical: np.ndarray | None = None) -> tuple[Motion, dict]:
+def lock_feet(output: Motion, content: Motion, blend: float = 0.1, typical: np.ndarray | None = None,
+              legs: list[Leg] | None = None, up: np.ndarray | None = None,
+              height: float | None = None) -> tuple[Motion, dict]:
     """``output`` with its ankles held to the content's during the content's foot contacts, and
     what was done.
 
@@ -142,16 +144,17 @@ def lock_feet(output: Motion, content: Motion, blend: float = 0.1,
     (per leg label: joint names, ``contact_frames``, ``segments``, ``changed_frames``,
     ``unreachable_frames`` where the goal was out of the leg's reach and the leg was stretched
     toward it, ``toe_frames`` where the foot was turned), ``skipped`` (side -> why), and
-    ``reason`` when nothing was changed.
+    ``reason`` when nothing was changed. ``legs`` (found by role, ``msxfer.rig``), the file's
+    ``up (3,)`` axis and body ``height`` replace the search by joint name, +Y and the rest height.
     """
     if output.n_frames != content.n_frames or not output.skeleton.same_topology(content.skeleton):
         return output.copy(), {"legs": {}, "skipped": {},
                                "reason": "output and content differ in frame count or skeleton"}
-    legs, skipped = find_legs(output)
+    legs, skipped = find_legs(output) if legs is None else (legs, {})
     info: dict = {"legs": {}, "skipped": skipped}
     if not legs:
         return output.copy(), info | {"reason": "no leg found: " + "; ".join(skipped.values())}
-    scale = skeleton_height(content.skeleton)
+    scale = skeleton_height(content.skeleton) if height is None else height
     chains = [j for leg in legs for j in (leg.ankle, leg.toe) if j is not None]  # and their ancestors
     content_pos = forward_kinematics(content, chains)[1]
     rotations = output.rotations.copy()
@@ -169,7 +172,7 @@ def lock_feet(output: Motion, content: Motion, blend: float = 0.1,
                                           "(the feet are left as they are)")
             continue
         feet = [leg.ankle] if leg.toe is None else [leg.ankle, leg.toe]
-        contact = contact_mask(content_pos[:, feet], content.fps, scale).any(axis=1)
+        contact = contact_mask(content_pos[:, feet], content.fps, scale, up=up).any(axis=1)
         target, f = _follow(contact, world_pos[:, leg.ankle], content_pos[:, leg.ankle], output.frame_time,
                             blend, scale)
         entry = dict(hip=names[leg.hip], knee=names[leg.knee], ankle=names[leg.ankle],
@@ -185,7 +188,7 @@ def lock_feet(output: Motion, content: Motion, blend: float = 0.1,
             entry["unreachable_frames"] = int(unreachable.sum())
         if leg.toe is not None:
             entry["toe_frames"] = _hold_toe(leg, _posed(output, rotations), content_pos, scale, blend,
-                                            rotations)
+                                            rotations, up)
     if not info["legs"]:
         info["reason"] = "no usable leg: " + "; ".join(info["skipped"].values())
     elif not any(e["contact_frames"] for e in info["legs"].values()):
@@ -213,19 +216,20 @@ def _follow(contact: np.ndarray, out: np.ndarray, content: np.ndarray, frame_tim
 
 
 def _hold_toe(leg: Leg, output: Motion, content_pos: np.ndarray, scale: float, blend: float,
-              rotations: np.ndarray) -> int:
+              rotations: np.ndarray, up: np.ndarray | None = None) -> int:
     """While the content's toe is planted, turn the output's foot (its ankle's world rotation, by
     the shortest arc about the ankle) so that its toe follows the content's toe as the ankle follows
     the content's ankle; writes the ankle's new local rotations into ``rotations`` and returns how
     many frames changed. Without this the toe turns with the model's foot while the heel lifts."""
     world_rot, world_pos = forward_kinematics(output, [leg.toe])
     pa, pt = world_pos[:, leg.ankle], world_pos[:, leg.toe]
-    contact = contact_mask(content_pos[:, [leg.toe]], output.fps, scale)[:, 0]
+    contact = contact_mask(content_pos[:, [leg.toe]], output.fps, scale, up=up)[:, 0]
     target, f = _follow(contact, pt, content_pos[:, leg.toe], output.frame_time, blend, scale)
     if not len(f):
         return 0
     now = _unit(pt[f] - pa[f], np.broadcast_to([0.0, 0.0, 1.0], pt[f].shape), _TINY)
-    side = _unit(np.cross(now, [0.0, 1.0, 0.0]), np.broadcast_to([1.0, 0.0, 0.0], now.shape), _TINY)
+    side = _unit(np.cross(now, [0.0, 1.0, 0.0] if up is None else up), np.broadcast_to([1.0, 0.0, 0.0], now.shape),
+                 _TINY)
     turn = _arc(now, _unit(target[f] - pa[f], now, _TINY), side)
     ankle_world = rot.multiply(turn, world_rot[f, leg.ankle])
     rotations[f, leg.ankle] = rot.normalize(rot.multiply(rot.conjugate(world_rot[f, leg.knee]), ankle_world))

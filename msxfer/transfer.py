@@ -6,11 +6,16 @@ latent), interpolated to the content's own frame times and applied to the conten
 rotations. So the content keeps its frame count, frame rate, detail at 120 fps, root path,
 heading and bone lengths, and strength 0 (or the clip's own style) returns it exactly. Last, the
 feet are held to the content's during its foot contacts (``msxfer.footlock``).
+
+A file on another humanoid skeleton is mapped onto the checkpoint's in ``prepare`` and the model's
+change mapped back onto its own joints in ``finish`` (``msxfer.rig``): everything between sees the
+checkpoint's skeleton only. Channels that never move in the training data are held at their
+training values inside the model (``hold_unseen``), and those joints keep the content's own motion.
 """
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -21,6 +26,7 @@ from .checkpoint import Checkpoint
 from .footlock import lock_feet
 from .model import adain, style_stats
 from .motion import Motion, Skeleton
+from .rig import Rig, checkpoint_rig, lock_feet_by_role
 
 CHUNK = 256  # model frames per chunk for long clips; results equal one pass (local attention)
 BLOCK = 4096  # content frames the change is applied to at a time (memory, not results)
@@ -30,15 +36,14 @@ class TransferError(ValueError):
     """A transfer that cannot be done; the message names the file."""
 
 
-class OutOfDistributionWarning(UserWarning):
-    """A clip whose joint rotations lie far outside what the checkpoint was trained on."""
-
-
 class FootLockWarning(UserWarning):
     """Feet that could not be locked (no legs found by joint name)."""
 
 
 OOD_SIGMA = 16.0  # normalised units; real Xia test clips reach about 10 (heavy tails)
+# a channel that never moved in training (normaliser std floored to 1) is held once the clip's
+# value leaves the training value by this much (raw quaternion units; training varied < 1e-4)
+HOLD_TOL = 1e-3
 
 
 @dataclass
@@ -83,10 +88,16 @@ class Prepared:
     r: torch.Tensor  # (Cr, T) normalised control signal
     heading: np.ndarray  # (T,) the content's heading at the model's fps
     resampled: Motion  # the content at the model's fps
+    held: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # joints kept as the content's
+    rig: Rig | None = None  # the mapping from the file's own skeleton (``content`` is then on the checkpoint's)
+    original: Motion | None = None  # the file's own motion, when mapped
 
 
-def prepare(motion: Motion, ck: Checkpoint, name: str) -> Prepared:
-    """Check ``motion`` against the checkpoint and compute its model-rate features (raises TransferError)."""
+def prepare(motion: Motion, ck: Checkpoint, name: str, joint_map: dict[str, str] | None = None) -> Prepared:
+    """Map ``motion`` (any humanoid skeleton) onto the checkpoint's skeleton and compute its model-rate
+    features (raises TransferError, or ``rig.RigError`` for a skeleton it cannot map)."""
+    rig = checkpoint_rig(motion, ck, joint_map, name)
+    original, motion = (None, motion) if rig is None else (motion, rig.onto(motion))
     check_skeleton(motion.skeleton, ck, name)
     m = feat.resample(motion, ck.fps)
     if m.n_frames < min_frames(ck):
@@ -95,10 +106,29 @@ def prepare(motion: Motion, ck: Checkpoint, name: str) -> Prepared:
                             f"({min_frames(ck) / ck.fps:.2f} s)")
     x, r, h = feat.motion_to_features(m, ck.tj)
     dtype = next(ck.model.parameters()).dtype
-    xn = ck.x_norm.transform(x)
-    _warn_if_unusual(xn, ck, name)
+    xn, held = hold_unseen(ck.x_norm.transform(x), ck)
     return Prepared(motion, name, torch.as_tensor(xn, dtype=dtype), torch.as_tensor(ck.r_norm.transform(r), dtype=dtype),
-                    h, m)
+                    h, m, held, rig, original)
+
+
+def hold_unseen(xn: np.ndarray, ck: Checkpoint) -> tuple[np.ndarray, np.ndarray]:
+    """Normalised features ``xn (C, T)`` with what the network has never seen held at the training
+    values, and the joints held (their change stays the identity: the content's own motion).
+
+    Held: the channels that never moved in training wherever a joint's clip leaves that value (a
+    keyframed hand, a head on another rig), and every channel of a joint that goes further than
+    ``OOD_SIGMA`` from the training data (a hand turned about an axis the captured hands never
+    use). A clip within the training data (its own skeleton) is not touched."""
+    const = ck.x_norm.std == 1.0  # Normaliser.fit floors a constant channel's std to exactly 1
+    peak = np.abs(xn).max(axis=1, initial=0.0)
+    off = (const & (peak > HOLD_TOL)).reshape(-1, 4).any(axis=1)
+    far = (peak > OOD_SIGMA).reshape(-1, 4).any(axis=1)
+    if not (off.any() or far.any()):
+        return xn, np.zeros(0, dtype=np.int64)
+    hold = (const & np.repeat(off, 4)) | np.repeat(far, 4)
+    xn = xn.copy()
+    xn[hold] = 0.0
+    return xn, np.flatnonzero((off & const.reshape(-1, 4).all(axis=1)) | far)
 
 
 def _even(ck: Checkpoint, t: torch.Tensor) -> torch.Tensor:
@@ -119,27 +149,16 @@ def decode_many(ck: Checkpoint, items: list[tuple[torch.Tensor, torch.Tensor, in
     return [ck.x_norm.inverse(x[:, :n].double().numpy()) for x, (_, _, n) in zip(xs, items)]
 
 
-def _warn_if_unusual(xn: np.ndarray, ck: Checkpoint, name: str) -> None:
-    """Warn when a joint moves where the training data never did (e.g. a keyframed hand rotating
-    about an axis the captured hands never use): the flow has not learnt such input and the output
-    can be distorted."""
-    per_joint = np.abs(xn).max(axis=1).reshape(-1, 4).max(axis=1)
-    far = np.flatnonzero(per_joint > OOD_SIGMA)
-    if far.size:
-        joints = ", ".join(f"{ck.skeleton.names[j]} ({per_joint[j]:.0f} sd)" for j in far[:5])
-        warnings.warn(f"{name}: joint rotations far outside the training data: {joints}; "
-                      "the result may be distorted", OutOfDistributionWarning, stacklevel=3)
-
-
-def encode_motion(motion: Motion, ck: Checkpoint, name: str) -> torch.Tensor:
-    """The latent ``(1, C', T')`` of a whole motion at the model's frame rate."""
-    p = prepare(motion, ck, name)
+def encode_motion(motion: Motion, ck: Checkpoint, name: str, joint_map: dict[str, str] | None = None) -> torch.Tensor:
+    """The latent ``(1, C', T')`` of a whole motion (any humanoid skeleton) at the model's frame rate."""
+    p = prepare(motion, ck, name, joint_map)
     return encode_many(ck, [(p.x, p.r)])[0][None]
 
 
-def style_from_motions(motions: list[tuple[Motion, str]], ck: Checkpoint) -> StyleStats:
+def style_from_motions(motions: list[tuple[Motion, str]], ck: Checkpoint,
+                       joint_map: dict[str, str] | None = None) -> StyleStats:
     """Style statistics pooled over the latents of one or more clips of one style."""
-    zs = [encode_motion(motion, ck, name) for motion, name in motions]
+    zs = [encode_motion(motion, ck, name, joint_map) for motion, name in motions]
     mean, std = style_stats(torch.cat(zs, dim=-1))
     mean, std = mean[0, :, 0].double().numpy(), std[0, :, 0].double().numpy()
     src = motions[0][1] if len(motions) == 1 else f"{len(motions)} clips"
@@ -168,7 +187,7 @@ def target_stats(z_c: torch.Tensor, style: StyleStats, ck: Checkpoint) -> tuple[
 
 
 def transfer(content: Motion, style: StyleStats, ck: Checkpoint, strength: float = 1.0,
-             name: str = "content", foot_lock: bool = True) -> Motion:
+             name: str = "content", foot_lock: bool = True, joint_map: dict[str, str] | None = None) -> Motion:
     """``content`` with the style ``style`` at ``strength`` (0 = unchanged, 1 = full style).
 
     ``foot_lock``: during the content's foot contacts, the output's feet move as the content's do
@@ -176,8 +195,9 @@ def transfer(content: Motion, style: StyleStats, ck: Checkpoint, strength: float
     skeleton whose legs cannot be found by joint name gets a warning and no lock.
 
     The three stages, ``prepare`` -> ``stylize`` -> ``finish``, can also be run on many clips at
-    once: ``stylize`` batches the flow, and a clip's result does not depend on its batch."""
-    item = prepare(content, ck, name)
+    once: ``stylize`` batches the flow, and a clip's result does not depend on its batch.
+    ``joint_map``: role -> joint name, overriding the roles ``msxfer.rig`` finds."""
+    item = prepare(content, ck, name, joint_map)
     return finish(item, stylize([item], style, ck, strength)[0], ck, foot_lock)
 
 
@@ -197,13 +217,26 @@ def stylize(items: list[Prepared], style: StyleStats, ck: Checkpoint, strength: 
 
 def finish(item: Prepared, decoded: tuple[np.ndarray, np.ndarray], ck: Checkpoint, foot_lock: bool = True) -> Motion:
     """The content with the change between the two decodings applied at its own frames, its
-    heading kept, and its feet locked during its contacts."""
+    heading kept, and its feet locked during its contacts; mapped back onto the file's own
+    skeleton when ``prepare`` mapped it."""
+    out = _finish_on_checkpoint(item, decoded, ck, foot_lock and item.rig is None)
+    if item.rig is None:
+        return out
+    out = item.rig.back(item.original, item.content, out)
+    if foot_lock:
+        out, _ = lock_feet_by_role(out, item.original, item.rig)
+    return out
+
+
+def _finish_on_checkpoint(item: Prepared, decoded: tuple[np.ndarray, np.ndarray], ck: Checkpoint,
+                          foot_lock: bool) -> Motion:
     content, name, h, m = item.content, item.name, item.heading, item.resampled
     x_out, x_rec = decoded
     parents = content.skeleton.parents
     q_out = _decoded_rotations(x_out, parents, ck.tj, h)
     q_rec = _decoded_rotations(x_rec, parents, ck.tj, h)
     delta = rot.multiply(q_out, rot.conjugate(q_rec))
+    delta[:, item.held] = np.array([1.0, 0.0, 0.0, 0.0])  # held joints keep the content's own motion
     # the trajectory joint's ancestors carry placement, not style: they stay the content's
     delta[:, feat.ancestors_of(parents, ck.tj)] = np.array([1.0, 0.0, 0.0, 0.0])
     rotations = np.empty_like(content.rotations)

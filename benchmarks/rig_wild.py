@@ -1,0 +1,75 @@
+"""Every humanoid file in ../shared/data/wild styled twice (--style old, and a Xia clip as the
+style): roles found, invariants, plausibility figures (msxfer.rig.plausible), refusals.
+
+    python benchmarks/rig_wild.py [--json]
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from msxfer.bvh import BvhError, read_bvh
+from msxfer.checkpoint import load_checkpoint
+from msxfer.rig import RigError, checkpoint_rig, find_axes, find_roles
+from msxfer.rig.plausible import plausibility
+from msxfer.transfer import TransferError, style_from_bank, style_from_motions, transfer
+
+WILD = Path(__file__).resolve().parents[2] / "shared" / "data" / "wild"
+STYLE_CLIP = WILD / "xia_angry_13_000.bvh"
+
+
+def run_file(path: Path, ck, styles) -> dict:
+    row: dict = {"file": path.name}
+    try:
+        content = read_bvh(path)
+        rig = checkpoint_rig(content, ck, None, path.name)
+    except (BvhError, RigError) as e:
+        return row | {"status": "refused", "error": " ".join(str(e).split())}
+    roles = rig.roles if rig else find_roles(content.skeleton, None, path.name)
+    axes = rig.axes if rig else find_axes(roles, None, path.name)
+    row |= {"native": rig is None, "roles": len(roles.joints), "unmapped": len(roles.unmapped()),
+            "up": axes.up_name(), "units": axes.units(), "frames": content.n_frames}
+    for label, style in styles.items():
+        t0 = time.time()
+        try:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                out = transfer(content, style, ck, 1.0, path.name)
+        except TransferError as e:
+            row[label] = {"status": "refused", "error": " ".join(str(e).split())}
+            continue
+        same = bool(np.array_equal(out.translations, content.translations) and out.n_frames == content.n_frames)
+        row[label] = plausibility(content, out, roles, axes) | {
+            "status": "done", "translations_kept": same, "seconds": round(time.time() - t0, 2),
+            "warnings": [str(w.message)[:120] for w in caught]}
+    return row
+
+
+def main() -> None:
+    ck = load_checkpoint(None)
+    styles = {"old": style_from_bank("old", ck), "xia_clip": style_from_motions([(read_bvh(STYLE_CLIP), STYLE_CLIP.name)], ck)}
+    rows = [run_file(p, ck, styles) for p in sorted(WILD.glob("*.bvh"))]
+    if "--json" in sys.argv:
+        print(json.dumps(rows, indent=1))
+        return
+    for r in rows:
+        if r.get("status") == "refused":
+            print(f"{r['file']:40s} refused: {r['error'][:150]}")
+            continue
+        cells = []
+        for label in ("old", "xia_clip"):
+            x = r[label]
+            cells.append(f"{label}: refused ({x['error'][:90]})" if x["status"] != "done" else
+                         f"{label}: tilt {x['tilt_median']:.1f}/{x['tilt_max']:.1f} move {x['move_median']:.3f}/"
+                         f"{x['move_max']:.3f} sink {x['sink']:.3f} change {x['change']:.3f}")
+        print(f"{r['file']:40s} {'native' if r['native'] else 'mapped'} roles {r['roles']} up {r['up']} "
+              f"{r['units']} | " + " | ".join(cells))
+
+
+if __name__ == "__main__":
+    main()

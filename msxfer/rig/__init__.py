@@ -1,0 +1,36 @@
+"""Any humanoid skeleton: joint roles, up axis and units, retargeting onto a checkpoint's skeleton.
+
+``checkpoint_rig(motion, ck)`` is the one entry point the pipeline uses: None for a file already on
+the checkpoint's skeleton (it goes through as it is), else a ``Rig`` whose ``onto`` and ``back``
+wrap the model.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .axes import Axes, find_axes
+from .retarget import Rig, fit_rig, is_native
+from .roles import ROLES, RigError, Roles, find_roles, load_joint_map
+
+__all__ = ["Axes", "Rig", "RigError", "Roles", "ROLES", "checkpoint_rig", "find_axes", "find_roles", "fit_rig",
+           "is_native", "load_joint_map", "lock_feet_by_role"]
+
+
+def checkpoint_rig(motion, ck, joint_map: dict[str, str] | None = None, name: str = "file") -> Rig | None:
+    """The mapping of ``motion``'s skeleton onto checkpoint ``ck``'s, or None when it is the
+    checkpoint's own (and no joint map is given). Raises ``RigError`` for a skeleton it cannot map."""
+    if joint_map is None and is_native(motion.skeleton, ck.skeleton):
+        return None
+    return fit_rig(motion, ck.skeleton, ck.x_norm.mean.reshape(-1, 4), joint_map, name)
+
+
+def lock_feet_by_role(output, content, rig: Rig):
+    """``footlock.lock_feet`` with the legs found by role and the file's own up axis and size."""
+    from ..footlock import Leg, lock_feet
+
+    legs = []
+    for side in ("left", "right"):
+        j = rig.roles.joints
+        legs.append(Leg(side, j[f"{side}_upper_leg"], j[f"{side}_lower_leg"], j[f"{side}_foot"],
+                        j.get(f"{side}_toe")))
+    return lock_feet(output, content, legs=legs, up=np.asarray(rig.axes.up), height=rig.axes.height)

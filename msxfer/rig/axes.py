@@ -1,0 +1,97 @@
+"""Up axis, facing, body size and units of a skeleton, read from its rest pose and roles.
+
+Up is the opposite of where the legs point at rest (hips to feet), snapped to the nearest file
+axis; left is from the right thigh to the left one, snapped in the floor plane; forward is
+``left x up`` (right-handed, as BVH is). A biped's spine points up too: a skeleton whose spine
+lies along the floor (the elephant in ``wild/``, whose joints carry Biped names) is refused.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..motion import Motion, Skeleton, world_positions
+from .roles import SIDES, HOW_TO_MAP, RigError, Roles
+
+AXIS_NAMES = ("+X", "+Y", "+Z", "-X", "-Y", "-Z")
+MAX_SPINE_TILT = 45.0  # degrees between the rest spine (hips to head) and up; a biped stands
+# typical standing heights in metres, and the unit names they suggest
+UNITS = (("m", 1.0), ("dm", 0.1), ("cm", 0.01), ("mm", 0.001), ("in", 0.0254), ("CMU units", 0.0564))
+
+
+@dataclass(frozen=True)
+class Axes:
+    """``up``, ``left``, ``forward`` (3,) unit file axes; ``height`` the rest standing height and
+    ``leg`` the mean rest leg length (thigh + shin), both in file units."""
+
+    up: np.ndarray
+    left: np.ndarray
+    forward: np.ndarray
+    height: float
+    leg: float
+
+    def frame(self) -> np.ndarray:
+        """``(3, 3)`` matrix whose columns are left, up, forward."""
+        return np.stack([self.left, self.up, self.forward], axis=1)
+
+    def up_name(self) -> str:
+        return axis_name(self.up)
+
+    def units(self) -> str:
+        """The length unit that makes the body between 1.2 m and 2.2 m tall, else "unknown"."""
+        for unit, metres in UNITS:
+            if 1.2 <= self.height * metres <= 2.2:
+                return unit
+        return "unknown"
+
+
+def axis_name(v: np.ndarray) -> str:
+    k = int(np.argmax(np.abs(v)))
+    return AXIS_NAMES[k + (3 if v[k] < 0 else 0)]
+
+
+def rest_positions(sk: Skeleton) -> np.ndarray:
+    """World positions ``(J, 3)`` of the rest pose (every rotation the identity)."""
+    rest = Motion(sk, np.tile([1.0, 0.0, 0.0, 0.0], (1, sk.n_joints, 1)), sk.offsets[None].copy(), 1.0)
+    return world_positions(rest)[0]
+
+
+def _snap(v: np.ndarray) -> np.ndarray:
+    out = np.zeros(3)
+    k = int(np.argmax(np.abs(v)))
+    out[k] = np.sign(v[k]) or 1.0
+    return out
+
+
+def find_axes(roles: Roles, pos: np.ndarray | None = None, name: str = "file", check_upright: bool = True) -> Axes:
+    """Axes and size of ``roles``' skeleton in a pose with joint positions ``pos (J, 3)`` (default:
+    the rest pose); ``RigError`` when the legs do not point down or the spine does not stand up."""
+    p = rest_positions(roles.skeleton) if pos is None else pos
+    j = roles.joints
+    legs = [p[j[f"{s}_foot"]] - p[j[f"{s}_upper_leg"]] for s in SIDES]
+    up = _snap(-np.sum([v / max(np.linalg.norm(v), 1e-12) for v in legs], axis=0))
+    splay = max(_angle(-v, up) for v in legs)
+    if check_upright and splay > MAX_SPINE_TILT:
+        raise RigError(f"{name}: its legs do not point the same way in this pose ({splay:.0f} degrees from "
+                       f"{axis_name(-up)}); {HOW_TO_MAP}")
+    side = p[j["left_upper_leg"]] - p[j["right_upper_leg"]]
+    side = side - (side @ up) * up
+    left = _snap(side) if np.linalg.norm(side) > 1e-9 else _snap(np.cross(up, [0.0, 0.0, 1.0]) + 1e-3)
+    spine = p[j["head"]] - p[j["hips"]]
+    tilt = _angle(spine, up)
+    if check_upright and tilt > MAX_SPINE_TILT:
+        names = roles.skeleton.names
+        raise RigError(f"{name}: not a humanoid skeleton msxfer can map: its spine ({names[j['hips']]} to "
+                       f"{names[j['head']]}) is {tilt:.0f} degrees from up (its legs point {axis_name(-up)}), "
+                       f"so it does not stand on two legs; {HOW_TO_MAP}")
+    heights = p @ up
+    leg = float(np.mean([np.linalg.norm(p[j[f"{s}_lower_leg"]] - p[j[f"{s}_upper_leg"]])
+                         + np.linalg.norm(p[j[f"{s}_foot"]] - p[j[f"{s}_lower_leg"]]) for s in SIDES]))
+    return Axes(up, left, np.cross(left, up), float(heights.max() - heights.min()), leg)
+
+
+def _angle(a: np.ndarray, b: np.ndarray) -> float:
+    """Degrees between vectors ``a`` and ``b`` (3,)."""
+    c = a @ b / max(np.linalg.norm(a) * np.linalg.norm(b), 1e-12)
+    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))

@@ -1,0 +1,198 @@
+"""Retargeting onto a checkpoint's skeleton and back.
+
+Onto: every checkpoint joint with a role takes the world orientation of the file's joint of that
+role (``bone_frames`` matched, so rest poses, joint axes, up axes and units may differ; twist is
+kept since whole orientations are matched); a chain of another length (three spine joints for two)
+is interpolated along its length; joints the file lacks take the checkpoint's training mean local
+rotation. The trajectory is scaled by the ratio of leg lengths.
+
+Back: the model's change of each joint's world orientation, ``D = G_out G_in^-1``, is applied to the
+file joint of that role (an extra spine joint takes its share of the chain's change); every other
+joint keeps its local rotation. Translations (root path, bone lengths) are never touched, so
+``back(c, m, m)`` is ``c`` and strength 0 is the identity.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import rotations as rot
+from ..motion import Motion, Skeleton, forward_kinematics
+from .axes import Axes, find_axes, rest_positions
+from .frames import bone_frames, reference_pose
+from .roles import CHAINS, RigError, Roles, find_roles
+
+_IDENT = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+@dataclass
+class Rig:
+    """How one file skeleton maps onto a checkpoint's. ``u (4,)`` turns file axes into the
+    checkpoint's; ``scale`` file units -> checkpoint units; ``frames_f``/``frames_c``: per chain
+    joint its bone frame in joint coordinates (file) and world rest coordinates (checkpoint);
+    ``fill (Jc, 4)``: local rotations for checkpoint joints the file lacks."""
+
+    roles: Roles
+    ck_roles: Roles
+    axes: Axes
+    ck_axes: Axes
+    u: np.ndarray
+    scale: float
+    frames_f: dict[int, np.ndarray]
+    frames_c: dict[int, np.ndarray]
+    fill: np.ndarray
+    reference: str
+
+    @property
+    def skeleton(self) -> Skeleton:
+        return self.roles.skeleton
+
+    def onto(self, motion: Motion) -> Motion:
+        """``motion`` (on the file's skeleton) on the checkpoint's skeleton."""
+        g_f, p_f = forward_kinematics(motion)
+        u = np.broadcast_to(self.u, g_f.shape[:1] + (4,))
+        bones = {j: rot.multiply(g_f[:, j], q) for j, q in self.frames_f.items()}  # (T, 4) posed frames
+        target = {}
+        for chain, _, kind, _ in CHAINS:
+            c_joints, f_joints = self.ck_roles.chains[chain], self.roles.chains[chain]
+            if not c_joints or not f_joints:
+                continue
+            base = _base(self.roles, chain, bones)
+            for c, frame in zip(c_joints, _along(f_joints, bones, base, len(c_joints), kind)):
+                target[c] = rot.multiply(rot.multiply(u, frame), rot.conjugate(self.frames_c[c]))
+        rotations = _locals(self.ck_roles.skeleton, target, self.fill, motion.n_frames)
+        ck_sk = self.ck_roles.skeleton
+        trans = np.tile(ck_sk.offsets, (motion.n_frames, 1, 1))
+        # the file's origin is its floor, as the training data's is
+        trans[:, 0] = self.scale * rot.rotate(u, p_f[:, self.roles.joints["hips"]])
+        return Motion(ck_sk, rotations, trans, motion.frame_time)
+
+    def back(self, content: Motion, ck_in: Motion, ck_out: Motion) -> Motion:
+        """``content`` with the change from ``ck_in`` to ``ck_out`` (both on the checkpoint's skeleton,
+        frame by frame) applied to its own joints."""
+        g_in = forward_kinematics(ck_in)[0]
+        g_out = forward_kinematics(ck_out)[0]
+        d_c = rot.multiply(g_out, rot.conjugate(g_in))  # (T, Jc, 4) world change per checkpoint joint
+        u = np.broadcast_to(self.u, d_c.shape[:1] + (4,))
+        d_c = rot.multiply(rot.conjugate(u)[:, None], rot.multiply(d_c, u[:, None]))  # in file axes
+        deltas = self._file_deltas(d_c)
+        sk = self.skeleton
+        g_f = forward_kinematics(content)[0]
+        new_world = np.empty_like(g_f)
+        out = content.rotations.copy()
+        for j, p in enumerate(sk.parents):
+            d = deltas.get(j)
+            if d is None:  # not a chain joint: keeps its local rotation
+                new_world[:, j] = g_f[:, j] if p < 0 else rot.multiply(new_world[:, p], content.rotations[:, j])
+                continue
+            new_world[:, j] = rot.multiply(d, g_f[:, j])
+            out[:, j] = new_world[:, j] if p < 0 else rot.multiply(rot.conjugate(new_world[:, p]), new_world[:, j])
+        return content.copy(rotations=rot.normalize(out))
+
+    def _file_deltas(self, d_c: np.ndarray) -> dict[int, np.ndarray]:
+        """World change ``(T, 4)`` per file chain joint, from the checkpoint's ``d_c (T, Jc, 4)``."""
+        out: dict[int, np.ndarray] = {}
+        for chain, prev, kind, _ in CHAINS:
+            c_joints, f_joints = self.ck_roles.chains[chain], self.roles.chains[chain]
+            if not c_joints or not f_joints:
+                continue
+            c_deltas = {c: d_c[:, c] for c in c_joints}
+            base_c = _base(self.ck_roles, chain, c_deltas | {j: d_c[:, j] for j in range(d_c.shape[1])})
+            for f, d in zip(f_joints, _along(c_joints, c_deltas, base_c, len(f_joints), kind)):
+                out[f] = d
+        return out
+
+
+def _base(roles: Roles, chain: str, values: dict[int, np.ndarray]) -> np.ndarray | None:
+    """The value at the joint a chain hangs from (the hips for the spine), if it has one."""
+    joints = roles.chains[chain]
+    return values.get(int(roles.skeleton.parents[joints[0]])) if joints else None
+
+
+def _along(src: tuple[int, ...], values: dict[int, np.ndarray], base: np.ndarray | None, m: int,
+           kind: str) -> list[np.ndarray]:
+    """``m`` rotations ``(T, 4)`` spread along a chain of ``n = len(src)`` joints with ``values``.
+
+    A limb segment gives its first joint's value to all ``m``. A bend chain is read at the tops
+    of ``m`` equal parts: the k-th at ``(k + 1) n / m`` joints from its base, slerped between the
+    joints on either side (the base being the joint the chain hangs from); equal lengths map one
+    to one, exactly."""
+    if kind == "segment":
+        return [values[src[0]]] * m
+    n = len(src)
+    out = []
+    for k in range(m):
+        num = (k + 1) * n  # position along the chain, in units of 1/m joints
+        hi = -(-num // m)
+        w = (num - (hi - 1) * m) / m
+        lo_value = values[src[hi - 2]] if hi >= 2 else base
+        if w >= 1.0 or lo_value is None:
+            out.append(values[src[hi - 1]])
+        else:
+            out.append(rot.slerp(lo_value, values[src[hi - 1]], np.full(lo_value.shape[:-1], w)))
+    return out
+
+
+def _locals(sk: Skeleton, target: dict[int, np.ndarray], fill: np.ndarray, t: int) -> np.ndarray:
+    """Local rotations ``(T, J, 4)`` giving the joints in ``target`` those world rotations and the
+    others the local rotations ``fill (J, 4)``."""
+    world = np.empty((t, sk.n_joints, 4))
+    local = np.empty_like(world)
+    for j, p in enumerate(sk.parents):
+        if j in target:
+            world[:, j] = target[j]
+            local[:, j] = world[:, j] if p < 0 else rot.multiply(rot.conjugate(world[:, p]), world[:, j])
+        else:
+            local[:, j] = fill[j]
+            world[:, j] = local[:, j] if p < 0 else rot.multiply(world[:, p], local[:, j])
+    return rot.normalize(local)
+
+
+def is_native(sk: Skeleton, ck_sk: Skeleton, degrees: float = 1.0) -> bool:
+    """The checkpoint's own skeleton: same joints and hierarchy, every bone pointing the same way
+    at rest (lengths may differ), so the model reads the file as it is."""
+    if not sk.same_topology(ck_sk):
+        return False
+    a, b = sk.offsets, ck_sk.offsets
+    na, nb = np.linalg.norm(a, axis=1), np.linalg.norm(b, axis=1)
+    both = (na > 1e-9) & (nb > 1e-9)
+    if np.any((na > 1e-9) != (nb > 1e-9)):
+        return False
+    cos = np.sum(a[both] * b[both], axis=1) / (na[both] * nb[both])
+    return bool(np.all(cos >= np.cos(np.radians(degrees))))
+
+
+def _reference(motion: Motion, roles: Roles, name: str, check_upright: bool):
+    """The pose the file's bone frames are read in: its rest pose if it stands, else its first
+    frame (Bandai-Namco's rest pose has every bone along one axis)."""
+    try:
+        g, p = reference_pose(motion, None)
+        return g, p, find_axes(roles, p, name, check_upright), "rest pose"
+    except RigError:
+        if motion.n_frames == 0:
+            raise
+        g, p = reference_pose(motion, 0)
+        try:
+            return g, p, find_axes(roles, p, name, check_upright), "first frame"
+        except RigError:
+            find_axes(roles, None, name, check_upright)  # the rest pose's error is the clearer one
+            raise
+
+
+def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: dict[str, str] | None = None,
+            name: str = "file") -> Rig:
+    """The mapping of ``motion``'s skeleton onto ``ck_skeleton``; ``fill (Jc, 4)`` the local
+    rotations of checkpoint joints the file lacks (its training mean). ``RigError`` when the
+    file's roles cannot be found; a joint map skips the check that the body stands."""
+    roles = find_roles(motion.skeleton, joint_map, name)
+    ck_roles = find_roles(ck_skeleton, None, "the checkpoint's skeleton")
+    g, p, axes, ref = _reference(motion, roles, name, check_upright=not joint_map)
+    ck_axes = find_axes(ck_roles, None, "the checkpoint's skeleton")
+    phi_f = bone_frames(roles, p, axes.left, axes.forward)
+    frames_f = {j: rot.multiply(rot.conjugate(g[j]), q) for j, q in phi_f.items()}
+    frames_c = bone_frames(ck_roles, rest_positions(ck_skeleton), ck_axes.left, ck_axes.forward)
+    u = rot.from_matrix(ck_axes.frame() @ axes.frame().T)
+    return Rig(roles, ck_roles, axes, ck_axes, u, ck_axes.leg / axes.leg, frames_f, frames_c,
+               rot.normalize(np.asarray(fill, dtype=float)), ref)
+
