@@ -119,23 +119,24 @@ def check_outputs(jobs: list[Job], inputs: list[str], force: bool) -> list[Resul
 
 
 def _init_worker(checkpoint: str | None, stats, strength: float, threads: int, ck=None,
-                 foot_lock: bool = True) -> None:
+                 foot_lock: bool = True, joint_map: dict | None = None) -> None:
     import torch
 
     from .checkpoint import load_checkpoint
 
     if threads:
         torch.set_num_threads(threads)
-    _WORKER.update(ck=ck or load_checkpoint(checkpoint), style=stats, strength=strength, foot_lock=foot_lock)
+    _WORKER.update(ck=ck or load_checkpoint(checkpoint), style=stats, strength=strength, foot_lock=foot_lock,
+                   joint_map=joint_map)
 
 
-def resolve_style(style: StyleRequest, ck):
+def resolve_style(style: StyleRequest, ck, joint_map: dict | None = None):
     """Style statistics for a request (raises the library's errors for a bad name or file)."""
     from .transfer import style_from_bank, style_from_motions
 
     if style.name:
         return style_from_bank(style.name, ck)
-    return style_from_motions([(read_bvh(f), f) for f in style.files], ck)
+    return style_from_motions([(read_bvh(f), f) for f in style.files], ck, joint_map)
 
 
 GROUP_FILES = 32  # files styled together: the flow runs on them as one batch
@@ -180,7 +181,7 @@ def _run_group(group: list[Job]) -> list[Result]:
         try:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
-                item = prepare(read_bvh(job.input), ck, job.input)
+                item = prepare(read_bvh(job.input), ck, job.input, _WORKER.get("joint_map"))
             ready.append((k, job, item, time.time() - t0, list(caught)))
         except errors as e:
             results[k] = _failed(job, t0, e)
@@ -214,7 +215,7 @@ def _finish_one(job: Job, item, decoded, caught: list, spent: float) -> Result:
 
 
 def run_jobs(jobs: list[Job], ck, stats, strength: float, workers: int = 1,
-             progress: bool = True, foot_lock: bool = True) -> list[Result]:
+             progress: bool = True, foot_lock: bool = True, joint_map: dict | None = None) -> list[Result]:
     """Run jobs in this process and ``workers - 1`` worker processes; results in job order.
 
     ``ck`` is the loaded checkpoint (workers reload it from ``ck.path``, once each); ``stats`` the
@@ -229,12 +230,13 @@ def run_jobs(jobs: list[Job], ck, stats, strength: float, workers: int = 1,
     parts = groups(jobs)
     bar = tqdm(total=len(jobs), unit="file", file=sys.stderr, disable=not progress or len(jobs) < 2)
     threads = torch.get_num_threads()
-    _init_worker(None, stats, strength, 1, ck, foot_lock)
+    _init_worker(None, stats, strength, 1, ck, foot_lock, joint_map)
     try:
         if workers <= 1 or len(parts) < 2:
             done = [_run_group(g) for g in _counted(parts, bar)]
         else:
-            done = _run_shared(parts, ck.path, stats, strength, foot_lock, min(workers, len(parts)) - 1, bar)
+            done = _run_shared(parts, ck.path, stats, strength, foot_lock, min(workers, len(parts)) - 1, bar,
+                               joint_map)
         return [r for rs in done for r in rs]
     finally:
         torch.set_num_threads(threads)
@@ -252,7 +254,7 @@ def _counted(parts: list[list[Job]], bar):
 
 
 def _run_shared(parts: list[list[Job]], path: str, stats, strength: float, foot_lock: bool, extra: int,
-                bar) -> list[list[Result]]:
+                bar, joint_map: dict | None = None) -> list[list[Result]]:
     """Groups taken in turn by this process and ``extra`` worker processes. A group whose worker
     died is done here instead, so nothing is lost or left waiting."""
     import threading
@@ -294,7 +296,7 @@ def _run_shared(parts: list[list[Job]], path: str, stats, strength: float, foot_
     pool_ok = [True]
     ctx = mp.get_context("spawn")
     with cf.ProcessPoolExecutor(extra, mp_context=ctx, initializer=_init_worker,
-                                initargs=(path, stats, strength, 1, None, foot_lock)) as pool:
+                                initargs=(path, stats, strength, 1, None, foot_lock, joint_map)) as pool:
         pending[0] = extra
         for _ in range(extra):  # a worker takes a group only once it is up (a small folder may be done first)
             pool.submit(_ready).add_done_callback(lambda fut: feed(pool, fut))

@@ -20,10 +20,12 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     from .data import DataError
     from .preview import PreviewError
     from .reports import ReportError
+    from .rig import RigError
     from .training import TrainError
     from .transfer import TransferError
 
-    return (BvhError, CheckpointError, DataError, PreviewError, ReportError, TrainError, TransferError, OSError)
+    return (BvhError, CheckpointError, DataError, PreviewError, ReportError, RigError, TrainError, TransferError,
+            OSError)
 
 
 def friendly(fn):
@@ -186,10 +188,12 @@ def train(dataset, run_dir, preset, steps, batch, lr, seed, device, flow_steps, 
 @click.option("--shard", default=None, metavar="I/N", help="Only the I-th of N deterministic slices of a folder.")
 @click.option("--force", is_flag=True, help="Overwrite existing output files.")
 @click.option("--list-styles", is_flag=True, help="List the checkpoint's named styles and exit.")
+@click.option("--joint-map", default=None, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="JSON object role -> joint name for the content and style files (see `msxfer skeleton`).")
 @click.option("--json", "as_json", is_flag=True, help="Machine-readable report on stdout.")
 @friendly
 def transfer(content, style_path, style_name, output, strength, checkpoint, foot_lock, jobs, shard, force, list_styles,
-             as_json):
+             joint_map, as_json):
     """Transfer a style onto CONTENT (a .bvh file or a folder of them).
 
     The style is a clip STYLE (.bvh), a folder of clips of one style (statistics pooled), or
@@ -197,8 +201,10 @@ def transfer(content, style_path, style_name, output, strength, checkpoint, foot
     """
     from . import batch
     from .checkpoint import load_checkpoint
+    from .rig import load_joint_map
 
     ck = load_checkpoint(checkpoint)
+    joint_map = load_joint_map(joint_map) if joint_map else None
     if list_styles:
         return _print_styles(ck, as_json)
     if content is None or output is None:
@@ -214,7 +220,7 @@ def transfer(content, style_path, style_name, output, strength, checkpoint, foot
         files = tuple(str(p) for p in batch.scan_folder(style_path)) if style_path.is_dir() else (str(style_path),)
         if not files:
             raise click.ClickException(f"{style_path}: no .bvh style clips found")
-    stats = batch.resolve_style(batch.StyleRequest(style_name, files), ck)
+    stats = batch.resolve_style(batch.StyleRequest(style_name, files), ck, joint_map)
     try:
         jobs_list = batch.plan(content, output, shard)
     except ValueError as e:
@@ -222,7 +228,7 @@ def transfer(content, style_path, style_name, output, strength, checkpoint, foot
     blocked = batch.check_outputs(jobs_list, [j.input for j in jobs_list] + list(files), force)
     blocked_in = {r.input for r in blocked}
     todo = [j for j in jobs_list if j.input not in blocked_in]
-    results = batch.run_jobs(todo, ck, stats, strength, jobs, foot_lock=foot_lock) + blocked
+    results = batch.run_jobs(todo, ck, stats, strength, jobs, foot_lock=foot_lock, joint_map=joint_map) + blocked
     order = {j.input: k for k, j in enumerate(jobs_list)}
     results.sort(key=lambda r: order[r.input])
     _report(results, as_json, single=not content.is_dir())
@@ -337,6 +343,26 @@ def preview(files, output, labels, fps, size, overlay, follow, names, every, max
                         max_frames=max_frames, every=every)
     _emit(info, as_json, f"{info['output']}: {info['frames']} frames, {info['size'][0]}x{info['size'][1]} px"
           + (f" ({info['note']})" if info["note"] else ""))
+
+
+@main.command()
+@click.argument("files", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option("--checkpoint", default=None, type=click.Path(path_type=Path), help="Default: the shipped checkpoint.")
+@click.option("--joint-map", default=None, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="JSON object role -> joint name, overriding the roles found.")
+@click.option("--json", "as_json", is_flag=True, help="Machine-readable report on stdout.")
+@friendly
+def skeleton(files, checkpoint, joint_map, as_json):
+    """Joint roles, unmapped joints, up axis, units and frame rate of FILES, and whether the
+    checkpoint can style them."""
+    from .rig import describe_files
+
+    infos = describe_files([str(f) for f in files], checkpoint, joint_map)
+    from .rig.report import human
+
+    _emit(infos if len(infos) > 1 else infos[0], as_json, "\n".join(human(i) for i in infos))
+    if not all(i["can_style"] for i in infos):
+        sys.exit(1)
 
 
 @main.command()

@@ -34,3 +34,14 @@ def lock_feet_by_role(output, content, rig: Rig):
         legs.append(Leg(side, j[f"{side}_upper_leg"], j[f"{side}_lower_leg"], j[f"{side}_foot"],
                         j.get(f"{side}_toe")))
     return lock_feet(output, content, legs=legs, up=np.asarray(rig.axes.up), height=rig.axes.height)
+
+
+def describe_files(paths: list[str], checkpoint=None, joint_map_path=None) -> list[dict]:
+    """``msxfer skeleton``: ``report.describe`` of each BVH file against a checkpoint."""
+    from ..bvh import read_bvh
+    from ..checkpoint import load_checkpoint
+    from .report import describe
+
+    ck = load_checkpoint(checkpoint)
+    joint_map = load_joint_map(joint_map_path) if joint_map_path else None
+    return [describe(read_bvh(p), ck, joint_map, p) for p in paths]

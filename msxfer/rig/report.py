@@ -1,0 +1,49 @@
+"""What ``msxfer skeleton`` reports about a file: roles, unmapped joints, axes, size, and whether
+a checkpoint can style it."""
+from __future__ import annotations
+
+from .axes import find_axes
+from .retarget import _reference, is_native
+from .roles import RigError, find_roles
+
+
+def describe(motion, ck, joint_map: dict[str, str] | None = None, name: str = "file") -> dict:
+    """A JSON-ready summary of ``motion``'s skeleton against checkpoint ``ck``."""
+    from ..transfer import min_frames
+
+    info = dict(file=name, joints=motion.skeleton.n_joints, frames=motion.n_frames, fps=round(motion.fps, 6))
+    try:
+        roles = find_roles(motion.skeleton, joint_map, name)
+        _, _, axes, ref = _reference(motion, roles, name, check_upright=not joint_map)
+    except RigError as e:
+        return info | dict(humanoid=False, can_style=False, reason=" ".join(str(e).split()))
+    native = joint_map is None and is_native(motion.skeleton, ck.skeleton)
+    frames_needed = min_frames(ck) * motion.fps / ck.fps
+    can = motion.n_frames >= frames_needed
+    reason = ("on the checkpoint's own skeleton" if native else "mapped onto the checkpoint's skeleton by role")
+    if not can:
+        reason = f"too short: {motion.n_frames} frames, the checkpoint needs about {frames_needed:.0f}"
+    return info | dict(humanoid=True, roles=roles.named(), unmapped=roles.unmapped(), up=axes.up_name(),
+                       forward=_name(axes.forward), height=round(axes.height, 4), units=axes.units(),
+                       reference=ref, native=native, can_style=can, reason=reason)
+
+
+def _name(v) -> str:
+    from .axes import axis_name
+
+    return axis_name(v)
+
+
+def human(info: dict) -> str:
+    """Lines for a terminal."""
+    head = f"{info['file']}: {info['joints']} joints, {info['frames']} frames at {info['fps']:g} fps"
+    if not info["humanoid"]:
+        return f"{head}\n  cannot style: {info['reason']}"
+    roles = ", ".join(f"{r}={j}" for r, j in info["roles"].items())
+    unmapped = info["unmapped"]
+    more = f" (+{len(unmapped) - 12} more)" if len(unmapped) > 12 else ""
+    return "\n".join([head, f"  roles: {roles}",
+                      f"  unmapped: {', '.join(unmapped[:12]) + more if unmapped else 'none'}",
+                      f"  up {info['up']}, forward {info['forward']}, height {info['height']:g} "
+                      f"({info['units']}), frames read in the {info['reference']}",
+                      f"  {'can' if info['can_style'] else 'cannot'} style: {info['reason']}"])
