@@ -19,7 +19,7 @@ __all__ = ["Axes", "Rig", "RigError", "Roles", "ROLES", "checkpoint_rig", "find_
 def checkpoint_rig(motion, ck, joint_map: dict[str, str] | None = None, name: str = "file") -> Rig | None:
     """The mapping of ``motion``'s skeleton onto checkpoint ``ck``'s, or None when it is the
     checkpoint's own (and no joint map is given). Raises ``RigError`` for a skeleton it cannot map."""
-    if joint_map is None and is_native(motion.skeleton, ck.skeleton):
+    if joint_map is None and is_native(motion, ck.skeleton):
         return None
     return fit_rig(motion, ck.skeleton, ck.x_norm.mean.reshape(-1, 4), joint_map, name)
 
@@ -33,7 +33,7 @@ def lock_feet_by_role(output, content, rig: Rig):
         j = rig.roles.joints
         legs.append(Leg(side, j[f"{side}_upper_leg"], j[f"{side}_lower_leg"], j[f"{side}_foot"],
                         j.get(f"{side}_toe")))
-    return lock_feet(output, content, legs=legs, up=np.asarray(rig.axes.up), height=rig.axes.height)
+    return lock_feet(output, content, legs=legs, up=np.asarray(rig.up), height=rig.axes.height)
 
 
 def describe_files(paths: list[str], checkpoint=None, joint_map_path=None) -> list[dict]:

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..motion import Motion, Skeleton, world_positions
+from ..motion import Motion, Skeleton, forward_kinematics, world_positions
 from .roles import SIDES, HOW_TO_MAP, RigError, Roles
 
 AXIS_NAMES = ("+X", "+Y", "+Z", "-X", "-Y", "-Z")
@@ -23,13 +23,17 @@ UNITS = (("m", 1.0), ("dm", 0.1), ("cm", 0.01), ("mm", 0.001), ("in", 0.0254), (
 @dataclass(frozen=True)
 class Axes:
     """``up``, ``left``, ``forward`` (3,) unit file axes; ``height`` the rest standing height and
-    ``leg`` the mean rest leg length (thigh + shin), both in file units."""
+    ``leg`` the mean rest leg length (thigh + shin), both in file units; ``body_left`` and
+    ``body_forward`` the body's own left and forward in the floor plane (not snapped to an axis:
+    a first frame may face any way)."""
 
     up: np.ndarray
     left: np.ndarray
     forward: np.ndarray
     height: float
     leg: float
+    body_left: np.ndarray
+    body_forward: np.ndarray
 
     def frame(self) -> np.ndarray:
         """``(3, 3)`` matrix whose columns are left, up, forward."""
@@ -88,10 +92,32 @@ def find_axes(roles: Roles, pos: np.ndarray | None = None, name: str = "file", c
     heights = p @ up
     leg = float(np.mean([np.linalg.norm(p[j[f"{s}_lower_leg"]] - p[j[f"{s}_upper_leg"]])
                          + np.linalg.norm(p[j[f"{s}_foot"]] - p[j[f"{s}_lower_leg"]]) for s in SIDES]))
-    return Axes(up, left, np.cross(left, up), float(heights.max() - heights.min()), leg)
+    body = side / np.linalg.norm(side) if np.linalg.norm(side) > 1e-9 else left
+    return Axes(up, left, np.cross(left, up), float(heights.max() - heights.min()), leg, body, np.cross(body, up))
 
 
 def _angle(a: np.ndarray, b: np.ndarray) -> float:
     """Degrees between vectors ``a`` and ``b`` (3,)."""
     c = a @ b / max(np.linalg.norm(a) * np.linalg.norm(b), 1e-12)
     return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+def world_axes(motion: Motion, roles: Roles, fallback: Axes) -> tuple[np.ndarray, np.ndarray]:
+    """The up and left axes ``(3,)`` of the world a clip moves in: up opposite to where its legs
+    point on average (an exporter may turn Y-up bones to Z-up in the root's rotation, so the rest
+    pose does not tell); left that of the rest pose when up is, else along the hips' line on the
+    first frame; snapped to file axes."""
+    if motion.n_frames == 0:
+        return fallback.up, fallback.left
+    j = roles.joints
+    joints = [j[f"{s}_{r}"] for s in SIDES for r in ("upper_leg", "foot")]
+    p = forward_kinematics(motion, joints)[1]
+    legs = [p[:, j[f"{s}_foot"]] - p[:, j[f"{s}_upper_leg"]] for s in SIDES]
+    down = sum((v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)).mean(axis=0) for v in legs)
+    up = _snap(-down)
+    if np.array_equal(up, fallback.up):  # the rest pose's own axes (exactly, for a clean mapping)
+        return up, fallback.left
+    side = p[0, j["left_upper_leg"]] - p[0, j["right_upper_leg"]]
+    side = side - (side @ up) * up
+    left = _snap(side) if np.linalg.norm(side) > 1e-9 else _snap(np.roll(up, 1))
+    return up, left

@@ -2,7 +2,7 @@
 a checkpoint can style it."""
 from __future__ import annotations
 
-from .axes import find_axes
+from .axes import world_axes
 from .retarget import _reference, is_native
 from .roles import RigError, find_roles
 
@@ -17,14 +17,14 @@ def describe(motion, ck, joint_map: dict[str, str] | None = None, name: str = "f
         _, _, axes, ref = _reference(motion, roles, name, check_upright=not joint_map)
     except RigError as e:
         return info | dict(humanoid=False, can_style=False, reason=" ".join(str(e).split()))
-    native = joint_map is None and is_native(motion.skeleton, ck.skeleton)
+    native = joint_map is None and is_native(motion, ck.skeleton)
+    up, _ = world_axes(motion, roles, axes)
     frames_needed = min_frames(ck) * motion.fps / ck.fps
     can = motion.n_frames >= frames_needed
     reason = ("on the checkpoint's own skeleton" if native else "mapped onto the checkpoint's skeleton by role")
     if not can:
         reason = f"too short: {motion.n_frames} frames, the checkpoint needs about {frames_needed:.0f}"
-    return info | dict(humanoid=True, roles=roles.named(), unmapped=roles.unmapped(), up=axes.up_name(),
-                       forward=_name(axes.forward), height=round(axes.height, 4), units=axes.units(),
+    return info | dict(humanoid=True, roles=roles.named(), unmapped=roles.unmapped(), up=_name(up), height=round(axes.height, 4), units=axes.units(),
                        reference=ref, native=native, can_style=can, reason=reason)
 
 
@@ -44,6 +44,6 @@ def human(info: dict) -> str:
     more = f" (+{len(unmapped) - 12} more)" if len(unmapped) > 12 else ""
     return "\n".join([head, f"  roles: {roles}",
                       f"  unmapped: {', '.join(unmapped[:12]) + more if unmapped else 'none'}",
-                      f"  up {info['up']}, forward {info['forward']}, height {info['height']:g} "
+                      f"  up {info['up']}, height {info['height']:g} "
                       f"({info['units']}), frames read in the {info['reference']}",
                       f"  {'can' if info['can_style'] else 'cannot'} style: {info['reason']}"])

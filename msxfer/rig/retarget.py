@@ -19,7 +19,7 @@ import numpy as np
 
 from .. import rotations as rot
 from ..motion import Motion, Skeleton, forward_kinematics
-from .axes import Axes, find_axes, rest_positions
+from .axes import Axes, find_axes, rest_positions, world_axes
 from .frames import bone_frames, reference_pose
 from .roles import CHAINS, RigError, Roles, find_roles
 
@@ -43,6 +43,7 @@ class Rig:
     frames_c: dict[int, np.ndarray]
     fill: np.ndarray
     reference: str
+    up: np.ndarray  # (3,) the file's world up axis (``axes.world_axes``)
 
     @property
     def skeleton(self) -> Skeleton:
@@ -149,11 +150,18 @@ def _locals(sk: Skeleton, target: dict[int, np.ndarray], fill: np.ndarray, t: in
     return rot.normalize(local)
 
 
-def is_native(sk: Skeleton, ck_sk: Skeleton, degrees: float = 1.0) -> bool:
-    """The checkpoint's own skeleton: same joints and hierarchy, every bone pointing the same way
-    at rest (lengths may differ), so the model reads the file as it is."""
-    if not sk.same_topology(ck_sk):
+def is_native(motion: Motion, ck_sk: Skeleton, degrees: float = 1.0) -> bool:
+    """On the checkpoint's own skeleton: same joints and hierarchy, every bone pointing the same
+    way at rest (lengths may differ) and +Y up, so the model reads the file as it is."""
+    sk = motion.skeleton
+    if not sk.same_topology(ck_sk) or not _same_bones(sk, ck_sk, degrees):
         return False
+    roles = find_roles(sk)
+    up, _ = world_axes(motion, roles, find_axes(roles, None, check_upright=False))
+    return bool(up[1] == 1.0)
+
+
+def _same_bones(sk: Skeleton, ck_sk: Skeleton, degrees: float) -> bool:
     a, b = sk.offsets, ck_sk.offsets
     na, nb = np.linalg.norm(a, axis=1), np.linalg.norm(b, axis=1)
     both = (na > 1e-9) & (nb > 1e-9)
@@ -189,10 +197,11 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
     ck_roles = find_roles(ck_skeleton, None, "the checkpoint's skeleton")
     g, p, axes, ref = _reference(motion, roles, name, check_upright=not joint_map)
     ck_axes = find_axes(ck_roles, None, "the checkpoint's skeleton")
-    phi_f = bone_frames(roles, p, axes.left, axes.forward)
+    phi_f = bone_frames(roles, p, axes.body_left, axes.body_forward)
     frames_f = {j: rot.multiply(rot.conjugate(g[j]), q) for j, q in phi_f.items()}
     frames_c = bone_frames(ck_roles, rest_positions(ck_skeleton), ck_axes.left, ck_axes.forward)
-    u = rot.from_matrix(ck_axes.frame() @ axes.frame().T)
+    up, left = world_axes(motion, roles, axes)
+    u = rot.from_matrix(ck_axes.frame() @ np.stack([left, up, np.cross(left, up)], axis=1).T)
     return Rig(roles, ck_roles, axes, ck_axes, u, ck_axes.leg / axes.leg, frames_f, frames_c,
-               rot.normalize(np.asarray(fill, dtype=float)), ref)
+               rot.normalize(np.asarray(fill, dtype=float)), ref, up)
 

@@ -1,0 +1,167 @@
+"""msxfer.rig: joint roles, axes, retargeting onto the checkpoint's skeleton and back."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from msxfer import rotations as rot
+from msxfer.bvh import read_bvh
+from msxfer.checkpoint import load_checkpoint
+from msxfer.motion import world_positions
+from msxfer.rig import RigError, checkpoint_rig, find_roles, load_joint_map
+from msxfer.rig.names import parse
+from msxfer.transfer import _finish_on_checkpoint, hold_unseen, prepare, style_from_bank, stylize, transfer
+from rig_fixtures import reexpress, to_file
+
+HEIGHT = 23.88  # the Xia skeleton's rest height (checkpoint units)
+
+
+@pytest.fixture(scope="module")
+def ck():
+    return load_checkpoint(None)
+
+
+@pytest.fixture(scope="module")
+def walk(xia_dir):
+    return read_bvh(xia_dir / "neutral_01_000.bvh")
+
+
+@pytest.mark.parametrize("name,kind,side", [
+    ("mixamorig:LeftUpLeg", "upper_leg", "left"), ("Bip01_R_Calf", "lower_leg", "right"), ("lThigh", "upper_leg", "left"),
+    ("UpperArm_L", "upper_arm", "left"), ("foot.R", "foot", "right"), ("LHipJoint", None, "left"),
+    ("rcollar", "shoulder", "right"), ("lShldr", "upper_arm", "left"), ("CC_Base_L_Thigh", "upper_leg", "left"),
+    ("LeftHip", "upper_leg", "left"), ("Hips", "hips", None), ("pelvis.L", None, "left"), ("Spine1", "spine", None),
+    ("LeftWrist", "hand", "left"), ("LeftForeArmRoll", None, "left"), ("RightToe_End", None, "right")])
+def test_names(name, kind, side):
+    assert parse(name) == (kind, side)
+
+
+@pytest.mark.parametrize("file,roles", [
+    ("mixamo_freebvh.bvh", {"hips": "mixamorig:Hips", "chest": "mixamorig:Spine2", "left_upper_arm": "mixamorig:LeftArm",
+                            "left_shoulder": "mixamorig:LeftShoulder", "right_lower_leg": "mixamorig:RightLeg"}),
+    ("bandai1_bow_active_001.bvh", {"hips": "Hips", "chest": "Chest", "left_upper_arm": "UpperArm_L",
+                                    "right_foot": "Foot_R", "left_toe": "Toes_L"}),
+    ("daz_cmu_02_03.bvh", {"hips": "hip", "chest": "chest", "left_upper_arm": "lshoulder", "left_shoulder": "lcollar",
+                           "left_upper_leg": "lhip", "right_lower_leg": "rknee"}),
+    ("boxing_toes_assimp.bvh", {"chest": "Chest", "left_shoulder": "LeftCollar", "left_upper_arm": "LeftShoulder",
+                                "left_forearm": "LeftElbow", "left_hand": "LeftWrist", "left_upper_leg": "LeftHip"}),
+    ("makehuman_163j_6ch.bvh", {"hips": "root", "left_upper_arm": "upperarm01.L", "left_forearm": "lowerarm01.L",
+                                "left_upper_leg": "upperleg01.L", "left_hand": "wrist.L"}),
+])
+def test_roles_of_real_files(wild_dir, file, roles):
+    found = find_roles(read_bvh(wild_dir / file).skeleton, name=file).named()
+    assert {r: found.get(r) for r in roles} == roles
+
+
+@pytest.mark.parametrize("file,says", [("ganimator_crab_dance.bvh", "no joint found for the head"),
+                                       ("ganimator_elephant_idle1.bvh", "degrees from up")])
+def test_non_humanoids_get_one_clear_error(wild_dir, ck, file, says):
+    m = read_bvh(wild_dir / file)
+    with pytest.raises(RigError) as e:
+        checkpoint_rig(m, ck, None, file)
+    msg = str(e.value)
+    assert msg.startswith(file) and says in msg and "--joint-map" in msg and "\n" not in msg
+
+
+def test_joint_map_overrides_and_checks(tmp_path, wild_dir):
+    sk = read_bvh(wild_dir / "mixamo_freebvh.bvh").skeleton
+    path = tmp_path / "map.json"
+    path.write_text(json.dumps({"chest": "mixamorig:Spine1"}))
+    assert find_roles(sk, load_joint_map(path)).named()["chest"] == "mixamorig:Spine1"
+    path.write_text(json.dumps({"chest": "NoSuchJoint"}))
+    with pytest.raises(RigError, match="no such joint"):
+        find_roles(sk, load_joint_map(path), "f.bvh")
+    path.write_text(json.dumps({"tail": "x"}))
+    with pytest.raises(RigError, match="unknown roles tail"):
+        load_joint_map(path)
+
+
+FIXTURES = {  # name: (reexpress options, transfer tolerance in body heights: max, median)
+    "mixamo names, Z up (root turned), cm": (dict(names="mixamo", up="Z", scale=7.0), 5e-4, 1e-6),
+    "Biped names, A-pose rest, inches": (dict(names="biped", axes="apose", scale=2.54), 5e-4, 1e-6),
+    "extra spine joint, root above the hips, XYZ": (dict(insert_spine=True, root_above=True, order="XYZ"), 0.05, 0.01),
+    "every joint's axes turned (rest pose lies)": (dict(axes="random"), 0.5, 0.08),
+}
+
+
+def _fingers_filled(m, ck):
+    """``m`` with the checkpoint joints no role holds (fingers) at the values the rig fills them
+    with: the difference that leaves between a mapped file and its original is the mapping's own."""
+    rig = checkpoint_rig(reexpress(m, names="mixamo"), ck)
+    out = m.copy()
+    for j in set(range(m.skeleton.n_joints)) - rig.ck_roles.mapped():
+        out.rotations[:, j] = rig.fill[j]
+    return out
+
+
+@pytest.mark.parametrize("case", list(FIXTURES))
+def test_transfer_on_a_reexpressed_clip_matches_the_original(walk, ck, case):
+    """Tolerances: the first two re-express the clip exactly (same bone frames, fingers filled the
+    same way), so the joints with roles agree to float error (asserted below 1e-6); the finger
+    joints, which the file keeps as they are, differ by the model's small change the checkpoint
+    path gives them (measured 1.1e-4 body heights). An extra spine joint changes what the
+    three checkpoint spine joints read (the chain is interpolated: measured 0.02 max, 0.007 median).
+    A rest pose with every bone turned gives no twist reference: the first frame stands in for it,
+    and twist about the bones is guessed (measured 0.33 max, 0.05 median)."""
+    opts, tol_max, tol_median = FIXTURES[case]
+    m = _fingers_filled(walk, ck)
+    style = style_from_bank("old", ck)
+    f = reexpress(m, **opts)
+    assert checkpoint_rig(f, ck) is not None
+    out = world_positions(transfer(f, style, ck, foot_lock=False))
+    ref = to_file(world_positions(transfer(m, style, ck, foot_lock=False)), opts.get("up", "Y"), opts.get("scale", 1.0))
+    keep = [j for j, n in enumerate(f.skeleton.names) if n not in ("SpineMid", "Root")]
+    d = np.linalg.norm(out[:, keep] - ref, axis=-1) / (HEIGHT * opts.get("scale", 1.0))
+    assert d.max() < tol_max and np.median(d) < tol_median
+    if tol_median < 1e-5:
+        roles = sorted(checkpoint_rig(f, ck).roles.mapped())
+        assert d[:, [keep.index(j) for j in roles if j in keep]].max() < 1e-6
+
+
+@pytest.mark.parametrize("opts", [dict(names="mixamo", up="Z", scale=7.0), dict(axes="random"),
+                                  dict(insert_spine=True, root_above=True)])
+def test_round_trip_is_the_identity(walk, ck, opts):
+    f = reexpress(walk, **opts)
+    rig = checkpoint_rig(f, ck)
+    on_ck = rig.onto(f)
+    back = rig.back(f, on_ck, on_ck)
+    err = np.abs(world_positions(back) - world_positions(f)).max() / rig.axes.height
+    assert err < 1e-6 and np.array_equal(back.translations, f.translations)
+
+
+def test_onto_keeps_world_bone_directions(walk, ck):
+    f = reexpress(walk, names="biped", axes="apose", scale=2.54)
+    rig = checkpoint_rig(f, ck)
+    p_ck, p_ref = world_positions(rig.onto(f)), world_positions(walk)
+    mapped = sorted(rig.ck_roles.mapped())
+    assert np.abs(p_ck[:, mapped] - p_ref[:, mapped]).max() < 1e-9 * HEIGHT
+
+
+def test_file_on_the_checkpoint_skeleton_goes_through_as_before(xia_dir, ck):
+    """Bit for bit: no mapping, nothing held, the same numbers as the checkpoint-skeleton path
+    (``_finish_on_checkpoint``, the code as it was before the rig; checked against main's own
+    output when the rig came in)."""
+    from conftest import xia_test_files
+
+    style = style_from_bank("old", ck)
+    for path in xia_test_files()[::8]:
+        m = read_bvh(path)
+        assert checkpoint_rig(m, ck) is None
+        item = prepare(m, ck, path.name)
+        assert item.rig is None and item.held.size == 0
+    m = read_bvh(xia_test_files()[0])
+    item = prepare(m, ck, "m")
+    direct = _finish_on_checkpoint(item, stylize([item], style, ck)[0], ck, True)
+    assert np.array_equal(transfer(m, style, ck).rotations, direct.rotations)
+
+
+def test_unseen_channels_are_held(ck):
+    xn = np.zeros((ck.x_norm.mean.size, 10))
+    head = ck.skeleton.names.index("Head")
+    xn[4 * head + 1] = 0.3  # a head turning where the training data's never does
+    xn[4 * 20 + 2] = 40.0  # a hand far outside the training data
+    held_x, held = hold_unseen(xn, ck)
+    assert set(held) == {head, 20} and not np.any(held_x[4 * head:4 * head + 4]) and not np.any(held_x[80:84])
+    assert hold_unseen(np.zeros_like(xn), ck)[1].size == 0
