@@ -20,7 +20,7 @@ from msxfer.rig.plausible import plausibility
 from msxfer.transfer import TransferError, style_from_bank, style_from_motions, transfer
 
 WILD = Path(__file__).resolve().parents[2] / "shared" / "data" / "wild"
-STYLE_CLIP = WILD / "xia_angry_13_000.bvh"
+STYLE_CLIP = WILD.parent / "xia" / "proud_01_000.bvh"  # a walk of the test split
 
 
 def run_file(path: Path, ck, styles) -> dict:

@@ -91,6 +91,18 @@ class Rig:
             out[:, j] = new_world[:, j] if p < 0 else rot.multiply(rot.conjugate(new_world[:, p]), new_world[:, j])
         return content.copy(rotations=rot.normalize(out))
 
+    def facing(self, motion: Motion) -> np.ndarray:
+        """The file's heading ``(T, 4)``: the twist about its up axis of its hips' orientation, read
+        as the checkpoint reads its own hips (so ``back`` keeps it exactly, as the model keeps the
+        checkpoint's)."""
+        hips = self.roles.joints["hips"]
+        g = forward_kinematics(motion, [hips])[0][:, hips]
+        m = rot.multiply(rot.multiply(self.frames_f[hips], rot.conjugate(self.frames_c[self.ck_roles.joints["hips"]])),
+                         self.u)
+        q = rot.multiply(g, m)
+        twist = np.concatenate([q[:, :1], (q[:, 1:] @ self.up)[:, None] * self.up], axis=-1)
+        return rot.normalize(twist * np.where(twist[:, :1] < 0, -1.0, 1.0))
+
     def _file_deltas(self, d_c: np.ndarray) -> dict[int, np.ndarray]:
         """World change ``(T, 4)`` per file chain joint, from the checkpoint's ``d_c (T, Jc, 4)``."""
         out: dict[int, np.ndarray] = {}

@@ -1,0 +1,91 @@
+"""Every humanoid file in ../shared/data/wild styled with --style old and with a Xia clip as the
+style: invariants kept, body plausible (msxfer.rig.plausible), change visible; non-humanoids refused."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import SHARED
+from msxfer import rotations as rot
+from msxfer.bvh import read_bvh, write_bvh
+from msxfer.checkpoint import load_checkpoint
+from msxfer.rig import RigError, checkpoint_rig, find_axes, find_roles
+from msxfer.rig.plausible import plausibility
+from msxfer.transfer import min_frames, style_from_bank, style_from_motions, transfer
+
+WILD = SHARED / "wild"
+NOT_HUMANOID = ("ganimator_crab_dance.bvh", "ganimator_elephant_idle1.bvh", "fairmotion_sinusoidal.bvh",
+                "bvh_anim_simple.bvh", "derived_bom_crlf.bvh", "derived_ZPosition_case.bvh",
+                "pybvh_full_precision_frame_time.bvh", "pybvh_rotation_first_root.bvh")
+MALFORMED = ("broken_head_double_offset.bvh",)
+MAX_FRAMES = 360  # long takes are cut (in memory) to keep the suite quick
+# bounds a little above what the checkpoint does to the Xia test clips themselves (every 4th test clip,
+# styled old and with the proud clip: torso up to 46 degrees, a joint up to 0.544 body heights from the
+# content's, 0.048 body heights below its floor); the wild files reach 59, 0.565 and 0.059
+TILT, MOVE, SINK, CHANGE = 65.0, 0.6, 0.07, 0.002
+
+
+def _files() -> list[str]:
+    if not WILD.is_dir():
+        return []
+    return sorted(p.name for p in WILD.glob("*.bvh") if p.name not in NOT_HUMANOID + MALFORMED)
+
+
+@pytest.fixture(scope="module")
+def setup(wild_dir, xia_dir):
+    ck = load_checkpoint(None)
+    styles = {"old": style_from_bank("old", ck),
+              "xia clip": style_from_motions([(read_bvh(xia_dir / "proud_01_000.bvh"), "proud_01_000.bvh")], ck)}
+    return ck, styles
+
+
+def _cut(m):
+    return m if m.n_frames <= MAX_FRAMES else m.copy(rotations=m.rotations[:MAX_FRAMES],
+                                                     translations=m.translations[:MAX_FRAMES])
+
+
+def _facing(m, rig) -> np.ndarray:
+    """``(T, 4)`` the heading the transfer keeps: of the hips, about the file's up axis."""
+    return rot.heading(m.rotations[:, 0]) if rig is None else rig.facing(m)
+
+
+@pytest.mark.parametrize("file", _files())
+def test_wild_humanoid_is_styled_plausibly(setup, tmp_path, file):
+    ck, styles = setup
+    content = _cut(read_bvh(WILD / file))
+    rig = checkpoint_rig(content, ck, None, file)  # a humanoid is never refused for its skeleton
+    roles = rig.roles if rig else find_roles(content.skeleton)
+    axes = rig.axes if rig else find_axes(roles)
+    if content.n_frames * ck.fps / content.fps < min_frames(ck) + 1:
+        pytest.skip(f"{file}: {content.n_frames} frames, too short to style")
+    for label, style in styles.items():
+        out = transfer(content, style, ck, 1.0, file)
+        assert out.n_frames == content.n_frames and out.skeleton == content.skeleton
+        assert np.array_equal(out.translations, content.translations)  # root path and bone lengths
+        assert np.all(np.isfinite(out.rotations)) and np.allclose(np.linalg.norm(out.rotations, axis=-1), 1.0)
+        assert np.abs(_facing(out, rig) - _facing(content, rig)).max() < 1e-6, label
+        f = plausibility(content, out, roles, axes)
+        assert f["tilt_max"] < TILT and f["move_max"] < MOVE and f["sink"] < SINK, (label, f)
+        if label == "old":
+            assert f["change"] > CHANGE, f
+    path = tmp_path / "out.bvh"
+    write_bvh(path, out)
+    text, original = path.read_text(), (WILD / file).read_text(encoding="utf-8-sig")
+    assert text.split("MOTION")[0].split() == original.split("MOTION")[0].split()
+
+
+@pytest.mark.parametrize("file", ["ganimator_crab_dance.bvh", "ganimator_elephant_idle1.bvh"])
+def test_wild_non_humanoid_is_refused(setup, file):
+    ck, styles = setup
+    with pytest.raises(RigError, match="not a humanoid skeleton.*--joint-map"):
+        transfer(read_bvh(WILD / file), styles["old"], ck, 1.0, file)
+
+
+def test_strength_zero_and_own_style_are_the_identity_on_a_mapped_file(setup, wild_dir):
+    ck, _ = setup
+    content = _cut(read_bvh(wild_dir / "mixamo_gangnam_style.bvh"))
+    own = style_from_motions([(content, "own")], ck)
+    for strength, style in ((0.0, style_from_bank("old", ck)), (1.0, own)):
+        out = transfer(content, style, ck, strength, "m")
+        assert np.abs(out.rotations - content.rotations * np.sign(
+            np.sum(out.rotations * content.rotations, axis=-1, keepdims=True))).max() < 1e-6
