@@ -189,11 +189,13 @@ def train(dataset, run_dir, preset, steps, batch, lr, seed, device, flow_steps, 
 @click.option("--force", is_flag=True, help="Overwrite existing output files.")
 @click.option("--list-styles", is_flag=True, help="List the checkpoint's named styles and exit.")
 @click.option("--joint-map", default=None, type=click.Path(exists=True, dir_okay=False, path_type=Path),
-              help="JSON object role -> joint name for the content and style files (see `msxfer skeleton`).")
+              help="JSON object role -> joint name for the content files (see `msxfer skeleton`).")
+@click.option("--style-joint-map", default=None, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="The same for the style clips.")
 @click.option("--json", "as_json", is_flag=True, help="Machine-readable report on stdout.")
 @friendly
 def transfer(content, style_path, style_name, output, strength, checkpoint, foot_lock, jobs, shard, force, list_styles,
-             joint_map, as_json):
+             joint_map, style_joint_map, as_json):
     """Transfer a style onto CONTENT (a .bvh file or a folder of them).
 
     The style is a clip STYLE (.bvh), a folder of clips of one style (statistics pooled), or
@@ -205,6 +207,7 @@ def transfer(content, style_path, style_name, output, strength, checkpoint, foot
 
     ck = load_checkpoint(checkpoint)
     joint_map = load_joint_map(joint_map) if joint_map else None
+    style_joint_map = load_joint_map(style_joint_map) if style_joint_map else None
     if list_styles:
         return _print_styles(ck, as_json)
     if content is None or output is None:
@@ -220,7 +223,7 @@ def transfer(content, style_path, style_name, output, strength, checkpoint, foot
         files = tuple(str(p) for p in batch.scan_folder(style_path)) if style_path.is_dir() else (str(style_path),)
         if not files:
             raise click.ClickException(f"{style_path}: no .bvh style clips found")
-    stats = batch.resolve_style(batch.StyleRequest(style_name, files), ck, joint_map)
+    stats = batch.resolve_style(batch.StyleRequest(style_name, files), ck, style_joint_map)
     try:
         jobs_list = batch.plan(content, output, shard)
     except ValueError as e:

@@ -1,0 +1,47 @@
+"""`msxfer skeleton` and `--joint-map`: thin commands over msxfer.rig."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from click.testing import CliRunner
+
+from msxfer import read_bvh
+from msxfer.cli import main
+
+
+def _invoke(*args):
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+def test_skeleton_reports_roles_axes_and_units(wild_dir):
+    r = _invoke("skeleton", "--json", wild_dir / "pymo_AV_8Walk_Meredith.bvh", wild_dir / "xia_angry_13_000.bvh")
+    assert r.exit_code == 0, r.output
+    pymo, xia = json.loads(r.stdout)
+    assert pymo["roles"]["left_forearm"] == "LeftForeArm" and "LeftHandThumb1" in pymo["unmapped"]
+    assert (pymo["up"], pymo["units"], pymo["can_style"], pymo["native"]) == ("+Y", "in", True, False)
+    assert xia["native"] and xia["fps"] > 119 and xia["frames"] == 140
+
+
+def test_skeleton_says_why_a_file_cannot_be_styled(wild_dir):
+    r = _invoke("skeleton", wild_dir / "ganimator_crab_dance.bvh")
+    assert r.exit_code == 1
+    assert "cannot style" in r.stdout and "--joint-map" in r.stdout and "Traceback" not in r.output
+
+
+def test_transfer_with_a_joint_map_and_a_mapped_style(tmp_path, wild_dir):
+    """The elephant's Biped names map, but it does not stand: a joint map lets it through, and a
+    Bandai-Namco clip serves as the style (both on skeletons other than the checkpoint's)."""
+    out = tmp_path / "out.bvh"
+    r = _invoke("transfer", wild_dir / "ganimator_elephant_idle1.bvh", wild_dir / "bandai1_bow_active_001.bvh", "-o", out)
+    assert r.exit_code != 0 and "not a humanoid" in r.stderr and "Traceback" not in r.output
+    jmap = tmp_path / "map.json"
+    jmap.write_text(json.dumps({"hips": "Bip01_Pelvis"}))
+    r = _invoke("transfer", wild_dir / "ganimator_elephant_idle1.bvh", wild_dir / "bandai1_bow_active_001.bvh",
+                "--joint-map", jmap, "-o", out)
+    assert r.exit_code == 0, r.output
+    content, styled = read_bvh(wild_dir / "ganimator_elephant_idle1.bvh"), read_bvh(out)
+    assert styled.n_frames == content.n_frames and np.allclose(styled.translations, content.translations, atol=1e-4)
+    jmap.write_text("{not json")
+    r = _invoke("skeleton", "--joint-map", jmap, wild_dir / "mixamo_freebvh.bvh")
+    assert r.exit_code != 0 and "map.json: not a readable JSON joint map" in r.stderr
