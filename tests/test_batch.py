@@ -219,8 +219,9 @@ def test_no_temporary_files_are_left(work):
     assert not leftovers
 
 
-def test_unusual_input_is_written_with_a_warning(work, xia_dir):
-    """A joint turned about an axis the training data never uses: transferred, but flagged."""
+def test_unusual_input_is_styled_with_that_joint_held(work, xia_dir):
+    """A joint turned about an axis the training data never uses: held at its training values
+    inside the model, so it keeps the content's own motion and the rest is styled (issue 12)."""
     import numpy as np
 
     from msxfer import rotations as rot
@@ -235,10 +236,11 @@ def test_unusual_input_is_written_with_a_warning(work, xia_dir):
     res = _run("odd.bvh", "style.bvh", "-o", "odd_out.bvh", "--json")
     assert res.exit_code == 0, res.output
     row = _report(res)["files"][0]
-    assert row["status"] == "done" and "RightHand" in row["warning"]
-    assert "Warning:" in res.stderr and (work / "odd_out.bvh").exists()
-    plain = _run("in/neutral_18_000.bvh", "style.bvh", "-o", "plain.bvh", "--json")
-    assert _report(plain)["files"][0]["warning"] == ""
+    assert row["status"] == "done" and row["warning"] == ""
+    out = read_bvh(work / "odd_out.bvh")
+    held = np.abs(np.sum(out.rotations[:, j] * m.rotations[:, j], axis=-1))
+    assert held.min() > 1 - 1e-9  # the hand's own local rotation, as written
+    assert np.abs(out.rotations - m.rotations).max() > 1e-3  # and the rest is styled
 
 
 def test_a_file_styled_alone_is_the_same_bytes_as_in_a_folder(work, monkeypatch):
@@ -280,7 +282,7 @@ def test_warnings_stay_with_their_own_file_in_a_folder(work, xia_dir):
     (work / "in" / "broken.bvh").write_text("HIERARCHY\n")
     res = _run("in", "style.bvh", "-o", "out", "--json")
     rows = {Path(r["input"]).name: r for r in _report(res)["files"]}
-    assert rows["odd.bvh"]["status"] == "done" and "RightHand" in rows["odd.bvh"]["warning"]
+    assert rows["odd.bvh"]["status"] == "done"
     assert rows["broken.bvh"]["status"] == "failed" and "broken.bvh" in rows["broken.bvh"]["error"]
     others = [r for name, r in rows.items() if name not in ("odd.bvh", "broken.bvh")]
     assert len(others) == 4 and all(r["status"] == "done" and not r["warning"] for r in others)

@@ -196,9 +196,9 @@ def test_wrong_checkpoint_is_one_error_line(work):
 
 
 def test_wrong_skeleton_is_one_error_line(work, wild_dir):
-    shutil.copy(wild_dir / "mixamo_freebvh.bvh", work / "mixamo.bvh")
-    r = _invoke("transfer", "mixamo.bvh", "style.bvh", "-o", "out/x.bvh")
-    _one_error_line(r, "mixamo.bvh", "missing joints", "unexpected joints")
+    shutil.copy(wild_dir / "ganimator_crab_dance.bvh", work / "crab.bvh")
+    r = _invoke("transfer", "crab.bvh", "style.bvh", "-o", "out/x.bvh")
+    _one_error_line(r, "crab.bvh", "not a humanoid skeleton", "no joint found for the head", "--joint-map")
     assert not list((work / "out").iterdir())
 
 

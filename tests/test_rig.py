@@ -143,15 +143,16 @@ def test_file_on_the_checkpoint_skeleton_goes_through_as_before(xia_dir, ck):
     """Bit for bit: no mapping, nothing held, the same numbers as the checkpoint-skeleton path
     (``_finish_on_checkpoint``, the code as it was before the rig; checked against main's own
     output when the rig came in)."""
-    from conftest import xia_test_files
+    from synthetic import manifest_files
 
     style = style_from_bank("old", ck)
-    for path in xia_test_files()[::8]:
+    test_files = manifest_files(xia_dir, "aberman_split", "test")
+    for path in test_files[::8]:
         m = read_bvh(path)
         assert checkpoint_rig(m, ck) is None
         item = prepare(m, ck, path.name)
         assert item.rig is None and item.held.size == 0
-    m = read_bvh(xia_test_files()[0])
+    m = read_bvh(test_files[0])
     item = prepare(m, ck, "m")
     direct = _finish_on_checkpoint(item, stylize([item], style, ck)[0], ck, True)
     assert np.array_equal(transfer(m, style, ck).rotations, direct.rotations)

@@ -2,10 +2,11 @@
 style: invariants kept, body plausible (msxfer.rig.plausible), change visible; non-humanoids refused."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-from conftest import SHARED
 from msxfer import rotations as rot
 from msxfer.bvh import read_bvh, write_bvh
 from msxfer.checkpoint import load_checkpoint
@@ -13,7 +14,7 @@ from msxfer.rig import RigError, checkpoint_rig, find_axes, find_roles
 from msxfer.rig.plausible import plausibility
 from msxfer.transfer import min_frames, style_from_bank, style_from_motions, transfer
 
-WILD = SHARED / "wild"
+WILD = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "wild"  # as conftest.SHARED
 NOT_HUMANOID = ("ganimator_crab_dance.bvh", "ganimator_elephant_idle1.bvh", "fairmotion_sinusoidal.bvh",
                 "bvh_anim_simple.bvh", "derived_bom_crlf.bvh", "derived_ZPosition_case.bvh",
                 "pybvh_full_precision_frame_time.bvh", "pybvh_rotation_first_root.bvh")

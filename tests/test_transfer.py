@@ -205,16 +205,17 @@ def test_content_at_another_frame_rate_keeps_its_own(clips, style_stats, ck, tmp
     assert np.abs(world_positions(transfer(content, st, ck, 0.0)) - world_positions(content)).max() < POS_TOL
 
 
-def test_wrong_skeleton_lists_missing_and_unexpected_joints(wild_dir, ck):
-    m = read_bvh(wild_dir / "mixamo_freebvh.bvh")
+def test_a_skeleton_that_cannot_be_mapped_says_what_is_missing(wild_dir, ck):
+    from msxfer.rig import RigError
+
+    m = read_bvh(wild_dir / "ganimator_crab_dance.bvh")
     st = style_from_bank(ck.style_names[0], ck)
-    for call in (lambda: transfer(m, st, ck, name="mixamo_freebvh.bvh"),
-                 lambda: style_from_motions([(m, "mixamo_freebvh.bvh")], ck)):
-        with pytest.raises(TransferError) as e:
+    for call in (lambda: transfer(m, st, ck, name="crab.bvh"), lambda: style_from_motions([(m, "crab.bvh")], ck)):
+        with pytest.raises(RigError) as e:
             call()
         msg = str(e.value)
-        assert "mixamo_freebvh.bvh" in msg and "\n" not in msg
-        assert "missing joints: Hips" in msg and "unexpected joints: mixamorig:" in msg
+        assert msg.startswith("crab.bvh: not a humanoid") and "\n" not in msg
+        assert "no joint found for the head, left hand, left foot" in msg and "--joint-map" in msg
 
 
 def test_same_joints_other_bone_lengths_are_accepted(clips, style_stats, ck):

@@ -168,7 +168,10 @@ def is_native(motion: Motion, ck_sk: Skeleton, degrees: float = 1.0) -> bool:
     sk = motion.skeleton
     if not sk.same_topology(ck_sk) or not _same_bones(sk, ck_sk, degrees):
         return False
-    roles = find_roles(sk)
+    try:
+        roles = find_roles(sk)
+    except RigError:  # a checkpoint trained on a skeleton with no roles: its own files as they are
+        return True
     up, _ = world_axes(motion, roles, find_axes(roles, None, check_upright=False))
     return bool(up[1] == 1.0)
 
