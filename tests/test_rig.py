@@ -13,7 +13,7 @@ from msxfer.motion import world_positions
 from msxfer.rig import RigError, checkpoint_rig, find_roles, load_joint_map
 from msxfer.rig.names import parse
 from msxfer.transfer import _finish_on_checkpoint, hold_unseen, prepare, style_from_bank, stylize, transfer
-from rig_fixtures import reexpress, to_file
+from msxfer.rig.reexpress import reexpress, to_file
 
 HEIGHT = 23.88  # the Xia skeleton's rest height (checkpoint units)
 

@@ -1,4 +1,5 @@
-"""Real clips re-expressed on other skeletons at test time, world joint positions kept exactly.
+"""A clip re-expressed on another skeleton, world joint positions kept exactly: what the tests and
+``benchmarks/rig_foreign.py`` feed the rig (real clips, re-expressed at run time, never stored).
 
 ``reexpress(motion, ...)`` returns the same movement written the way another exporter would: other
 joint names, other joint axes (so another rest pose: an A-pose, or Bandai-Namco-like bones along
@@ -8,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from msxfer import rotations as rot
-from msxfer.motion import Motion, Skeleton
+from .. import rotations as rot
+from ..motion import Motion, Skeleton
 
 Z_UP = rot.from_axis_angle(np.array([1.0, 0.0, 0.0]), np.pi / 2)  # +Y -> +Z
 MIXAMO = {"Hips": "Hips", "LeftUpLeg": "LeftUpLeg", "LeftLeg": "LeftLeg", "LeftFoot": "LeftFoot",

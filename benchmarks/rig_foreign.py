@@ -1,0 +1,76 @@
+"""The evaluation's judge on foreign-skeleton versions of the Xia test split, beside the native one.
+
+Every test content x every target style at strength 1 (style clips chosen as ``evaluate`` does,
+another content of that style). Native: the clips as they are. Foreign: each content re-expressed
+with Mixamo names, A-pose arms and centimetres, each style clip with 3ds Max Biped names in inches
+and a Z-up world (``msxfer.rig.reexpress``); the output is read back onto the checkpoint's skeleton
+(``Rig.onto``) for the judge, which reads that skeleton only.
+
+    python benchmarks/rig_foreign.py [--every K]     (K: every K-th content, default 1)
+"""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from msxfer.checkpoint import load_checkpoint
+from msxfer.evaluation.dataset import load_split
+from msxfer.evaluation.run import _read_all
+from msxfer.evaluation.transfers import choose_style_clips
+from msxfer.judge import judge_path, load_or_train
+from msxfer.rig import checkpoint_rig
+from msxfer.rig.reexpress import reexpress
+from msxfer.transfer import style_from_motions, transfer
+
+XIA = Path(__file__).resolve().parents[2] / "shared" / "data" / "xia"
+CONTENT_AS = dict(names="mixamo", axes="apose", scale=7.0)
+STYLE_AS = dict(names="biped", up="Z", scale=2.54)
+
+
+def run(every: int = 1) -> dict:
+    split = load_split(XIA)
+    ck = load_checkpoint(None)
+    judge, _ = load_or_train(judge_path(ck.path), split.train, lambda: _read_all(split, print), log=print)
+    clips = split.test
+    pick = choose_style_clips(clips)
+    styles = sorted({c.style for c in clips})
+    stats = {"native": {}, "foreign": {}}
+    outs = {"native": [], "foreign": []}
+    rows, seconds = [], {"native": 0.0, "foreign": 0.0}
+    for i, clip in enumerate(clips[::every]):
+        i *= every
+        foreign = reexpress(clip.motion, **CONTENT_AS)
+        rig = checkpoint_rig(foreign, ck)
+        for s in styles:
+            j = pick[(i, s)]
+            for kind, content, style_motion in (("native", clip.motion, clips[j].motion),
+                                                ("foreign", foreign, None)):
+                if j not in stats[kind]:
+                    m = clips[j].motion if kind == "native" else reexpress(clips[j].motion, **STYLE_AS)
+                    stats[kind][j] = style_from_motions([(m, clips[j].name)], ck)
+                t0 = time.perf_counter()
+                out = transfer(content, stats[kind][j], ck, 1.0, clip.name)
+                seconds[kind] += time.perf_counter() - t0
+                outs[kind].append(out if kind == "native" else rig.onto(out))
+            rows.append((clip.style, s, clip.content))
+    result = {}
+    for kind in ("native", "foreign"):
+        pred_s, pred_c = judge.predict(outs[kind])
+        result[kind] = dict(style=float(np.mean([p == r[1] for p, r in zip(pred_s, rows)])),
+                            content=float(np.mean([p == r[2] for p, r in zip(pred_c, rows)])),
+                            seconds_per_transfer=seconds[kind] / len(rows))
+    result["transfers"] = len(rows)
+    return result
+
+
+if __name__ == "__main__":
+    k = int(sys.argv[sys.argv.index("--every") + 1]) if "--every" in sys.argv else 1
+    r = run(k)
+    print(f"{r['transfers']} transfers at strength 1 (msxfer/judge.py)")
+    for kind in ("native", "foreign"):
+        x = r[kind]
+        print(f"{kind:8s} style {100 * x['style']:.1f}%  content {100 * x['content']:.1f}%  "
+              f"{x['seconds_per_transfer']:.3f} s per transfer")
