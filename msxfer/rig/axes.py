@@ -111,7 +111,9 @@ def world_axes(motion: Motion, roles: Roles, fallback: Axes) -> tuple[np.ndarray
         return fallback.up, fallback.left
     j = roles.joints
     joints = [j[f"{s}_{r}"] for s in SIDES for r in ("upper_leg", "foot")]
-    p = forward_kinematics(motion, joints)[1]
+    step = max(1, motion.n_frames // 256)  # a few hundred frames tell where the legs point
+    p = forward_kinematics(motion.copy(rotations=motion.rotations[::step], translations=motion.translations[::step]),
+                           joints)[1]
     legs = [p[:, j[f"{s}_foot"]] - p[:, j[f"{s}_upper_leg"]] for s in SIDES]
     down = sum((v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)).mean(axis=0) for v in legs)
     up = _snap(-down)

@@ -47,11 +47,11 @@ def bone_frames(roles: Roles, pos: np.ndarray, left: np.ndarray, forward: np.nda
     the last joints (head, hands, toes) take the frame of the joint before them."""
     after = limb_order(roles)
     out: dict[int, np.ndarray] = {}
+    tiny = _EPS * _size(pos)
     for chain, prev, _, axis in CHAINS:
         ref = forward if axis == "forward" else left
         for j in roles.chains[chain]:
-            d = next((pos[k] - pos[j] for k in after[j] if np.linalg.norm(pos[k] - pos[j]) > _EPS * _size(pos)),
-                     None)
+            d = next((pos[k] - pos[j] for k in after[j] if np.linalg.norm(pos[k] - pos[j]) > tiny), None)
             if d is None:
                 parent = int(roles.skeleton.parents[j])
                 out[j] = out.get(parent, frame_quat(pos[j] - pos[parent] if parent >= 0 else ref, ref))

@@ -6,6 +6,7 @@ A kind is a guess from the name alone; ``roles`` checks it against the hierarchy
 """
 from __future__ import annotations
 
+import functools
 import re
 
 # exporter prefixes: a namespace up to a colon, 3ds Max Biped, Character Creator, rig layers
@@ -73,6 +74,7 @@ def base_word(name: str) -> str:
     return re.sub(r"\d+$", "", re.sub(_SEP, "", name.lower()))
 
 
+@functools.lru_cache(maxsize=4096)
 def parse(name: str) -> tuple[str | None, str | None]:
     """``(kind, side)`` of a joint name; kind is one of ``SYNONYMS``' values or None."""
     rest, side = split_side(strip_prefix(name))

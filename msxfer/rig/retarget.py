@@ -13,6 +13,7 @@ joint keeps its local rotation. Translations (root path, bone lengths) are never
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,6 +45,7 @@ class Rig:
     fill: np.ndarray
     reference: str
     up: np.ndarray  # (3,) the file's world up axis (``axes.world_axes``)
+    ck_skeleton: Skeleton
 
     @property
     def skeleton(self) -> Skeleton:
@@ -51,7 +53,8 @@ class Rig:
 
     def onto(self, motion: Motion) -> Motion:
         """``motion`` (on the file's skeleton) on the checkpoint's skeleton."""
-        g_f, p_f = forward_kinematics(motion)
+        hips = self.roles.joints["hips"]
+        g_f = world_rotations(motion.rotations, self.skeleton.parents, self._needed())
         u = np.broadcast_to(self.u, g_f.shape[:1] + (4,))
         bones = {j: rot.multiply(g_f[:, j], q) for j, q in self.frames_f.items()}  # (T, 4) posed frames
         target = {}
@@ -62,24 +65,34 @@ class Rig:
             base = _base(self.roles, chain, bones)
             for c, frame in zip(c_joints, _along(f_joints, bones, base, len(c_joints), kind)):
                 target[c] = rot.multiply(rot.multiply(u, frame), rot.conjugate(self.frames_c[c]))
-        rotations = _locals(self.ck_roles.skeleton, target, self.fill, motion.n_frames)
-        ck_sk = self.ck_roles.skeleton
+        ck_sk = self.ck_skeleton
+        rotations = _locals(ck_sk, target, self.fill, motion.n_frames)
         trans = np.tile(ck_sk.offsets, (motion.n_frames, 1, 1))
         # the file's origin is its floor, as the training data's is
-        trans[:, 0] = self.scale * rot.rotate(u, p_f[:, self.roles.joints["hips"]])
+        trans[:, 0] = self.scale * rot.rotate(u, forward_kinematics(motion, [hips])[1][:, hips])
         return Motion(ck_sk, rotations, trans, motion.frame_time)
+
+    def _needed(self) -> np.ndarray:
+        """``(J,)`` bool: the chain joints and their ancestors (not the fingers and face)."""
+        need = np.zeros(self.skeleton.n_joints, dtype=bool)
+        for j in self.frames_f:
+            while j >= 0 and not need[j]:
+                need[j] = True
+                j = int(self.skeleton.parents[j])
+        return need
 
     def back(self, content: Motion, ck_in: Motion, ck_out: Motion) -> Motion:
         """``content`` with the change from ``ck_in`` to ``ck_out`` (both on the checkpoint's skeleton,
         frame by frame) applied to its own joints."""
-        g_in = forward_kinematics(ck_in)[0]
-        g_out = forward_kinematics(ck_out)[0]
+        parents_c = self.ck_skeleton.parents
+        g_in = world_rotations(ck_in.rotations, parents_c)
+        g_out = world_rotations(ck_out.rotations, parents_c)
         d_c = rot.multiply(g_out, rot.conjugate(g_in))  # (T, Jc, 4) world change per checkpoint joint
         u = np.broadcast_to(self.u, d_c.shape[:1] + (4,))
         d_c = rot.multiply(rot.conjugate(u)[:, None], rot.multiply(d_c, u[:, None]))  # in file axes
         deltas = self._file_deltas(d_c)
         sk = self.skeleton
-        g_f = forward_kinematics(content)[0]
+        g_f = world_rotations(content.rotations, sk.parents)
         new_world = np.empty_like(g_f)
         out = content.rotations.copy()
         for j, p in enumerate(sk.parents):
@@ -115,6 +128,17 @@ class Rig:
             for f, d in zip(f_joints, _along(c_joints, c_deltas, base_c, len(f_joints), kind)):
                 out[f] = d
         return out
+
+
+def world_rotations(rotations: np.ndarray, parents: np.ndarray, need: np.ndarray | None = None) -> np.ndarray:
+    """World rotations ``(T, J, 4)`` of local ``rotations (T, J, 4)`` (parents before children);
+    with ``need (J,)`` bool, of those joints only (the others are left unset)."""
+    world = np.empty_like(rotations)
+    for j, p in enumerate(parents):
+        if need is not None and not need[j]:
+            continue
+        world[:, j] = rotations[:, j] if p < 0 else rot.multiply(world[:, p], rotations[:, j])
+    return world
 
 
 def _base(roles: Roles, chain: str, values: dict[int, np.ndarray]) -> np.ndarray | None:
@@ -203,20 +227,29 @@ def _reference(motion: Motion, roles: Roles, name: str, check_upright: bool):
             raise
 
 
+@functools.lru_cache(maxsize=8)
+def _checkpoint_side(names: tuple[str, ...], parents: bytes, offsets: bytes) -> tuple[Roles, Axes, dict]:
+    """Roles, axes and rest bone frames of a checkpoint's skeleton (computed once per skeleton)."""
+    sk = Skeleton(names, np.frombuffer(parents, dtype=np.int64).copy(),
+                  np.frombuffer(offsets, dtype=np.float64).reshape(-1, 3).copy(), tuple(() for _ in names))
+    roles = find_roles(sk, None, "the checkpoint's skeleton")
+    axes = find_axes(roles, None, "the checkpoint's skeleton")
+    return roles, axes, bone_frames(roles, rest_positions(sk), axes.left, axes.forward)
+
+
 def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: dict[str, str] | None = None,
             name: str = "file") -> Rig:
     """The mapping of ``motion``'s skeleton onto ``ck_skeleton``; ``fill (Jc, 4)`` the local
     rotations of checkpoint joints the file lacks (its training mean). ``RigError`` when the
     file's roles cannot be found; a joint map skips the check that the body stands."""
     roles = find_roles(motion.skeleton, joint_map, name)
-    ck_roles = find_roles(ck_skeleton, None, "the checkpoint's skeleton")
+    ck_roles, ck_axes, frames_c = _checkpoint_side(ck_skeleton.names, np.asarray(ck_skeleton.parents, np.int64).tobytes(),
+                                                   np.asarray(ck_skeleton.offsets, np.float64).tobytes())
     g, p, axes, ref = _reference(motion, roles, name, check_upright=not joint_map)
-    ck_axes = find_axes(ck_roles, None, "the checkpoint's skeleton")
     phi_f = bone_frames(roles, p, axes.body_left, axes.body_forward)
     frames_f = {j: rot.multiply(rot.conjugate(g[j]), q) for j, q in phi_f.items()}
-    frames_c = bone_frames(ck_roles, rest_positions(ck_skeleton), ck_axes.left, ck_axes.forward)
     up, left = world_axes(motion, roles, axes)
     u = rot.from_matrix(ck_axes.frame() @ np.stack([left, up, np.cross(left, up)], axis=1).T)
     return Rig(roles, ck_roles, axes, ck_axes, u, ck_axes.leg / axes.leg, frames_f, frames_c,
-               rot.normalize(np.asarray(fill, dtype=float)), ref, up)
+               rot.normalize(np.asarray(fill, dtype=float)), ref, up, ck_skeleton)
 
