@@ -90,3 +90,22 @@ def test_strength_zero_and_own_style_are_the_identity_on_a_mapped_file(setup, wi
         out = transfer(content, style, ck, strength, "m")
         assert np.abs(out.rotations - content.rotations * np.sign(
             np.sum(out.rotations * content.rotations, axis=-1, keepdims=True))).max() < 1e-6
+
+
+def test_bandai_namco_clips_are_styled_and_lend_their_style(setup, bandai_dir, xia_dir):
+    """Issue 12, item 6: the Xia checkpoint styles Bandai-Namco clips (22 joints, 6 channels each,
+    a root on the floor, a rest pose with every bone along one axis), and a Bandai clip of a style
+    the checkpoint never saw (giant) is a style clip for a Xia walk."""
+    ck, styles = setup
+    walk = read_bvh(xia_dir / "neutral_01_000.bvh")
+    xia_roles = find_roles(walk.skeleton)
+    for name in ("dataset-1_walk_giant_001.bvh", "dataset-1_walk-back_feminine_001.bvh"):
+        clip = read_bvh(bandai_dir / name)
+        rig = checkpoint_rig(clip, ck, None, name)
+        out = transfer(clip, styles["old"], ck, 1.0, name)
+        assert np.array_equal(out.translations, clip.translations)
+        f = plausibility(clip, out, rig.roles, rig.axes)
+        assert f["tilt_max"] < TILT and f["move_max"] < MOVE and f["sink"] < SINK and f["change"] > CHANGE, f
+        styled = transfer(walk, style_from_motions([(clip, name)], ck), ck, 1.0, "walk")
+        g = plausibility(walk, styled, xia_roles, find_axes(xia_roles))
+        assert g["tilt_max"] < TILT and g["move_max"] < MOVE and g["change"] > CHANGE, g
