@@ -50,6 +50,7 @@ import numpy as np
 from . import rotations as rot
 from .features import sample_at, trajectory_joint
 from .motion import Motion, world_positions
+from .rig import stand_up
 from .fileio import atomic_path
 
 FORMATS = (".gif", ".mp4", ".png")
@@ -225,6 +226,7 @@ class _Scene:
         for i, m in enumerate(motions):
             if m.n_frames == 0:
                 raise PreviewError(f"{_motion_name(m, labels[i], i)}: has 0 frames, nothing to preview")
+        motions = stand_up(motions)  # each figure +Y up, as tall as the first (issue 12)
         self.size = s = int(size)
         self.fps = float(fps)
         self.overlay = bool(overlay)

@@ -166,3 +166,15 @@ def test_unseen_channels_are_held(ck):
     held_x, held = hold_unseen(xn, ck)
     assert set(held) == {head, 20} and not np.any(held_x[4 * head:4 * head + 4]) and not np.any(held_x[80:84])
     assert hold_unseen(np.zeros_like(xn), ck)[1].size == 0
+
+
+def test_stand_up_for_the_preview(walk):
+    """A metre-unit Z-up take beside a Xia clip: stood up (+Y) and as tall as the Xia figure."""
+    from msxfer.rig import stand_up
+
+    f = reexpress(walk, names="mixamo", up="Z", scale=0.0564)
+    same, up = stand_up([walk, f])
+    assert same is walk
+    p, q = world_positions(walk), world_positions(up)
+    assert np.allclose(q[..., 1], p[..., 1], atol=1e-9 * HEIGHT)  # heights as the Xia clip's
+    assert np.ptp(q[..., 1]) > 0.5 * HEIGHT and np.ptp(world_positions(f)[..., 1]) < 0.1 * HEIGHT

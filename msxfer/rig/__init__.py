@@ -45,3 +45,35 @@ def describe_files(paths: list[str], checkpoint=None, joint_map_path=None) -> li
     ck = load_checkpoint(checkpoint)
     joint_map = load_joint_map(joint_map_path) if joint_map_path else None
     return [describe(read_bvh(p), ck, joint_map, p) for p in paths]
+
+
+def stand_up(motions: list, name: str = "motion") -> list:
+    """``motions`` turned so that each one's world up is +Y and scaled so that each is as tall as the
+    first humanoid among them (for the preview: a metre-unit Z-up take beside a Xia clip). Motions
+    whose roles cannot be found, or already upright at that height, are returned as they are."""
+    from .. import rotations as rot
+    from .axes import world_axes
+    from .retarget import _reference
+
+    out, height = [], None
+    for m in motions:
+        try:
+            roles = find_roles(m.skeleton, None, name)
+            axes = _reference(m, roles, name, check_upright=True)[2]
+        except RigError:
+            out.append(m)
+            continue
+        up, _ = world_axes(m, roles, axes)
+        height = height or axes.height
+        k = height / axes.height
+        turn = rot.normalize(np.concatenate([[1.0 + up[1]], np.cross(up, [0.0, 1.0, 0.0])]))
+        if up[1] < -0.5:  # upside down: a half turn about X
+            turn = np.array([0.0, 1.0, 0.0, 0.0])
+        if np.allclose(turn, [1.0, 0.0, 0.0, 0.0]) and k == 1.0:
+            out.append(m)
+            continue
+        rots, trans = m.rotations.copy(), m.translations * k
+        rots[:, 0] = rot.multiply(turn, m.rotations[:, 0])
+        trans[:, 0] = rot.rotate(np.broadcast_to(turn, trans[:, 0].shape[:-1] + (4,)), trans[:, 0])
+        out.append(m.copy(rotations=rots, translations=trans))
+    return out
