@@ -67,6 +67,9 @@ def run(every: int = 1) -> dict:
 
 
 if __name__ == "__main__":
+    import torch
+
+    torch.set_num_threads(1)  # two threads beside other jobs were measured many times slower
     k = int(sys.argv[sys.argv.index("--every") + 1]) if "--every" in sys.argv else 1
     r = run(k)
     print(f"{r['transfers']} transfers at strength 1 (msxfer/judge.py)")

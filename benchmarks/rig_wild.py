@@ -72,4 +72,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    import torch
+
+    torch.set_num_threads(1)  # two threads beside other jobs were measured many times slower
     main()

@@ -19,14 +19,17 @@ LIMBS = (("hips", "spine", "neck", "head"),) + tuple(
                                      (f"{s}_pelvis", f"{s}_upper_leg", f"{s}_lower_leg", f"{s}_foot", f"{s}_toe")))
 
 
-def frame_quat(primary: np.ndarray, secondary: np.ndarray) -> np.ndarray:
-    """Quaternion ``(4,)`` of the frame (primary, secondary made orthogonal, their cross product)."""
-    e1 = primary / np.linalg.norm(primary)
-    e2 = secondary - (secondary @ e1) * e1
-    if np.linalg.norm(e2) < _EPS:  # the body axis lies along the bone: any other axis will do
-        e2 = np.roll(secondary, 1) - (np.roll(secondary, 1) @ e1) * e1
-    e2 = e2 / np.linalg.norm(e2)
-    return rot.from_matrix(np.stack([e1, e2, np.cross(e1, e2)], axis=1))
+def frame_quats(primary: np.ndarray, secondary: np.ndarray) -> np.ndarray:
+    """Quaternions ``(N, 4)`` of the frames (primary, secondary made orthogonal, their cross
+    product) of ``primary (N, 3)`` and ``secondary (N, 3)``."""
+    e1 = primary / np.linalg.norm(primary, axis=-1, keepdims=True)
+    e2 = secondary - np.sum(secondary * e1, axis=-1, keepdims=True) * e1
+    weak = np.linalg.norm(e2, axis=-1) < _EPS  # the body axis lies along the bone: any other axis will do
+    if weak.any():
+        other = np.roll(secondary[weak], 1, axis=-1)
+        e2[weak] = other - np.sum(other * e1[weak], axis=-1, keepdims=True) * e1[weak]
+    e2 = e2 / np.linalg.norm(e2, axis=-1, keepdims=True)
+    return rot.from_matrix(np.stack([e1, e2, np.cross(e1, e2)], axis=-1))
 
 
 def limb_order(roles: Roles) -> dict[int, list[int]]:
@@ -44,20 +47,21 @@ def bone_frames(roles: Roles, pos: np.ndarray, left: np.ndarray, forward: np.nda
     """World bone frame ``(4,)`` of every chain joint, in a pose with joint positions ``pos (J, 3)``.
 
     A joint's bone points to the first joint after it along its limb that is not at the same place;
-    the last joints (head, hands, toes) take the frame of the joint before them."""
+    the last joints (head, hands, toes) take the direction of the joint before them."""
     after = limb_order(roles)
-    out: dict[int, np.ndarray] = {}
     tiny = _EPS * _size(pos)
-    for chain, prev, _, axis in CHAINS:
-        ref = forward if axis == "forward" else left
+    joints, dirs, refs = [], {}, []
+    for chain, _, _, axis in CHAINS:
         for j in roles.chains[chain]:
             d = next((pos[k] - pos[j] for k in after[j] if np.linalg.norm(pos[k] - pos[j]) > tiny), None)
             if d is None:
                 parent = int(roles.skeleton.parents[j])
-                out[j] = out.get(parent, frame_quat(pos[j] - pos[parent] if parent >= 0 else ref, ref))
-            else:
-                out[j] = frame_quat(d, ref)
-    return out
+                d = dirs.get(parent, pos[j] - pos[parent] if parent >= 0 else forward)
+            joints.append(j)
+            dirs[j] = d
+            refs.append(forward if axis == "forward" else left)
+    q = frame_quats(np.array([dirs[j] for j in joints]), np.array(refs))
+    return dict(zip(joints, q))
 
 
 def _size(pos: np.ndarray) -> float:

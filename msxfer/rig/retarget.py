@@ -87,22 +87,25 @@ class Rig:
         parents_c = self.ck_skeleton.parents
         g_in = world_rotations(ck_in.rotations, parents_c)
         g_out = world_rotations(ck_out.rotations, parents_c)
-        d_c = rot.multiply(g_out, rot.conjugate(g_in))  # (T, Jc, 4) world change per checkpoint joint
-        u = np.broadcast_to(self.u, d_c.shape[:1] + (4,))
-        d_c = rot.multiply(rot.conjugate(u)[:, None], rot.multiply(d_c, u[:, None]))  # in file axes
-        deltas = self._file_deltas(d_c)
+        u = self.u
+        d_c = rot.multiply(rot.conjugate(u), rot.multiply(rot.multiply(g_out, rot.conjugate(g_in)), u))  # file axes
+        deltas = self._file_deltas(d_c)  # (T, 4) world change per file chain joint
         sk = self.skeleton
-        g_f = world_rotations(content.rotations, sk.parents)
+        need = self._needed()  # joints below no chain joint keep their local rotation: nothing to do
+        g_f = world_rotations(content.rotations, sk.parents, need)
         new_world = np.empty_like(g_f)
         out = content.rotations.copy()
         for j, p in enumerate(sk.parents):
+            if not need[j]:
+                continue
             d = deltas.get(j)
-            if d is None:  # not a chain joint: keeps its local rotation
+            if d is None:  # not a chain joint (a root above the hips): keeps its local rotation
                 new_world[:, j] = g_f[:, j] if p < 0 else rot.multiply(new_world[:, p], content.rotations[:, j])
                 continue
             new_world[:, j] = rot.multiply(d, g_f[:, j])
             out[:, j] = new_world[:, j] if p < 0 else rot.multiply(rot.conjugate(new_world[:, p]), new_world[:, j])
-        return content.copy(rotations=rot.normalize(out))
+        out[:, need] = rot.normalize(out[:, need])
+        return content.copy(rotations=out)
 
     def facing(self, motion: Motion) -> np.ndarray:
         """The file's heading ``(T, 4)``: the twist about its up axis of its hips' orientation, read
