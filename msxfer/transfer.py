@@ -26,7 +26,7 @@ from .checkpoint import Checkpoint
 from .footlock import lock_feet
 from .model import adain, style_stats
 from .motion import Motion, Skeleton
-from .rig import Rig, checkpoint_rig, lock_feet_by_role
+from .rig import Rig, body_joints, checkpoint_rig, lock_feet_by_role
 
 CHUNK = 256  # model frames per chunk for long clips; results equal one pass (local attention)
 BLOCK = 4096  # content frames the change is applied to at a time (memory, not results)
@@ -44,6 +44,7 @@ OOD_SIGMA = 16.0  # normalised units; real Xia test clips reach about 10 (heavy 
 # a channel that never moved in training (normaliser std floored to 1) is held once the clip's
 # value leaves the training value by this much (raw quaternion units; training varied < 1e-4)
 HOLD_TOL = 1e-3
+MAX_HELD = 0.5  # share of the body's joints that may be held before a clip is refused
 
 
 @dataclass
@@ -107,8 +108,21 @@ def prepare(motion: Motion, ck: Checkpoint, name: str, joint_map: dict[str, str]
     x, r, h = feat.motion_to_features(m, ck.tj)
     dtype = next(ck.model.parameters()).dtype
     xn, held = hold_unseen(ck.x_norm.transform(x), ck)
+    _refuse_if_mostly_held(held, ck, name)
     return Prepared(motion, name, torch.as_tensor(xn, dtype=dtype), torch.as_tensor(ck.r_norm.transform(r), dtype=dtype),
                     h, m, held, rig, original)
+
+
+def _refuse_if_mostly_held(held: np.ndarray, ck: Checkpoint, name: str) -> None:
+    """A clip whose body joints mostly move where the training data never does cannot be styled:
+    holding them all would leave little to style, so it is refused rather than written nearly as it
+    came in (another model's raw output in ``wild/`` is one)."""
+    body = body_joints(ck.skeleton)
+    off = [j for j in held if j in body]
+    if body and len(off) > MAX_HELD * len(body):
+        names = ", ".join(ck.skeleton.names[j] for j in off[:6]) + (" ..." if len(off) > 6 else "")
+        raise TransferError(f"{name}: {len(off)} of {len(body)} body joints move where the checkpoint's training "
+                            f"data never does ({names}); it cannot style this clip, nothing was written")
 
 
 def hold_unseen(xn: np.ndarray, ck: Checkpoint) -> tuple[np.ndarray, np.ndarray]:

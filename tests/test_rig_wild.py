@@ -12,13 +12,14 @@ from msxfer.bvh import read_bvh, write_bvh
 from msxfer.checkpoint import load_checkpoint
 from msxfer.rig import RigError, checkpoint_rig, find_axes, find_roles
 from msxfer.rig.plausible import plausibility
-from msxfer.transfer import min_frames, style_from_bank, style_from_motions, transfer
+from msxfer.transfer import TransferError, min_frames, style_from_bank, style_from_motions, transfer
 
 WILD = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "wild"  # as conftest.SHARED
 NOT_HUMANOID = ("ganimator_crab_dance.bvh", "ganimator_elephant_idle1.bvh", "fairmotion_sinusoidal.bvh",
                 "bvh_anim_simple.bvh", "derived_bom_crlf.bvh", "derived_ZPosition_case.bvh",
                 "pybvh_full_precision_frame_time.bvh", "pybvh_rotation_first_root.bvh")
 MALFORMED = ("broken_head_double_offset.bvh",)
+MOSTLY_UNSEEN = ("dme_demo_3d_2_raw.bvh",)  # another model's output: 17 of 25 body joints outside the data
 MAX_FRAMES = 360  # long takes are cut (in memory) to keep the suite quick
 # bounds a little above what the checkpoint does to the Xia test clips themselves (every 4th test clip,
 # styled old and with the proud clip: torso up to 46 degrees, a joint up to 0.544 body heights from the
@@ -57,8 +58,14 @@ def test_wild_humanoid_is_styled_plausibly(setup, tmp_path, file):
     rig = checkpoint_rig(content, ck, None, file)  # a humanoid is never refused for its skeleton
     roles = rig.roles if rig else find_roles(content.skeleton)
     axes = rig.axes if rig else find_axes(roles)
-    if content.n_frames * ck.fps / content.fps < min_frames(ck) + 1:
-        pytest.skip(f"{file}: {content.n_frames} frames, too short to style")
+    if content.n_frames * ck.fps / content.fps < min_frames(ck) + 1:  # 0 to 2 frames: refused, one line
+        with pytest.raises(TransferError, match=f"{file}: too short"):
+            transfer(content, styles["old"], ck, 1.0, file)
+        return
+    if file in MOSTLY_UNSEEN:
+        with pytest.raises(TransferError, match=r"of 25 body joints move where .* nothing was written"):
+            transfer(content, styles["old"], ck, 1.0, file)
+        return
     for label, style in styles.items():
         out = transfer(content, style, ck, 1.0, file)
         assert out.n_frames == content.n_frames and out.skeleton == content.skeleton

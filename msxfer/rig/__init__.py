@@ -13,7 +13,7 @@ from .retarget import Rig, fit_rig, is_native
 from .roles import ROLES, RigError, Roles, find_roles, load_joint_map
 
 __all__ = ["Axes", "Rig", "RigError", "Roles", "ROLES", "checkpoint_rig", "find_axes", "find_roles", "fit_rig",
-           "is_native", "load_joint_map", "lock_feet_by_role"]
+           "is_native", "load_joint_map", "lock_feet_by_role", "body_joints", "stand_up", "describe_files"]
 
 
 def checkpoint_rig(motion, ck, joint_map: dict[str, str] | None = None, name: str = "file") -> Rig | None:
@@ -22,6 +22,18 @@ def checkpoint_rig(motion, ck, joint_map: dict[str, str] | None = None, name: st
     if joint_map is None and is_native(motion, ck.skeleton):
         return None
     return fit_rig(motion, ck.skeleton, ck.x_norm.mean.reshape(-1, 4), joint_map, name)
+
+
+def body_joints(skeleton) -> set[int]:
+    """The joints of a checkpoint's skeleton that have a role (empty for a skeleton with no roles)."""
+    from .retarget import _checkpoint_side
+
+    try:
+        roles = _checkpoint_side(skeleton.names, np.asarray(skeleton.parents, np.int64).tobytes(),
+                                 np.asarray(skeleton.offsets, np.float64).tobytes())[0]
+    except RigError:
+        return set()
+    return roles.mapped()
 
 
 def lock_feet_by_role(output, content, rig: Rig):
