@@ -6,7 +6,6 @@ import json
 import numpy as np
 import pytest
 
-from msxfer import rotations as rot
 from msxfer.bvh import read_bvh
 from msxfer.checkpoint import load_checkpoint
 from msxfer.motion import world_positions

@@ -65,13 +65,13 @@ def stand_up(motions: list, name: str = "motion") -> list:
     whose roles cannot be found, or already upright at that height, are returned as they are."""
     from .. import rotations as rot
     from .axes import world_axes
-    from .retarget import _reference
+    from .retarget import choose_reference
 
     out, height = [], None
     for m in motions:
         try:
             roles = find_roles(m.skeleton, None, name)
-            axes = _reference(m, roles, name, check_upright=True)[2]
+            axes = choose_reference(m, roles, name, check_upright=True)[2]
         except RigError:
             out.append(m)
             continue

@@ -2,36 +2,33 @@
 a checkpoint can style it."""
 from __future__ import annotations
 
-from .axes import world_axes
-from .retarget import _reference, is_native
+from .axes import axis_name, world_axes
+from .retarget import choose_reference, is_native
 from .roles import RigError, find_roles
 
 
 def describe(motion, ck, joint_map: dict[str, str] | None = None, name: str = "file") -> dict:
-    """A JSON-ready summary of ``motion``'s skeleton against checkpoint ``ck``."""
-    from ..transfer import min_frames
+    """A JSON-ready summary of ``motion``'s skeleton against checkpoint ``ck``: roles, unmapped
+    joints, up axis, height and units, and whether ``transfer.prepare`` accepts it (with the
+    checkpoint joints it would hold at their training values)."""
+    from ..transfer import TransferError, prepare
 
     info = dict(file=name, joints=motion.skeleton.n_joints, frames=motion.n_frames, fps=round(motion.fps, 6))
     try:
         roles = find_roles(motion.skeleton, joint_map, name)
-        _, _, axes, ref = _reference(motion, roles, name, check_upright=not joint_map)
+        _, _, axes, ref = choose_reference(motion, roles, name, check_upright=not joint_map)
     except RigError as e:
         return info | dict(humanoid=False, can_style=False, reason=" ".join(str(e).split()))
     native = joint_map is None and is_native(motion, ck.skeleton)
     up, _ = world_axes(motion, roles, axes)
-    frames_needed = min_frames(ck) * motion.fps / ck.fps
-    can = motion.n_frames >= frames_needed
-    reason = ("on the checkpoint's own skeleton" if native else "mapped onto the checkpoint's skeleton by role")
-    if not can:
-        reason = f"too short: {motion.n_frames} frames, the checkpoint needs about {frames_needed:.0f}"
-    return info | dict(humanoid=True, roles=roles.named(), unmapped=roles.unmapped(), up=_name(up), height=round(axes.height, 4), units=axes.units(),
-                       reference=ref, native=native, can_style=can, reason=reason)
-
-
-def _name(v) -> str:
-    from .axes import axis_name
-
-    return axis_name(v)
+    info |= dict(humanoid=True, roles=roles.named(), unmapped=roles.unmapped(), up=axis_name(up),
+                 height=round(axes.height, 4), units=axes.units(), reference=ref, native=native)
+    try:
+        held = [ck.skeleton.names[j] for j in prepare(motion, ck, name, joint_map).held]
+    except (TransferError, RigError) as e:
+        return info | dict(can_style=False, held=[], reason=" ".join(str(e).split()))
+    how = "on the checkpoint's own skeleton" if native else "mapped onto the checkpoint's skeleton by role"
+    return info | dict(can_style=True, held=held, reason=how)
 
 
 def human(info: dict) -> str:
@@ -46,4 +43,5 @@ def human(info: dict) -> str:
                       f"  unmapped: {', '.join(unmapped[:12]) + more if unmapped else 'none'}",
                       f"  up {info['up']}, height {info['height']:g} "
                       f"({info['units']}), frames read in the {info['reference']}",
+                      f"  held at training values: {', '.join(info['held']) or 'none'}",
                       f"  {'can' if info['can_style'] else 'cannot'} style: {info['reason']}"])

@@ -213,9 +213,11 @@ def _same_bones(sk: Skeleton, ck_sk: Skeleton, degrees: float) -> bool:
     return bool(np.all(cos >= np.cos(np.radians(degrees))))
 
 
-def _reference(motion: Motion, roles: Roles, name: str, check_upright: bool):
+def choose_reference(motion: Motion, roles: Roles, name: str, check_upright: bool
+                     ) -> tuple[np.ndarray, np.ndarray, Axes, str]:
     """The pose the file's bone frames are read in: its rest pose if it stands, else its first
-    frame (Bandai-Namco's rest pose has every bone along one axis)."""
+    frame (Bandai-Namco's rest pose has every bone along one axis). Returns that pose's world
+    rotations ``(J, 4)`` and positions ``(J, 3)``, its axes, and which pose it is."""
     try:
         g, p = reference_pose(motion, None)
         return g, p, find_axes(roles, p, name, check_upright), "rest pose"
@@ -248,7 +250,7 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
     roles = find_roles(motion.skeleton, joint_map, name)
     ck_roles, ck_axes, frames_c = _checkpoint_side(ck_skeleton.names, np.asarray(ck_skeleton.parents, np.int64).tobytes(),
                                                    np.asarray(ck_skeleton.offsets, np.float64).tobytes())
-    g, p, axes, ref = _reference(motion, roles, name, check_upright=not joint_map)
+    g, p, axes, ref = choose_reference(motion, roles, name, check_upright=not joint_map)
     phi_f = bone_frames(roles, p, axes.body_left, axes.body_forward)
     frames_f = {j: rot.multiply(rot.conjugate(g[j]), q) for j, q in phi_f.items()}
     up, left = world_axes(motion, roles, axes)
