@@ -177,3 +177,23 @@ def test_stand_up_for_the_preview(walk):
     p, q = world_positions(walk), world_positions(up)
     assert np.allclose(q[..., 1], p[..., 1], atol=1e-9 * HEIGHT)  # heights as the Xia clip's
     assert np.ptp(q[..., 1]) > 0.5 * HEIGHT and np.ptp(world_positions(f)[..., 1]) < 0.1 * HEIGHT
+
+
+def test_elbow_hinge_is_aligned_on_a_cmu_conversion(wild_dir, ck):
+    """Aberman et al.'s own example file bends its elbows about an axis 32 degrees from the training
+    data's: turned into place, the forearms are styled instead of held (20 sd before, 2 after)."""
+    m = read_bvh(wild_dir / "dme_example_mixed_eol.bvh")
+    held = {ck.skeleton.names[j] for j in prepare(m, ck, "dme").held}
+    assert not held & {"LeftForeArm", "RightForeArm"}, held
+    rig = checkpoint_rig(m, ck)
+    p = world_positions(rig.onto(m))
+    rig_plain = checkpoint_rig(m, ck)
+    rig_plain.frames_c = dict(rig_plain.frames_c)
+    # the turn is about the bone: the mapped arm points where it did without it
+    from msxfer.rig.retarget import _checkpoint_side
+
+    sk = ck.skeleton
+    base = _checkpoint_side(sk.names, np.asarray(sk.parents, np.int64).tobytes(), np.asarray(sk.offsets).tobytes())[2]
+    rig_plain.frames_c.update({j: base[j] for j in base})
+    assert any(not np.allclose(base[j], rig.frames_c[j]) for j in base)
+    assert np.abs(world_positions(rig_plain.onto(m)) - p).max() < 1e-9 * HEIGHT

@@ -255,6 +255,41 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
     frames_f = {j: rot.multiply(rot.conjugate(g[j]), q) for j, q in phi_f.items()}
     up, left = world_axes(motion, roles, axes)
     u = rot.from_matrix(ck_axes.frame() @ np.stack([left, up, np.cross(left, up)], axis=1).T)
-    return Rig(roles, ck_roles, axes, ck_axes, u, ck_axes.leg / axes.leg, frames_f, frames_c,
-               rot.normalize(np.asarray(fill, dtype=float)), ref, up, ck_skeleton)
+    fill = rot.normalize(np.asarray(fill, dtype=float))
+    rig = Rig(roles, ck_roles, axes, ck_axes, u, ck_axes.leg / axes.leg, frames_f, dict(frames_c), fill, ref, up,
+              ck_skeleton)
+    align_hinges(rig, motion)
+    return rig
+
+
+HINGE_SLACK = np.radians(20.0)  # elbows and knees whose hinge is this close to the training data's are left
+MIN_BEND = np.radians(30.0)  # a limb that bends less than this does not tell its hinge well enough
+
+
+def align_hinges(rig: Rig, motion: Motion) -> None:
+    """Turn each arm's upper arm and forearm about the arm's rest axis so that the elbow's hinge, as
+    the clip bends it, lies where the training data's does.
+
+    A rest pose says where a bone points but not how it is turned about itself: a CMU conversion's
+    arms, read with the same convention as the training skeleton's, bend their elbows about an axis
+    30 degrees away, which the network has never seen (measured: 33 sd). Bone directions do not
+    change (the turn is about the bone), only which way the joint's rotation reads as a hinge."""
+    from ..footlock import knee_hinge
+
+    step = max(1, motion.n_frames // 256)
+    on_ck = rig.onto(motion.copy(rotations=motion.rotations[::step], translations=motion.translations[::step]))
+    sk = rig.ck_skeleton
+    for side in ("left", "right"):
+        for upper, lower in (("upper_arm", "forearm"),):  # knees: measured within 9 degrees on every wild file
+            u, low = rig.ck_roles.joints[f"{side}_{upper}"], rig.ck_roles.joints[f"{side}_{lower}"]
+            b = sk.offsets[low] / np.linalg.norm(sk.offsets[low])  # the limb's rest axis
+            h, h0 = knee_hinge(on_ck.rotations[:, low], MIN_BEND), knee_hinge(rig.fill[low][None], 1e-3)
+            if h is None or h0 is None:
+                continue
+            h, h0 = h - (h @ b) * b, h0 - (h0 @ b) * b
+            angle = float(np.arctan2(np.cross(h0, h) @ b, h0 @ h))
+            if abs(angle) > HINGE_SLACK:
+                turn = rot.conjugate(rot.from_axis_angle(b, angle))
+                for j in (u, low):
+                    rig.frames_c[j] = rot.multiply(turn, rig.frames_c[j])
 
