@@ -46,6 +46,7 @@ class Rig:
     reference: str
     up: np.ndarray  # (3,) the file's world up axis (``axes.world_axes``)
     ck_skeleton: Skeleton
+    untwist: tuple[int, ...] = ()  # checkpoint joints given the training data's twist (``untwist_forearms``)
 
     @property
     def skeleton(self) -> Skeleton:
@@ -66,11 +67,28 @@ class Rig:
             for c, frame in zip(c_joints, _along(f_joints, bones, base, len(c_joints), kind)):
                 target[c] = rot.multiply(rot.multiply(u, frame), rot.conjugate(self.frames_c[c]))
         ck_sk = self.ck_skeleton
+        for j in self.untwist:
+            target[j] = self._with_training_twist(target, j)
         rotations = _locals(ck_sk, target, self.fill, motion.n_frames)
         trans = np.tile(ck_sk.offsets, (motion.n_frames, 1, 1))
         # the file's origin is its floor, as the training data's is
         trans[:, 0] = self.scale * rot.rotate(u, forward_kinematics(motion, [hips])[1][:, hips])
         return Motion(ck_sk, rotations, trans, motion.frame_time)
+
+    def _twist_axis(self, j: int) -> np.ndarray:
+        """``(3,)`` the bone axis of checkpoint joint ``j`` in its own frame (toward its child)."""
+        sk = self.ck_skeleton
+        child = next(c for c in range(sk.n_joints) if sk.parents[c] == j)
+        return sk.offsets[child] / np.linalg.norm(sk.offsets[child])
+
+    def _with_training_twist(self, target: dict[int, np.ndarray], j: int) -> np.ndarray:
+        """World rotation ``(T, 4)`` of checkpoint joint ``j`` whose local rotation keeps its swing
+        (where the bone points) and takes the training mean's twist about the bone."""
+        parent = target[int(self.ck_skeleton.parents[j])]
+        local = rot.multiply(rot.conjugate(parent), target[j])
+        axis = self._twist_axis(j)
+        swing = rot.multiply(local, rot.conjugate(twist_about(local, axis)))
+        return rot.multiply(parent, rot.multiply(swing, twist_about(self.fill[j], axis)))
 
     def _needed(self) -> np.ndarray:
         """``(J,)`` bool: the chain joints and their ancestors (not the fingers and face)."""
@@ -259,7 +277,35 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
     rig = Rig(roles, ck_roles, axes, ck_axes, u, ck_axes.leg / axes.leg, frames_f, dict(frames_c), fill, ref, up,
               ck_skeleton)
     align_hinges(rig, motion)
+    untwist_forearms(rig, motion)
     return rig
+
+
+TWIST_SLACK = np.radians(10.0)  # a forearm twisting this far from the training data's is given its twist
+
+
+def twist_about(q: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """The twist ``(..., 4)`` of rotations ``q (..., 4)`` about ``axis (3,)`` (swing-twist), w >= 0."""
+    t = np.concatenate([q[..., :1], (q[..., 1:] @ axis)[..., None] * axis], axis=-1)
+    t = rot.normalize(t)
+    return t * np.where(t[..., :1] < 0, -1.0, 1.0)
+
+
+def untwist_forearms(rig: Rig, motion: Motion) -> None:
+    """Forearms whose twist about their own bone (the palm turning) leaves the training data's by
+    more than ``TWIST_SLACK`` are given the training mean's twist for the model; the file keeps its
+    own (``back`` applies world changes), so the elbow is styled instead of held. The training data's
+    forearms hardly twist; another rig's rest pose may turn the palm another way (Bandai-Namco)."""
+    step = max(1, motion.n_frames // 256)
+    on_ck = rig.onto(motion.copy(rotations=motion.rotations[::step], translations=motion.translations[::step]))
+    out = []
+    for side in ("left", "right"):
+        j = rig.ck_roles.joints[f"{side}_forearm"]
+        axis = rig._twist_axis(j)
+        d = rot.multiply(twist_about(on_ck.rotations[:, j], axis), rot.conjugate(twist_about(rig.fill[j], axis)))
+        if np.any(2.0 * np.arccos(np.clip(np.abs(d[:, 0]), 0.0, 1.0)) > TWIST_SLACK):
+            out.append(j)
+    rig.untwist = tuple(out)
 
 
 HINGE_SLACK = np.radians(20.0)  # elbows and knees whose hinge is this close to the training data's are left
