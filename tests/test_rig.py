@@ -197,3 +197,15 @@ def test_elbow_hinge_is_aligned_on_a_cmu_conversion(wild_dir, ck):
     rig_plain.frames_c.update({j: base[j] for j in base})
     assert any(not np.allclose(base[j], rig.frames_c[j]) for j in base)
     assert np.abs(world_positions(rig_plain.onto(m)) - p).max() < 1e-9 * HEIGHT
+
+
+def test_forearm_twist_unlike_the_training_data_is_given_its_twist(bandai_dir, ck):
+    """Bandai-Namco's forearms twist unlike the training data's (32 sd when read as they are): the
+    model reads them with the training twist, so they are styled, not held; the file keeps its own."""
+    m = read_bvh(bandai_dir / "dataset-1_bow_active_001.bvh")
+    item = prepare(m, ck, "bow")
+    names = {ck.skeleton.names[j] for j in item.rig.untwist}
+    assert names == {"LeftForeArm", "RightForeArm"}
+    assert not names & {ck.skeleton.names[j] for j in item.held}
+    back = item.rig.back(m, item.content, item.content)
+    assert np.abs(world_positions(back) - world_positions(m)).max() < 1e-6 * item.rig.axes.height
