@@ -103,26 +103,22 @@ class Rig:
         """``content`` with the change from ``ck_in`` to ``ck_out`` (both on the checkpoint's skeleton,
         frame by frame) applied to its own joints."""
         parents_c = self.ck_skeleton.parents
-        g_in = world_rotations(ck_in.rotations, parents_c)
-        g_out = world_rotations(ck_out.rotations, parents_c)
-        u = self.u
-        d_c = rot.multiply(rot.conjugate(u), rot.multiply(rot.multiply(g_out, rot.conjugate(g_in)), u))  # file axes
+        d_c = rot.multiply(world_rotations(ck_out.rotations, parents_c),
+                           rot.conjugate(world_rotations(ck_in.rotations, parents_c)))  # (T, Jc, 4) world change
+        d_c = np.concatenate([d_c[..., :1], d_c[..., 1:] @ rot.to_matrix(self.u)], axis=-1)  # u^-1 d u: file axes
         deltas = self._file_deltas(d_c)  # (T, 4) world change per file chain joint
         sk = self.skeleton
         need = self._needed()  # joints below no chain joint keep their local rotation: nothing to do
         g_f = world_rotations(content.rotations, sk.parents, need)
-        new_world = np.empty_like(g_f)
+        chain = np.array(sorted(deltas), dtype=np.int64)
+        # chains are unbroken paths from the hips, so the other joints a chain needs are the hips'
+        # ancestors (a root above them), whose world rotation does not change
+        new_world = g_f.copy()
+        new_world[:, chain] = rot.multiply(np.stack([deltas[j] for j in chain], axis=1), g_f[:, chain])
         out = content.rotations.copy()
-        for j, p in enumerate(sk.parents):
-            if not need[j]:
-                continue
-            d = deltas.get(j)
-            if d is None:  # not a chain joint (a root above the hips): keeps its local rotation
-                new_world[:, j] = g_f[:, j] if p < 0 else rot.multiply(new_world[:, p], content.rotations[:, j])
-                continue
-            new_world[:, j] = rot.multiply(d, g_f[:, j])
-            out[:, j] = new_world[:, j] if p < 0 else rot.multiply(rot.conjugate(new_world[:, p]), new_world[:, j])
-        out[:, need] = rot.normalize(out[:, need])
+        parents = sk.parents[chain]
+        local = rot.multiply(rot.conjugate(new_world[:, np.maximum(parents, 0)]), new_world[:, chain])
+        out[:, chain] = rot.normalize(np.where((parents < 0)[:, None], new_world[:, chain], local))
         return content.copy(rotations=out)
 
     def facing(self, motion: Motion) -> np.ndarray:
