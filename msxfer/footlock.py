@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import rotations as rot
-from .motion import Motion, Skeleton, forward_kinematics, skeleton_height
+from .motion import Motion, Skeleton, chain_kinematics, skeleton_height
 
 ANKLE_WORDS = ("foot", "ankle")
 _TINY = 1e-9
@@ -156,13 +156,13 @@ def lock_feet(output: Motion, content: Motion, blend: float = 0.1, typical: np.n
         return output.copy(), info | {"reason": "no leg found: " + "; ".join(skipped.values())}
     scale = skeleton_height(content.skeleton) if height is None else height
     chains = [j for leg in legs for j in (leg.ankle, leg.toe) if j is not None]  # and their ancestors
-    content_pos = forward_kinematics(content, chains)[1]
+    content_pos = chain_kinematics(content, chains)[1]
     rotations = output.rotations.copy()
     names = output.skeleton.names
-    world_rot, world_pos = forward_kinematics(output, chains)
+    world_rot, world_pos = chain_kinematics(output, chains)
     for k, leg in enumerate(legs):
         if k and _moved_by(legs[:k], leg, output.skeleton.parents):  # an earlier leg carries this one
-            world_rot, world_pos = forward_kinematics(_posed(output, rotations), chains)
+            world_rot, world_pos = chain_kinematics(_posed(output, rotations), chains)
         if typical is not None:
             hinge = knee_hinge(typical[leg.knee][None], min_bend=1e-3)
         else:
@@ -221,7 +221,7 @@ def _hold_toe(leg: Leg, output: Motion, content_pos: np.ndarray, scale: float, b
     the shortest arc about the ankle) so that its toe follows the content's toe as the ankle follows
     the content's ankle; writes the ankle's new local rotations into ``rotations`` and returns how
     many frames changed. Without this the toe turns with the model's foot while the heel lifts."""
-    world_rot, world_pos = forward_kinematics(output, [leg.toe])
+    world_rot, world_pos = chain_kinematics(output, [leg.toe])
     pa, pt = world_pos[:, leg.ankle], world_pos[:, leg.toe]
     contact = contact_mask(content_pos[:, [leg.toe]], output.fps, scale, up=up)[:, 0]
     target, f = _follow(contact, pt, content_pos[:, leg.toe], output.frame_time, blend, scale)
@@ -258,7 +258,8 @@ def two_bone_ik(world_rot: np.ndarray, world_pos: np.ndarray, parents: np.ndarra
                 target: np.ndarray, hinge: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
     """New local rotations ``(N, 4)`` of the hip, knee and ankle that put the ankle at ``target (N, 3)``.
 
-    ``world_rot (N, J, 4)`` and ``world_pos (N, J, 3)`` are the pose's forward kinematics; ``hinge
+    ``world_rot (N, J, 4)`` and ``world_pos (N, J, 3)`` are the pose's forward kinematics (arrays, or
+    ``motion.JointTracks`` of the leg's chain); ``hinge
     (3,)`` is the knee's axis in the hip's frame (``knee_hinge``). The knee turns about its hinge only
     (whatever twist it had stays) by the least angle that gives the hip-ankle distance the target
     needs; then the hip swings the leg, by the shortest arc, to point at the target. The ankle keeps

@@ -86,34 +86,67 @@ class Motion:
         return replace(self, **base)
 
 
+class JointTracks:
+    """World rotations ``(T, n, 4)`` or positions ``(T, n, 3)`` of some joints, indexed by joint id as the
+    full ``(T, J, .)`` array would be: ``tracks[:, j]``, ``tracks[f, j]``, ``tracks[:, [j, k]]``, and
+    ``tracks[f]`` (the same joints on frames ``f``). Only the joints computed are stored (a leg's
+    chain is a third of a body), so a 10-minute take's foot lock does not fill gigabytes."""
+
+    def __init__(self, data: np.ndarray, column: np.ndarray) -> None:
+        self.data, self.column = data, column  # column (J,): where joint j is in data, -1 if absent
+
+    def __getitem__(self, key):
+        if not isinstance(key, tuple):
+            return JointTracks(self.data[key], self.column)
+        frames, joints = key
+        col = self.column[joints]
+        if np.any(col < 0):
+            raise IndexError(f"joint {joints} was not computed")
+        return self.data[frames, col]
+
+
+def chain_kinematics(motion: Motion, joints) -> tuple[JointTracks, JointTracks]:
+    """World rotations and positions of ``joints`` (indices) and their ancestors only, stored compactly."""
+    sk = motion.skeleton
+    need = np.zeros(sk.n_joints, dtype=bool)
+    for j in joints:
+        while j >= 0 and not need[j]:
+            need[j] = True
+            j = sk.parents[j]
+    column = np.full(sk.n_joints, -1)
+    column[need] = np.arange(int(need.sum()))
+    t, n = motion.n_frames, int(need.sum())
+    world_rot, world_pos = np.empty((t, n, 4)), np.empty((t, n, 3))
+    for level in _levels(tuple(int(p) for p in sk.parents)):
+        js = level[need[level]]
+        if not len(js):
+            continue
+        cs, ps = column[js], sk.parents[js]
+        if ps[0] < 0:  # the roots (depth 0)
+            world_rot[:, cs] = motion.rotations[:, js]
+            world_pos[:, cs] = motion.translations[:, js]
+            continue
+        pc = column[ps]
+        world_rot[:, cs] = rot.multiply(world_rot[:, pc], motion.rotations[:, js])
+        world_pos[:, cs] = world_pos[:, pc] + rot.rotate(world_rot[:, pc], motion.translations[:, js])
+    return JointTracks(world_rot, column), JointTracks(world_pos, column)
+
+
 def forward_kinematics(motion: Motion, joints=None) -> tuple[np.ndarray, np.ndarray]:
     """World rotations ``(T, J, 4)`` and world positions ``(T, J, 3)`` of every joint, or with
     ``joints`` (indices) of those and their ancestors only (the other entries are NaN).
 
     One vectorised step per depth of the hierarchy rather than per joint: the same products as a
-    walk joint by joint (so the same bits), with a tenth of the numpy calls on a mocap skeleton."""
+    walk joint by joint (so the same bits), with a tenth of the numpy calls on a mocap skeleton.
+    ``chain_kinematics`` gives the same numbers for some joints without the full arrays."""
     sk = motion.skeleton
-    t = motion.n_frames
-    need = np.ones(sk.n_joints, dtype=bool)
-    if joints is not None:
-        need[:] = False
-        for j in joints:
-            while j >= 0 and not need[j]:
-                need[j] = True
-                j = sk.parents[j]
-    world_rot = np.full((t, sk.n_joints, 4), np.nan)
-    world_pos = np.full((t, sk.n_joints, 3), np.nan)
-    for level in _levels(tuple(int(p) for p in sk.parents)):
-        js = level[need[level]]
-        if not len(js):
-            continue
-        ps = sk.parents[js]
-        if ps[0] < 0:  # the roots (depth 0)
-            world_rot[:, js] = motion.rotations[:, js]
-            world_pos[:, js] = motion.translations[:, js]
-            continue
-        world_rot[:, js] = rot.multiply(world_rot[:, ps], motion.rotations[:, js])
-        world_pos[:, js] = world_pos[:, ps] + rot.rotate(world_rot[:, ps], motion.translations[:, js])
+    wr, wp = chain_kinematics(motion, range(sk.n_joints) if joints is None else joints)
+    if joints is None:
+        return wr.data, wp.data  # every joint, in order (parents come before children)
+    have = np.flatnonzero(wr.column >= 0)
+    world_rot = np.full((motion.n_frames, sk.n_joints, 4), np.nan)
+    world_pos = np.full((motion.n_frames, sk.n_joints, 3), np.nan)
+    world_rot[:, have], world_pos[:, have] = wr.data, wp.data
     return world_rot, world_pos
 
 
