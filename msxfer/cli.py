@@ -85,7 +85,7 @@ def main(debug: bool) -> None:
 def preprocess(data_dirs, output, fps, window, stride, holdout_style, pattern, split_column, test_fraction,
                force, as_json):
     """Turn labelled BVH folders into a clip dataset for training."""
-    from .data import TRAIN, TEST, preprocess as run
+    from .data import TEST, TRAIN, VALIDATION, preprocess as run
 
     if output.exists() and not force:
         raise click.ClickException(f"{output}: already exists (use --force to overwrite)")
@@ -93,8 +93,11 @@ def preprocess(data_dirs, output, fps, window, stride, holdout_style, pattern, s
     ds.save(output)
     summary = dict(output=str(output), files=len(ds.files), clips=len(ds.x),
                    train_clips=int((ds.split == TRAIN).sum()), test_clips=int((ds.split == TEST).sum()),
+                   validation_clips=int((ds.split == VALIDATION).sum()),
+                   validation_files=len(ds.meta["validation_files"]),
                    channels=int(ds.x.shape[1]), styles=ds.style_names, skipped_short=len(ds.meta["skipped_short"]))
     _emit(summary, as_json, f"{output}: {summary['clips']} clips ({summary['train_clips']} train, "
+          f"{summary['validation_clips']} validation from {summary['validation_files']} files, "
           f"{summary['test_clips']} test) from {summary['files']} files, styles: {', '.join(ds.style_names)}")
 
 
@@ -373,13 +376,16 @@ def skeleton(files, checkpoint, joint_map, as_json):
 @click.option("-o", "--output", "report_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="Report folder (report.json, report.md, transfers.tsv, pngs).")
 @click.option("--checkpoint", default=None, type=click.Path(path_type=Path), help="Default: the shipped checkpoint.")
-@click.option("--strengths", default="0.25,0.5,0.75,1", show_default=True, help="Comma-separated style strengths.")
+@click.option("--strengths", default="0.5,1,1.5", show_default=True, help="Comma-separated style strengths.")
+@click.option("--split", "split", type=click.Choice(["test", "validation"]), default="test", show_default=True,
+              help="Which split to score: make every choice on validation, touch test once.")
 @click.option("--foot-lock/--no-foot-lock", default=True, show_default=True,
               help="Evaluate transfers with the foot lock on (as `transfer` does by default) or off.")
 @click.option("--json", "as_json", is_flag=True, help="The whole report as JSON on stdout.")
 @friendly
-def evaluate(data_dir, report_dir, checkpoint, strengths, foot_lock, as_json):
-    """Evaluate a checkpoint on the labelled test split of DATA_DIR (judge, metrics, report)."""
+def evaluate(data_dir, report_dir, checkpoint, strengths, split, foot_lock, as_json):
+    """Evaluate a checkpoint on the labelled test (or validation) split of DATA_DIR (a panel of judges,
+    the no-flow baseline, metrics, report)."""
     from .evaluation import EvalConfig, evaluate as run
     from .evaluation.report import json_safe, rich_table
 
@@ -387,7 +393,7 @@ def evaluate(data_dir, report_dir, checkpoint, strengths, foot_lock, as_json):
         values = tuple(float(s) for s in strengths.split(",") if s.strip())
     except ValueError:
         raise click.ClickException(f"--strengths {strengths!r}: expected numbers separated by commas") from None
-    result = run(data_dir, report_dir, checkpoint, EvalConfig(strengths=values, foot_lock=foot_lock))
+    result = run(data_dir, report_dir, checkpoint, EvalConfig(strengths=values, foot_lock=foot_lock, split=split))
     if as_json:
         _emit(json_safe(result), True, "")
         return

@@ -23,7 +23,8 @@ from .fileio import atomic_path
 
 DEFAULT_PATTERN = r"(?P<style>[A-Za-z]+)_(?P<content>[0-9]+)_"
 SPLIT_COLUMNS = ("split", "aberman_split")
-TRAIN, TEST, HELDOUT = 0, 1, 2
+TRAIN, TEST, HELDOUT, VALIDATION = 0, 1, 2, 3
+SPLIT_CODES = {"train": TRAIN, "test": TEST, "validation": VALIDATION}
 
 
 class DataError(ValueError):
@@ -47,7 +48,7 @@ class ClipDataset:
     style: np.ndarray  # (N,) index into style_names
     content: np.ndarray  # (N,) index into content_names, -1 unknown
     clip_file: np.ndarray  # (N,) index into files
-    split: np.ndarray  # (N,) TRAIN / TEST / HELDOUT
+    split: np.ndarray  # (N,) TRAIN / TEST / HELDOUT / VALIDATION
     files: list[str]
     style_names: list[str]
     content_names: list[str]
@@ -158,8 +159,33 @@ def _assign_splits(items: list[Labelled], test_fraction: float, seed: int) -> li
         if it.split in ("train", "test"):
             splits.append(it.split)
             continue
-        h = int(hashlib.sha256(f"{seed}:{it.path.name}".encode()).hexdigest()[:8], 16) / 0xFFFFFFFF
-        splits.append("test" if h < test_fraction else "train")
+        splits.append("test" if _name_hash(it.path.name, seed) < test_fraction else "train")
+    return splits
+
+
+def _name_hash(name: str, seed: int) -> float:
+    """A number in [0, 1] fixed by the file name and the seed (no RNG state, no file order)."""
+    return int(hashlib.sha256(f"{seed}:{name}".encode()).hexdigest()[:8], 16) / 0xFFFFFFFF
+
+
+def assign_splits(items: list[Labelled], test_fraction: float = 0.1, seed: int = 0) -> list[str]:
+    """``"train"``, ``"validation"`` or ``"test"`` per file.
+
+    The validation split is carved from the training files, whole files: of every (style, action)
+    cell with at least two training files, the one with the lowest name hash. So every style and
+    every action that training can teach is in it, every cell keeps a training file, and the
+    choice depends on nothing but the names (deterministic, the same on every machine). On Xia that
+    is 48 of the 516 training files, about the size of the 56-file test split.
+    """
+    splits = _assign_splits(items, test_fraction, seed)
+    cells: dict[tuple[str, str], list[int]] = {}
+    for k, (it, sp) in enumerate(zip(items, splits)):
+        if sp == "train":
+            cells.setdefault((it.style, it.content), []).append(k)
+    for members in cells.values():
+        if len(members) >= 2:
+            pick = min(members, key=lambda k: (_name_hash(items[k].path.name, seed), items[k].path.name))
+            splits[pick] = "validation"
     return splits
 
 
@@ -217,7 +243,7 @@ def preprocess(data_dirs: list[Path], fps: float = 30.0, window: int = 32, strid
         raise DataError(f"--holdout-style {', '.join(unknown)}: not a style of this data "
                         f"(styles: {', '.join(styles)})")
     contents = sorted({it.content for it in items if it.content})
-    splits = _assign_splits(items, test_fraction, seed)
+    splits = assign_splits(items, test_fraction, seed)
     cols = {k: [] for k in ("x", "r", "style", "content", "clip_file", "split")}
     skipped = []
     for k, (it, m, sp) in enumerate(zip(items, motions, splits)):
@@ -227,7 +253,8 @@ def preprocess(data_dirs: list[Path], fps: float = 30.0, window: int = 32, strid
         starts = windows(m.n_frames, window, stride)
         if not starts:
             skipped.append(it.path.name)
-        code = TEST if sp == "test" else (HELDOUT if it.style in holdout_styles else TRAIN)
+        # validation before held out: the validation files are the same with or without a holdout
+        code = SPLIT_CODES[sp] if sp != "train" else (HELDOUT if it.style in holdout_styles else TRAIN)
         for s in starts:
             cols["x"].append(x[:, s:s + window])
             cols["r"].append(r[:, s:s + window])
@@ -242,7 +269,8 @@ def preprocess(data_dirs: list[Path], fps: float = 30.0, window: int = 32, strid
     if not train.any():
         raise DataError("the training split is empty")
     meta = dict(fps=fps, window=window, stride=stride, tj=tj, pad_short="reflect", holdout_styles=list(holdout_styles),
-                skipped_short=skipped, fingerprint=_fingerprint(items, fps, window, stride, holdout_styles),
+                skipped_short=skipped, fingerprint=_fingerprint(items, fps, window, stride, holdout_styles, "validation split 1"),
+                validation_files=[it.path.name for it, sp in zip(items, splits) if sp == "validation"],
                 sources=[str(Path(d)) for d in data_dirs])
     return ClipDataset(**arr, files=[str(it.path) for it in items], style_names=styles,
                        content_names=contents, skeleton=skeleton, meta=meta,

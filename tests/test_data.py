@@ -9,7 +9,8 @@ import pytest
 import synthetic
 from msxfer import features as feat
 from msxfer import read_bvh
-from msxfer.data import HELDOUT, TEST, TRAIN, ClipDataset, DataError, pad_reflect, preprocess, windows
+from msxfer.data import (HELDOUT, TEST, TRAIN, VALIDATION, ClipDataset, DataError, assign_splits, label_files,
+                         pad_reflect, preprocess, windows)
 
 
 @pytest.fixture(scope="module")
@@ -32,8 +33,9 @@ def test_xia_uses_the_manifest_split(xia_ds, xia_split):
     test_files = {f for f, s in xia_split.items() if s == "test"}
     assert (len(train_files), len(test_files)) == (516, 56)
     skipped = set(xia_ds.meta["skipped_short"])
-    # every clip sits in its file's manifest split; files without clips are the too-short ones
-    assert _clip_files(xia_ds, TRAIN) | (train_files & skipped) == train_files
+    # every clip sits in its file's manifest split (validation carved from train); files without
+    # clips are the too-short ones
+    assert (_clip_files(xia_ds, TRAIN) | _clip_files(xia_ds, VALIDATION) | (train_files & skipped)) == train_files
     assert _clip_files(xia_ds, TEST) | (test_files & skipped) == test_files
     assert not _clip_files(xia_ds, TRAIN) & test_files
     assert not (xia_ds.split == HELDOUT).any()
@@ -41,7 +43,7 @@ def test_xia_uses_the_manifest_split(xia_ds, xia_split):
 
 def test_xia_clip_counts_styles_and_labels(xia_ds, xia_dir):
     n_train = int((xia_ds.split == TRAIN).sum())
-    assert 1000 <= n_train <= 1450
+    assert 850 <= n_train <= 1450
     assert xia_ds.x.shape[1:] == (124, 32) and xia_ds.r.shape[1:] == (4, 32)
     assert xia_ds.style_names == sorted(set(synthetic.manifest_column(xia_dir, "style").values()))
     assert len(xia_ds.style_names) == 8
@@ -50,6 +52,27 @@ def test_xia_clip_counts_styles_and_labels(xia_ds, xia_dir):
         styles = set(xia_ds.style[xia_ds.clip_file == k].tolist())
         assert [xia_ds.style_names[s] for s in styles] == [style_of[Path(xia_ds.files[k]).name]]
     assert xia_ds.meta["tj"] == 0 and xia_ds.meta["fps"] == 30.0
+
+
+def test_validation_split_is_whole_training_files_of_every_style_and_action(xia_ds, xia_dir, xia_split):
+    val = _clip_files(xia_ds, VALIDATION)
+    assert set(xia_ds.meta["validation_files"]) >= val and 40 <= len(xia_ds.meta["validation_files"]) <= 70
+    assert all(xia_split[f] == "train" for f in xia_ds.meta["validation_files"])  # carved from train
+    assert not val & (_clip_files(xia_ds, TRAIN) | _clip_files(xia_ds, TEST))  # whole files
+    style_of, content_of = (synthetic.manifest_column(xia_dir, c) for c in ("style", "content"))
+    assert {style_of[f] for f in val} == set(style_of.values())
+    assert {content_of[f] for f in val} == set(content_of.values())
+    # training keeps every (style, action) cell it had
+    train_cells = {(style_of[f], content_of[f]) for f, s in xia_split.items() if s == "train"}
+    assert {(style_of[f], content_of[f]) for f in _clip_files(xia_ds, TRAIN)} == train_cells
+
+
+def test_validation_split_is_deterministic_and_independent_of_file_order(xia_dir):
+    items = label_files(xia_dir)
+    first = dict(zip((it.path.name for it in items), assign_splits(items)))
+    backwards = items[::-1]
+    again = dict(zip((it.path.name for it in backwards), assign_splits(backwards)))
+    assert first == again and "validation" in first.values()
 
 
 def test_xia_normaliser_is_fitted_on_train_only(xia_ds):
@@ -77,6 +100,9 @@ def test_holdout_style_leaves_no_strutting_clip_in_train(xia_dir, xia_ds):
     np.testing.assert_allclose(ds.x_norm.mean, manual.mean, rtol=0, atol=1e-12)
     assert ds.meta["holdout_styles"] == ["strutting"]
     assert ds.meta["fingerprint"] != xia_ds.meta["fingerprint"]
+    # the validation files do not depend on the holdout (strutting's among them)
+    assert ds.meta["validation_files"] == xia_ds.meta["validation_files"]
+    assert _clip_files(ds, VALIDATION) == _clip_files(xia_ds, VALIDATION)
 
 
 def test_bandai_labels_from_its_manifest(bandai_dir):

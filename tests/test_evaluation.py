@@ -210,7 +210,7 @@ def test_report_files_exist_and_parse(run):
         assert im.size[1] == 3 * 200
     assert len(report["figures"]["curves"]) == 2
     tsv = (out / "transfers.tsv").read_text().splitlines()
-    assert len(tsv) == 1 + result["transfer"]["transfers"]
+    assert len(tsv) == 1 + 2 * result["transfer"]["transfers"]  # the checkpoint's, then the no-flow baseline's
 
 
 # ------------------------------------------------------------------------------------ the CLI

@@ -1,8 +1,10 @@
-"""The labelled split an evaluation runs on: training files (for the judge) and test clips.
+"""The labelled split an evaluation runs on: training files (for the judges) and the clips scored.
 
 Labels and the split come from ``data.label_files`` (the folder's MANIFEST.tsv, else the file-name
-pattern). Without a split column, files are split as ``msxfer preprocess`` splits them (a hash of
-the file name, 10% test), so a model's own held-out files are the ones evaluated.
+pattern). Files are split as ``msxfer preprocess`` splits them (``data.assign_splits``: the
+manifest's column or a hash of the file name, 10% test; the validation files carved from the
+training files), so a model's own held-out files are the ones evaluated. The judges train on the
+training files proper, never on validation or test files, so one trained panel scores both splits.
 """
 from __future__ import annotations
 
@@ -36,11 +38,16 @@ class Split:
     train: list[Labelled]
     test: list[Clip]
     source: str  # how the split was decided, for the report
+    name: str = "test"  # which split ``test`` holds: "test" or "validation"
 
 
 def load_split(root: Path, styles: tuple[str, ...] | None = None, pattern: str | None = None,
-               split_column: str | None = None, test_fraction: float = 0.1, seed: int = 0) -> Split:
-    """Training items and test clips (read) of the labelled folder ``root``, optionally only ``styles``."""
+               split_column: str | None = None, test_fraction: float = 0.1, seed: int = 0,
+               split: str = "test") -> Split:
+    """Training items and the clips (read) of split ``split`` ("test" or "validation") of the
+    labelled folder ``root``, optionally only ``styles``."""
+    if split not in ("test", "validation"):
+        raise DataError(f"unknown split {split!r} (expected test or validation)")
     root = Path(root)
     if not root.exists():
         raise DataError(f"{root}: no such folder")
@@ -54,18 +61,20 @@ def load_split(root: Path, styles: tuple[str, ...] | None = None, pattern: str |
         items = [it for it in items if it.style in styles]
     has_split = any(it.split in ("train", "test") for it in items)
     # The same rule as ``preprocess``: the manifest's column, else a hash of the file name.
-    splits = data._assign_splits(items, test_fraction, seed)
+    splits = data.assign_splits(items, test_fraction, seed)
     source = "manifest split column" if has_split else f"hash of file names ({test_fraction:.0%} test, as preprocess)"
+    if split == "validation":
+        source = f"validation files carved from the training files ({source})"
     train = [it for it, s in zip(items, splits) if s == "train"]
-    test_items = [it for it, s in zip(items, splits) if s == "test"]
+    test_items = [it for it, s in zip(items, splits) if s == split]
     if not test_items:
-        raise DataError(f"{root}: the test split is empty")
+        raise DataError(f"{root}: the {split} split is empty")
     if len({it.style for it in test_items}) < 2:
-        raise DataError(f"{root}: the test split needs clips of at least 2 styles")
+        raise DataError(f"{root}: the {split} split needs clips of at least 2 styles")
     ids = _content_ids(root)
     test = [Clip(_rel(root, it.path), it.style, it.content, ids.get(_rel(root, it.path)) or _id_of(it),
                  read_bvh(it.path)) for it in test_items]
-    return Split(root, train, test, source)
+    return Split(root, train, test, source, split)
 
 
 def _rel(root: Path, path: Path) -> str:

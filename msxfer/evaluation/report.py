@@ -7,8 +7,10 @@ import math
 from pathlib import Path
 
 from ..bvh import atomic_write_text
+from . import panel_md
+from .fmt import num, pct, table as _table  # noqa: F401 (pct, num: also here)
 
-TSV_COLUMNS = ("content", "content_style", "content_label", "target", "style_clip", "strength", "frames_ok",
+TSV_COLUMNS = ("model", "content", "content_style", "content_label", "target", "style_clip", "strength", "frames_ok",
                "bvh_roundtrip", "bone_error", "quat_error", "slide_content", "slide_output", "contact_share",
                "style_dist_content", "style_dist_output", "judge_style", "style_hit", "judge_content", "content_hit")
 
@@ -34,9 +36,13 @@ def json_safe(x):
 
 
 def _tsv(rows: list[dict]) -> str:
-    lines = ["\t".join(TSV_COLUMNS)]
+    """One line per transfer: the fixed columns, then each panel judge's style and content verdict."""
+    judges = list(rows[0].get("panel", {})) if rows else []
+    extra = [f"{kind}:{j}" for j in judges for kind in ("style", "content")]
+    lines = ["\t".join(TSV_COLUMNS + tuple(extra))]
     for r in rows:
-        lines.append("\t".join(_cell(r.get(c)) for c in TSV_COLUMNS))
+        verdicts = [r["panel"][j][kind] for j in judges for kind in ("style", "content")]
+        lines.append("\t".join(_cell(v) for v in [r.get(c) for c in TSV_COLUMNS] + verdicts))
     return "\n".join(lines) + "\n"
 
 
@@ -48,20 +54,10 @@ def _cell(v) -> str:
     return str(v)
 
 
-def pct(v) -> str:
-    return "-" if v is None else f"{100 * v:.1f}%"
-
-
-def num(v, digits: int = 3) -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "-"
-    return f"{v:.{digits}g}"
-
-
 def summary_rows(result: dict) -> list[tuple[str, str]]:
     """The headline figures as (metric, value) pairs, for the terminal and the report."""
     j, t, s, cc = result["judge"], result["transfer"], result["style_separation"], result["content_consistency"]
-    out = [("judge ceiling: style / content (real test clips)",
+    out = panel_md.summary_rows(result["panel"]) + [("conv-net judge ceiling: style / content (real clips)",
             f"{pct(j['style_accuracy'])} / {pct(j['content_accuracy'])}"),
            ("style separation: silhouette / Calinski-Harabasz",
             f"{num(s['latent']['silhouette'])} / {num(s['latent']['calinski_harabasz'])}"),
@@ -72,7 +68,7 @@ def summary_rows(result: dict) -> list[tuple[str, str]]:
            ("copy-the-content baseline: style / content kept",
             f"{pct(t['baseline']['style_accuracy'])} / {pct(t['baseline']['content_kept'])}")]
     for p in t["per_strength"]:
-        out.append((f"strength {p['strength']:g}: style accuracy / content kept",
+        out.append((f"strength {p['strength']:g}: conv-net judge's style accuracy / content kept",
                     f"{pct(p['style_accuracy'])} / {pct(p['content_kept'])}"))
     top = max(t["per_strength"], key=lambda p: p["strength"], default=None)
     if top is not None:
@@ -98,19 +94,16 @@ def rich_table(result: dict):
     return table
 
 
-def _table(head: list[str], rows: list[list[str]]) -> list[str]:
-    return ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + ["| " + " | ".join(r) + " |" for r in rows]
-
-
 def markdown(result: dict) -> str:
     """``report.md``: the summary, then one section per measurement, the figures inline."""
     ck, d = result["checkpoint"], result["data"]
     lines = [f"# Evaluation of `{Path(ck['path']).name}`", "",
              f"Checkpoint `{ck['path']}` (step {ck['step']}, {ck['flow_steps']} flow steps, {ck['fps']:g} fps, "
              f"held-out styles: {', '.join(ck['holdout_styles']) or 'none'}); data `{d['folder']}`: "
-             f"{d['test_clips']} test clips ({d['split']}), styles {', '.join(d['styles'])}; "
+             f"{d['test_clips']} {d.get('evaluated_split', 'test')} clips ({d['split']}), styles {', '.join(d['styles'])}; "
              f"msxfer {result['msxfer_version']}.", "", "## Summary", ""]
     lines += _table(["metric", "value"], [list(r) for r in summary_rows(result)])
+    lines += panel_md.markdown(result["panel"])
     lines += _judge_md(result["judge"]) + _separation_md(result) + _transfer_md(result["transfer"])
     lines += _cc_md(result["content_consistency"]) + _curves_md(result["figures"]) + _timing_md(result)
     return "\n".join(lines) + "\n"

@@ -17,11 +17,13 @@ from .. import features as feat
 from ..bvh import read_bvh
 from ..checkpoint import Checkpoint, load_checkpoint
 from ..data import DataError
-from ..judge import Judge, JudgeConfig, judge_path, load_or_train
+from ..judge import Judge, JudgeConfig, judge_path
 from ..model.adain import style_stats
 from ..transfer import encode_motion, min_frames
 from . import metrics as M
-from . import plots, report, transfers
+from . import plots, report, transfers, verdicts
+from .baseline import NAME as NO_FLOW, no_flow_checkpoint
+from .panel import PANEL, JudgeSpec, build_panel
 from .dataset import Clip, Split, load_split
 
 FORMAT = "msxfer-evaluation"
@@ -32,7 +34,7 @@ VERSION = 1
 class EvalConfig:
     """What an evaluation measures and how. ``styles`` restricts the data to some styles."""
 
-    strengths: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0)
+    strengths: tuple[float, ...] = (0.5, 1.0, 1.5)
     seed: int = 0
     styles: tuple[str, ...] | None = None
     pattern: str | None = None
@@ -43,6 +45,9 @@ class EvalConfig:
     curve_pairs: int = 2
     threads: int = 1  # torch threads while evaluating (restored after): its tensors are small
     foot_lock: bool = True  # as ``msxfer transfer`` does by default
+    split: str = "test"  # or "validation": choose on it, touch the test split once
+    panel: tuple[JudgeSpec, ...] = PANEL  # beside the conv-net judge
+    no_flow_baseline: bool = True  # also score AdaIN on the input features, no flow
 
 
 def evaluate(data_dir: str | Path, out_dir: str | Path, checkpoint: str | Path | None = None,
@@ -66,35 +71,41 @@ def _evaluate(data_dir: Path, out: Path, checkpoint, config: EvalConfig, progres
     log = _logger(progress)
     clock = _Clock()
     _check_strengths(config.strengths)
-    split = load_split(data_dir, config.styles, config.pattern, config.split_column)
+    split = load_split(data_dir, config.styles, config.pattern, config.split_column, split=config.split)
     ck = load_checkpoint(checkpoint)
     skipped = _drop_short(split, ck, log)
     out.mkdir(parents=True, exist_ok=True)  # before the work, so an unusable folder fails at once
-    log(f"evaluate: {len(split.test)} test clips, {len(split.train)} training files ({split.source})")
+    log(f"evaluate: {len(split.test)} {split.name} clips, {len(split.train)} training files ({split.source})")
     clock.lap("read")
-    judge, status = load_or_train(judge_path(ck.path), split.train, lambda: _read_all(split, log),
-                                  config.judge, log)
-    clock.lap("judge")
+    read = _memo(lambda: _read_all(split, log))
+    members = build_panel(split, judge_path(ck.path), config.judge, read, log, config.panel)
+    judge = members[0].judge
+    clock.lap("judges")
     result = _header(ck, split, config)
     result["data"]["skipped_short"] = skipped
-    result["judge"] = judge_ceiling(judge, split.test, status, judge_path(ck.path))
+    result["judge"] = judge_ceiling(judge, split.test, members[0].status, judge_path(ck.path))
     stats = transfers.clip_stats(split.test, ck)
     result["style_separation"] = style_separation(split.test, stats, ck)
     clock.lap("separation")
-    rows = transfers.transfer_matrix(split.test, stats, ck, judge, config.strengths, config.seed, progress,
+    rows = transfers.transfer_matrix(split.test, stats, ck, members, config.strengths, config.seed, progress,
                                      config.foot_lock)
+    for r in rows:
+        r["model"] = "checkpoint"
     result["transfer"] = summarise(rows, split.test, judge, config.strengths)
     ident = transfers.identity_errors(split.test, stats, ck, config.foot_lock)
     result["transfer"]["identity_error_max"] = float(ident.max())
     result["transfer"]["foot_lock"] = config.foot_lock
     clock.lap("transfer matrix")
+    base_rows = _no_flow_rows(split, ck, members, read, config, progress) if config.no_flow_baseline else []
+    result["panel"] = panel_result(members, split, rows, base_rows, config)
+    clock.lap("no-flow baseline")
     result["content_consistency"] = transfers.content_consistency(
         split.test, stats, ck, config.cc_fps, config.cc_max_frames, progress=progress, foot_lock=config.foot_lock)
     clock.lap("content consistency")
     result["figures"] = _figures(out, split, stats, ck, rows, config)
     clock.lap("figures")
     result["seconds"] = clock.laps | {"total": clock.total}
-    report.write(out, result, rows)
+    report.write(out, result, rows + base_rows)
     log(f"evaluate: report in {out} ({clock.total} s)")
     return result
 
@@ -116,6 +127,44 @@ def _drop_short(split: Split, ck: Checkpoint, log: Callable[[str], None]) -> lis
     return names
 
 
+def _memo(fn: Callable[[], list]) -> Callable[[], list]:
+    """``fn`` called at most once (the training files are read only if a judge or the baseline needs them)."""
+    box: list = []
+
+    def call() -> list:
+        if not box:
+            box.append(fn())
+        return box[0]
+    return call
+
+
+def _no_flow_rows(split: Split, ck: Checkpoint, members: list, read: Callable[[], list], config: EvalConfig,
+                  progress: bool) -> list[dict]:
+    """The transfer matrix of the no-flow baseline (``baseline.no_flow_checkpoint``), rows marked."""
+    base = no_flow_checkpoint(ck, split.train, read() if ck.style_map is not None else None)
+    stats = transfers.clip_stats(split.test, base)
+    rows = transfers.transfer_matrix(split.test, stats, base, members, config.strengths, config.seed, progress,
+                                     config.foot_lock, desc="no-flow baseline")
+    for r in rows:
+        r["model"] = NO_FLOW
+    return rows
+
+
+def panel_result(members: list, split: Split, rows: list[dict], base_rows: list[dict], config: EvalConfig) -> dict:
+    """``report.json``'s ``panel``: the judges (with their ceilings on real clips of the split), the
+    tables of the model and of the no-flow baseline, and the worst judge per strength (the headline)."""
+    names = [m.name for m in members]
+    judges = [dict(name=m.name, description=m.description, status=m.status, cache=m.cache,
+                   fingerprint=m.fingerprint, trained=m.info, real_clips=verdicts.ceiling(m, split.test),
+                   copy_content=verdicts.copy_scores(m, split.test)) for m in members]
+    model = verdicts.panel_tables(rows, names, config.strengths)
+    out = dict(split=split.name, judges=judges, model=model, headline=verdicts.headline(model))
+    if base_rows:
+        out["no_flow"] = verdicts.panel_tables(base_rows, names, config.strengths)
+        out["no_flow_headline"] = verdicts.headline(out["no_flow"])
+    return out
+
+
 def _read_all(split: Split, log: Callable[[str], None]) -> list:
     log(f"judge: reading {len(split.train)} training files")
     return [read_bvh(it.path) for it in split.train]
@@ -126,7 +175,8 @@ def _header(ck: Checkpoint, split: Split, config: EvalConfig) -> dict:
         "format": FORMAT, "version": VERSION, "msxfer_version": __version__,
         "checkpoint": dict(path=ck.path, step=ck.step, fingerprint=ck.fingerprint, fps=ck.fps,
                            flow_steps=ck.config.steps, holdout_styles=list(ck.extra.get("holdout_styles", []))),
-        "data": dict(folder=str(split.root), split=split.source, test_clips=len(split.test),
+        "data": dict(folder=str(split.root), split=split.source, evaluated_split=split.name,
+                     test_clips=len(split.test),
                      training_files=len(split.train), styles=sorted({c.style for c in split.test}),
                      contents=sorted({c.content for c in split.test if c.content})),
         "options": {k: v for k, v in asdict(config).items() if k != "judge"} | {"judge": asdict(config.judge)},

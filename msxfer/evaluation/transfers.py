@@ -59,10 +59,12 @@ class _Content:
     f: np.ndarray  # style vector of its own latent
 
 
-def transfer_matrix(clips: list[Clip], stats: list[StyleStats], ck: Checkpoint, judge: Judge,
+def transfer_matrix(clips: list[Clip], stats: list[StyleStats], ck: Checkpoint, judges: list,
                     strengths: tuple[float, ...], seed: int = 0, progress: bool = True,
-                    foot_lock: bool = True) -> list[dict]:
-    """One row per (content, target style, strength) with every per-transfer metric."""
+                    foot_lock: bool = True, desc: str = "transfer matrix") -> list[dict]:
+    """One row per (content, target style, strength) with every per-transfer metric and every
+    judge's verdict. ``judges``: ``panel.Member`` list; the first one's verdict also fills the
+    rows' ``judge_style`` / ``style_hit`` / ``judge_content`` / ``content_hit``."""
     pick = choose_style_clips(clips, seed)
     styles = sorted({c.style for c in clips})
     scale = skeleton_height(clips[0].motion.skeleton)
@@ -71,6 +73,7 @@ def transfer_matrix(clips: list[Clip], stats: list[StyleStats], ck: Checkpoint, 
     rows = []
     bar = tqdm(total=len(clips) * len(styles) * len(strengths), desc="transfer matrix", unit="transfer",
                disable=not progress, file=sys.stderr)
+    bar.set_description(desc)
     for i, clip in enumerate(clips):
         content = _Content(clip, world_positions(clip.motion), style_vector(stats[i]))
         outs, mine = [], []
@@ -84,7 +87,8 @@ def transfer_matrix(clips: list[Clip], stats: list[StyleStats], ck: Checkpoint, 
                 outs.append(out)
                 mine.append(row)
                 bar.update()
-        _judge_rows(judge, outs, mine)
+        for k, member in enumerate(judges):
+            _judge_rows(member, outs, mine, first=k == 0)
         rows += mine
     bar.close()
     return rows
@@ -105,14 +109,20 @@ def _row(content: _Content, out: Motion, style_clip: Clip, f_target: np.ndarray,
                 style_dist_output=M.style_distance(f_out, f_target))
 
 
-def _judge_rows(judge: Judge, outs: list[Motion], rows: list[dict]) -> None:
+def _judge_rows(member, outs: list[Motion], rows: list[dict], first: bool) -> None:
+    """Each row's verdict of one panel member in ``row["panel"][name]``: (style, content, style
+    hit, content hit; None where the judge has no content or does not know the content label)."""
+    judge = member.judge
     styles, contents = judge.predict(outs)
     for k, row in enumerate(rows):
-        row["judge_style"] = styles[k]
-        row["style_hit"] = styles[k] == row["target"]
         known = contents is not None and row["content_label"] in judge.content_names
-        row["judge_content"] = contents[k] if contents is not None else None
-        row["content_hit"] = (contents[k] == row["content_label"]) if known else None
+        verdict = dict(style=styles[k], content=contents[k] if contents is not None else None,
+                       style_hit=styles[k] == row["target"],
+                       content_hit=(contents[k] == row["content_label"]) if known else None)
+        row.setdefault("panel", {})[member.name] = verdict
+        if first:
+            row.update(judge_style=verdict["style"], style_hit=verdict["style_hit"],
+                       judge_content=verdict["content"], content_hit=verdict["content_hit"])
 
 
 def bvh_roundtrip_ok(out: Motion, content: Motion) -> bool:
