@@ -226,12 +226,42 @@ def test_cli_prints_a_table_and_reuses_the_judge(run, setup, tmp_path):
     res = CliRunner().invoke(main, ["evaluate", str(small), "-o", str(tmp_path / "r"), "--checkpoint", str(ck),
                                     "--strengths", "1"])
     assert res.exit_code == 0, res.output
-    assert "msxfer evaluate" in res.stdout and "strength 1: style accuracy" in res.stdout
+    assert "msxfer evaluate" in res.stdout and "strength 1: worst judge's style / content kept" in res.stdout
     assert "judge: reusing" in res.stderr
     report = json.loads((tmp_path / "r" / "report.json").read_text())
-    assert report["judge"]["status"] == "reused"
+    assert report["judge"]["status"] == "reused"  # the conv net's cache is keyed by the checkpoint
     assert [p["strength"] for p in report["transfer"]["per_strength"]] == [1.0]
     assert report["data"]["test_clips"] == 4
+
+
+def test_report_leads_with_the_worst_judge_of_the_panel(run):
+    result, out = run
+    panel = result["panel"]
+    assert [j["name"] for j in panel["judges"]][0] == "conv-net" and len(panel["judges"]) >= 4
+    for tables, heads in ((panel["model"], panel["headline"]), (panel["no_flow"], panel["no_flow_headline"])):
+        for t, h in zip(tables, heads):
+            styles = [v["style_accuracy"] for v in t["judges"].values()]
+            assert h["style"] == min(styles) and t["judges"][h["style_judge"]]["style_accuracy"] == h["style"]
+    md = (out / "report.md").read_text()
+    summary = md[md.index("## Summary"):md.index("## Panel of judges")]
+    assert summary.index("worst judge") < summary.index("conv-net judge ceiling")
+    assert "no flow: AdaIN on the input features (baseline)" in md
+    tsv = (out / "transfers.tsv").read_text().splitlines()
+    assert "style:spectrum-svm" in tsv[0].split("\t")
+
+
+def test_cli_scores_the_validation_split_with_judges_trained_without_it(run, setup, tmp_path, xia_dir):
+    root, data, ck = setup
+    res = CliRunner().invoke(main, ["evaluate", str(data), "-o", str(tmp_path / "v"), "--checkpoint", str(ck),
+                                    "--strengths", "1", "--split", "validation"])
+    assert res.exit_code == 0, res.output
+    report = json.loads((tmp_path / "v" / "report.json").read_text())
+    assert report["data"]["evaluated_split"] == "validation" and report["panel"]["split"] == "validation"
+    validation = {c.name for c in load_split(data, split="validation").test}
+    test = {c.name for c in load_split(data).test}
+    assert report["data"]["test_clips"] == len(validation) > 0 and not validation & test
+    # the same judges as the test split's run: trained on the training files proper, reused
+    assert {j["status"] for j in report["panel"]["judges"]} == {"reused"}
 
 
 @pytest.mark.parametrize("case", ["missing", "unlabelled", "empty", "strengths"])
