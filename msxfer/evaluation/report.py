@@ -116,7 +116,7 @@ def _judge_md(j: dict) -> list[str]:
              "the mean of its windows' logits), trained on the training split's real clips only, "
              f"cached in `{j['cache']}` ({j['status']}; fingerprint {j['fingerprint']}; "
              f"{j['trained'].get('clips')} clips, {j['trained'].get('seconds')} s to train).", "",
-             f"Ceiling on the real test clips: style **{pct(j['style_accuracy'])}**, "
+             f"Ceiling on the real clips of the evaluated split: style **{pct(j['style_accuracy'])}**, "
              f"content **{pct(j['content_accuracy'])}**.", ""]
     per = j["style_accuracy_per_style"]
     return lines + _table(list(per), [[pct(v) for v in per.values()]])
