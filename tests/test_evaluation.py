@@ -262,6 +262,9 @@ def test_cli_scores_the_validation_split_with_judges_trained_without_it(run, set
     assert report["data"]["test_clips"] == len(validation) > 0 and not validation & test
     # the same judges as the test split's run: trained on the training files proper, reused
     assert {j["status"] for j in report["panel"]["judges"]} == {"reused"}
+    train = {it.path.name for it in load_split(data, split="validation").train}
+    assert not train & (validation | test)
+    assert {j["trained"]["clips"] for j in report["panel"]["judges"]} == {len(train)}
 
 
 @pytest.mark.parametrize("case", ["missing", "unlabelled", "empty", "strengths"])
