@@ -40,6 +40,13 @@ class IdentityFlow(nn.Module):
     def decode_chunked(self, z: torch.Tensor, r: torch.Tensor | None, chunk: int) -> torch.Tensor:
         return z
 
+    def encode_batch(self, xs: list[torch.Tensor], rs: list, chunk: int) -> list[torch.Tensor]:
+        """Clips ``(C, T_i)`` as they are (``MPFN.encode_batch``'s signature)."""
+        return list(xs)
+
+    def decode_batch(self, zs: list[torch.Tensor], rs: list, chunk: int) -> list[torch.Tensor]:
+        return list(zs)
+
 
 def no_flow_checkpoint(ck: Checkpoint, items: list[Labelled], motions: list[Motion] | None) -> Checkpoint:
     """``ck`` with the identity for its flow, and style offsets of the input statistics when ``ck``
