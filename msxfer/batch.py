@@ -243,6 +243,14 @@ def run_jobs(jobs: list[Job], ck, stats, strength: float, workers: int = 1,
         bar.close()
 
 
+def _stop_workers(pool) -> None:
+    """End workers that are still importing torch once this process has done every group, rather
+    than wait for them to start (a small folder would pay their start-up). ``_processes`` is the
+    executor's own table; without it the workers are simply waited for."""
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        proc.kill()
+
+
 def _ready() -> None:
     """A worker's first task: it is up once it has run its initializer."""
 
@@ -303,6 +311,11 @@ def _run_shared(parts: list[list[Job]], path: str, stats, strength: float, foot_
         while (i := take()) is not None:
             results[i] = _run_group(parts[i])
             bar.update(len(parts[i]))
+        with lock:  # everything was taken: a worker still starting up will get nothing to do
+            pool_ok[0] = False
+            idle = all(r is not None for r in results)
+        if idle:
+            _stop_workers(pool)
         finished.wait()
         while (i := take()) is not None:  # groups given back by a worker that died
             results[i] = _run_group(parts[i])
