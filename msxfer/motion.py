@@ -166,11 +166,21 @@ def world_positions(motion: Motion) -> np.ndarray:
 
 def skeleton_height(skeleton: Skeleton) -> float:
     """Height of the rest pose (offsets, no rotation), in file units: the body's size."""
-    t = skeleton.offsets[None]
-    rest = Motion(skeleton, np.tile([1.0, 0.0, 0.0, 0.0], (1, skeleton.n_joints, 1)), t.copy(), 1.0)
+    offsets = np.ascontiguousarray(skeleton.offsets, dtype=float)
+    parents = np.ascontiguousarray(skeleton.parents, dtype=np.int64)
+    # every transfer asks for it (the foot lock's scale), mostly of the same skeleton
+    return _rest_height(offsets.tobytes(), parents.tobytes(), len(parents))
+
+
+@functools.lru_cache(maxsize=256)
+def _rest_height(offsets: bytes, parents: bytes, n: int) -> float:
+    off = np.frombuffer(offsets).reshape(n, 3)
+    par = np.frombuffer(parents, dtype=np.int64)
+    sk = Skeleton(tuple(str(j) for j in range(n)), par, off, tuple(() for _ in range(n)))
+    rest = Motion(sk, np.tile([1.0, 0.0, 0.0, 0.0], (1, n, 1)), off[None].copy(), 1.0)
     y = world_positions(rest)[0, :, 1]
     height = float(y.max() - y.min())
-    return height if height > 0 else float(np.linalg.norm(skeleton.offsets, axis=-1).sum()) or 1.0
+    return height if height > 0 else float(np.linalg.norm(off, axis=-1).sum()) or 1.0
 
 
 def local_positions(motion: Motion) -> np.ndarray:
