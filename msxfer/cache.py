@@ -10,6 +10,9 @@ import hashlib
 import os
 import sys
 from pathlib import Path
+from typing import Callable, TypeVar
+
+T = TypeVar("T")
 
 
 def cache_dir() -> Path:
@@ -33,3 +36,25 @@ def cache_file(kind: str, source: str | Path, suffix: str = ".pt") -> Path:
     p = Path(source)
     key = hashlib.sha256(str(p.resolve()).encode()).hexdigest()[:12]
     return cache_dir() / kind / f"{p.stem}-{key}{suffix}"
+
+
+def load_or_build(path: Path | None, load: Callable[[Path], T | None], build: Callable[[], T],
+                  save: Callable[[T, Path], None], log: Callable[[str], None], label: str) -> tuple[T, str]:
+    """What is cached at ``path`` when ``load`` accepts it (its own fingerprint check), else what
+    ``build`` makes, saved when possible. Returns it and what happened: ``"reused"``, ``"trained"``,
+    ``"trained (not cached)"`` or ``"trained (not cached: why)"``: an unwritable cache keeps it in memory."""
+    if path is not None:
+        found = load(path)
+        if found is not None:
+            log(f"{label}: reusing {path}")
+            return found, "reused"
+    made = build()
+    if path is None:
+        return made, "trained (not cached)"
+    try:
+        save(made, path)
+    except OSError as e:
+        log(f"{label}: cannot write {path} ({e.strerror or e}); keeping it in memory")
+        return made, f"trained (not cached: {e.strerror or e})"
+    log(f"{label}: saved {path} ({getattr(made, 'info', {}).get('seconds', '?')} s)")
+    return made, "trained"

@@ -30,7 +30,7 @@ from torch import nn
 from . import features as feat
 from .data import DataError, Labelled, pad_reflect, windows
 from .motion import Motion, Skeleton, local_positions, skeleton_height  # noqa: F401 (skeleton_height: also here)
-from .cache import cache_file
+from .cache import cache_file, load_or_build
 from .fileio import atomic_path
 
 FORMAT = "msxfer-judge"
@@ -288,22 +288,12 @@ def load_or_train(path: Path | None, items: list[Labelled], motions: Callable[[]
     """
     log = log or _stderr
     expected = fingerprint(items, config)
-    if path is not None:
-        judge = load_cached(path, expected)
-        if judge is not None:
-            log(f"judge: reusing {path}")
-            return judge, "reused"
-    log(f"judge: training on {len(items)} real training clips (seed {config.seed})")
-    judge = train_judge(items, motions(), config, log)
-    if path is None:
-        return judge, "trained (not cached)"
-    try:
-        save_judge(judge, path)
-    except OSError as e:
-        log(f"judge: cannot write {path} ({e.strerror or e}); keeping it in memory")
-        return judge, f"trained (not cached: {e.strerror or e})"
-    log(f"judge: saved {path} ({judge.info['seconds']} s)")
-    return judge, "trained"
+
+    def build() -> Judge:
+        log(f"judge: training on {len(items)} real training clips (seed {config.seed})")
+        return train_judge(items, motions(), config, log)
+
+    return load_or_build(path, lambda p: load_cached(p, expected), build, save_judge, log, "judge")
 
 
 def _stderr(msg: str) -> None:

@@ -27,7 +27,7 @@ from typing import Callable
 import numpy as np
 
 from .. import judge as conv_judge
-from ..cache import cache_file
+from ..cache import cache_file, load_or_build
 from ..data import Labelled
 from ..fileio import atomic_path
 from ..judge import Judge, JudgeError
@@ -180,22 +180,12 @@ def load_or_train(spec: JudgeSpec, path: Path | None, items: list[Labelled],
     """The cached judge when its fingerprint matches, else a newly trained one (saved when possible).
     ``motions`` is called only when training is needed. Returns the judge and what happened."""
     expected = fingerprint(spec, items)
-    if path is not None:
-        judge = load_cached(path, expected)
-        if judge is not None:
-            log(f"judge {spec.name}: reusing {path}")
-            return judge, "reused"
-    log(f"judge {spec.name}: training on {len(items)} real training clips")
-    judge = train_panel_judge(spec, items, motions())
-    if path is None:
-        return judge, "trained (not cached)"
-    try:
-        save(judge, path)
-    except OSError as e:
-        log(f"judge {spec.name}: cannot write {path} ({e.strerror or e}); keeping it in memory")
-        return judge, f"trained (not cached: {e.strerror or e})"
-    log(f"judge {spec.name}: saved {path} ({judge.info['seconds']} s)")
-    return judge, "trained"
+
+    def build() -> PanelJudge:
+        log(f"judge {spec.name}: training on {len(items)} real training clips")
+        return train_panel_judge(spec, items, motions())
+
+    return load_or_build(path, lambda p: load_cached(p, expected), build, save, log, f"judge {spec.name}")
 
 
 @dataclass
