@@ -185,14 +185,20 @@ def fingerprint(items: list[Labelled], config: JudgeConfig) -> str:
     return h.hexdigest()[:16]
 
 
+def training_labels(items: list[Labelled], who: str) -> tuple[list[str], list[str]]:
+    """The style and content names a judge learns from ``items`` (sorted); raises JudgeError for fewer
+    than 2 styles."""
+    styles = sorted({it.style for it in items})
+    if len(styles) < 2:
+        raise JudgeError(f"{who} needs training clips of at least 2 styles (found {len(styles)})")
+    return styles, sorted({it.content for it in items if it.content})
+
+
 def train_judge(items: list[Labelled], motions: list[Motion], config: JudgeConfig = JudgeConfig(),
                 log: Callable[[str], None] | None = None) -> Judge:
     """Train the style and content classifiers on ``motions`` (real training clips) labelled by ``items``."""
     t0 = time.perf_counter()
-    styles = sorted({it.style for it in items})
-    contents = sorted({it.content for it in items if it.content})
-    if len(styles) < 2:
-        raise JudgeError(f"the judge needs training clips of at least 2 styles (found {len(styles)})")
+    styles, contents = training_labels(items, "the judge")
     seqs = [clip_features(m, config.fps, config.window) for m in motions]
     allx = np.concatenate(seqs)
     mean, std = allx.mean(0), allx.std(0)

@@ -126,10 +126,7 @@ def fingerprint(spec: JudgeSpec, items: list[Labelled]) -> str:
 def train_panel_judge(spec: JudgeSpec, items: list[Labelled], motions: list[Motion]) -> PanelJudge:
     """Fit the style and content classifiers of ``spec`` on the windows of real training clips."""
     t0 = time.perf_counter()
-    styles = sorted({it.style for it in items})
-    contents = sorted({it.content for it in items if it.content})
-    if len(styles) < 2:
-        raise JudgeError(f"judge {spec.name} needs training clips of at least 2 styles (found {len(styles)})")
+    styles, contents = conv_judge.training_labels(items, f"judge {spec.name}")
     wins = [window_vectors(m, spec.representation, spec.train_stride) for m in motions]
     x = np.concatenate(wins)
     clip = np.repeat(np.arange(len(items)), [len(w) for w in wins])
