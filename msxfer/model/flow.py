@@ -177,8 +177,10 @@ class MPFN(nn.Module):
                     out[i] = res
         return out  # type: ignore[return-value]
 
-    def _padded_pass(self, items, rs, part, frames, padded, encode):
-        """One pass of the clips ``part``, zero-padded to ``padded`` model frames."""
+    def _padded_pass(self, items: list[Tensor], rs: list[Tensor | None], part: list[int], frames: list[int],
+                     padded: int, encode: bool) -> list[Tensor]:
+        """One pass of the clips ``items[part]`` (``frames``: each clip's model frames), zero-padded
+        to ``padded`` model frames; each result cut back to its own length."""
         first = items[part[0]]
         width = padded if encode else self.temporal.flow_frames(padded)
         batch = first.new_zeros(len(part), first.shape[0], width)  # (B, C or C', width)
