@@ -75,6 +75,8 @@ def main(debug: bool) -> None:
 @click.option("--window", default=32, show_default=True, help="Clip length in model frames.")
 @click.option("--stride", default=8, show_default=True, help="Frames between clip starts.")
 @click.option("--holdout-style", multiple=True, help="Leave this style out of training (repeatable).")
+@click.option("--holdout-content", multiple=True,
+              help="Leave this action (content label) out of training (repeatable).")
 @click.option("--pattern", default=None, help="File-name regex with (?P<style>...) [and (?P<content>...)]; "
               "default: the folder's MANIFEST.tsv, else '{style}_{content}_...'.")
 @click.option("--split-column", default=None, help="Manifest column with train/test (default: split or aberman_split).")
@@ -82,14 +84,15 @@ def main(debug: bool) -> None:
 @click.option("--force", is_flag=True, help="Overwrite an existing output file.")
 @click.option("--json", "as_json", is_flag=True, help="Machine-readable summary on stdout.")
 @friendly
-def preprocess(data_dirs, output, fps, window, stride, holdout_style, pattern, split_column, test_fraction,
-               force, as_json):
+def preprocess(data_dirs, output, fps, window, stride, holdout_style, holdout_content, pattern, split_column,
+               test_fraction, force, as_json):
     """Turn labelled BVH folders into a clip dataset for training."""
     from .data import TEST, TRAIN, VALIDATION, preprocess as run
 
     if output.exists() and not force:
         raise click.ClickException(f"{output}: already exists (use --force to overwrite)")
-    ds = run(list(data_dirs), fps, window, stride, tuple(holdout_style), pattern, split_column, test_fraction)
+    ds = run(list(data_dirs), fps, window, stride, tuple(holdout_style), pattern, split_column, test_fraction,
+             holdout_contents=tuple(holdout_content))
     ds.save(output)
     summary = dict(output=str(output), files=len(ds.files), clips=len(ds.x),
                    train_clips=int((ds.split == TRAIN).sum()), test_clips=int((ds.split == TEST).sum()),

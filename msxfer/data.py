@@ -229,8 +229,12 @@ def pad_reflect(motion: Motion, length: int) -> Motion:
 def preprocess(data_dirs: list[Path], fps: float = 30.0, window: int = 32, stride: int = 8,
                holdout_styles: tuple[str, ...] = (), pattern: str | None = None,
                split_column: str | None = None, test_fraction: float = 0.1, seed: int = 0,
-               progress: bool = True) -> ClipDataset:
-    """Turn labelled BVH folders into a ``ClipDataset`` (normaliser fitted on the training split)."""
+               progress: bool = True, holdout_contents: tuple[str, ...] = ()) -> ClipDataset:
+    """Turn labelled BVH folders into a ``ClipDataset`` (normaliser fitted on the training split).
+
+    ``holdout_styles`` / ``holdout_contents``: training files of these styles or actions are kept
+    out of training (split HELDOUT), so a checkpoint can be measured on a style or an action it
+    never saw; validation and test files stay what they are."""
     items = [it for d in data_dirs for it in label_files(Path(d), pattern, split_column)]
     motions = []
     for it in tqdm(items, desc="reading", unit="file", disable=not progress, file=sys.stderr):
@@ -243,6 +247,10 @@ def preprocess(data_dirs: list[Path], fps: float = 30.0, window: int = 32, strid
         raise DataError(f"--holdout-style {', '.join(unknown)}: not a style of this data "
                         f"(styles: {', '.join(styles)})")
     contents = sorted({it.content for it in items if it.content})
+    unknown = sorted(set(holdout_contents) - set(contents))
+    if unknown:
+        raise DataError(f"--holdout-content {', '.join(unknown)}: not an action of this data "
+                        f"(actions: {', '.join(contents) or 'none labelled'})")
     splits = assign_splits(items, test_fraction, seed)
     cols = {k: [] for k in ("x", "r", "style", "content", "clip_file", "split")}
     skipped = []
@@ -254,7 +262,8 @@ def preprocess(data_dirs: list[Path], fps: float = 30.0, window: int = 32, strid
         if not starts:
             skipped.append(it.path.name)
         # validation before held out: the validation files are the same with or without a holdout
-        code = SPLIT_CODES[sp] if sp != "train" else (HELDOUT if it.style in holdout_styles else TRAIN)
+        held = it.style in holdout_styles or it.content in holdout_contents
+        code = SPLIT_CODES[sp] if sp != "train" else (HELDOUT if held else TRAIN)
         for s in starts:
             cols["x"].append(x[:, s:s + window])
             cols["r"].append(r[:, s:s + window])
@@ -269,7 +278,9 @@ def preprocess(data_dirs: list[Path], fps: float = 30.0, window: int = 32, strid
     if not train.any():
         raise DataError("the training split is empty")
     meta = dict(fps=fps, window=window, stride=stride, tj=tj, pad_short="reflect", holdout_styles=list(holdout_styles),
-                skipped_short=skipped, fingerprint=_fingerprint(items, fps, window, stride, holdout_styles, "validation split 1"),
+                holdout_contents=list(holdout_contents), skipped_short=skipped,
+                fingerprint=_fingerprint(items, fps, window, stride, holdout_styles, "validation split 1",
+                                         *(("contents",) + tuple(holdout_contents) if holdout_contents else ())),
                 validation_files=[it.path.name for it, sp in zip(items, splits) if sp == "validation"],
                 sources=[str(Path(d)) for d in data_dirs])
     return ClipDataset(**arr, files=[str(it.path) for it in items], style_names=styles,

@@ -306,7 +306,8 @@ def make_checkpoint(model: MPFN, ds: ClipDataset, train_config: dict, step: int,
     return Checkpoint(model, model.cfg, ds.x_norm, ds.r_norm, ds.skeleton, float(ds.meta["fps"]),
                       int(ds.meta["window"]), int(ds.meta["tj"]), list(ds.style_names), bank,
                       train_config, step, ds.meta.get("fingerprint", ""),
-                      {"holdout_styles": ds.meta.get("holdout_styles", []), "style_channels": int(style_channels)},
+                      {"holdout_styles": ds.meta.get("holdout_styles", []),
+                       "holdout_contents": ds.meta.get("holdout_contents", []), "style_channels": int(style_channels)},
                       style_map=style_map)
 
 

@@ -105,6 +105,21 @@ def test_holdout_style_leaves_no_strutting_clip_in_train(xia_dir, xia_ds):
     assert _clip_files(ds, VALIDATION) == _clip_files(xia_ds, VALIDATION)
 
 
+def test_holdout_content_leaves_no_kick_in_train(xia_dir, xia_ds):
+    ds = preprocess([xia_dir], holdout_contents=("kick",), progress=False)
+    k = ds.content_names.index("kick")
+    assert not ((ds.content == k) & (ds.split == TRAIN)).any()
+    assert ((ds.content == k) & (ds.split == HELDOUT)).any()
+    # the other actions train as before; validation and test files are what they were
+    assert ((ds.content != k) & (ds.split == TRAIN)).sum() == ((xia_ds.content != k) & (xia_ds.split == TRAIN)).sum()
+    assert _clip_files(ds, VALIDATION) == _clip_files(xia_ds, VALIDATION)
+    assert ((ds.content == k) & (ds.split == TEST)).sum() == ((xia_ds.content == k) & (xia_ds.split == TEST)).sum()
+    assert ds.meta["holdout_contents"] == ["kick"]
+    assert ds.meta["fingerprint"] != xia_ds.meta["fingerprint"]
+    with pytest.raises(DataError, match="--holdout-content dance: not an action"):
+        preprocess([xia_dir], holdout_contents=("dance",), progress=False)
+
+
 def test_bandai_labels_from_its_manifest(bandai_dir):
     ds = preprocess([bandai_dir], progress=False)
     # the manifest also lists a take that is absent from the snapshot (over 4 MiB)

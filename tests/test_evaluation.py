@@ -210,7 +210,8 @@ def test_report_files_exist_and_parse(run):
         assert im.size[1] == 3 * 200
     assert len(report["figures"]["curves"]) == 2
     tsv = (out / "transfers.tsv").read_text().splitlines()
-    assert len(tsv) == 1 + 2 * result["transfer"]["transfers"]  # the checkpoint's, then the no-flow baseline's
+    # the checkpoint's, the no-flow baseline's, then the ceiling's (strength 1, pairs with a same-action clip)
+    assert len(tsv) == 1 + 2 * result["transfer"]["transfers"] + result["panel"]["ceiling_pairs"]
 
 
 # ------------------------------------------------------------------------------------ the CLI
@@ -246,6 +247,11 @@ def test_report_leads_with_the_worst_judge_of_the_panel(run):
     summary = md[md.index("## Summary"):md.index("## Panel of judges")]
     assert summary.index("worst judge") < summary.index("conv-net judge ceiling")
     assert "no flow: AdaIN on the input features (baseline)" in md
+    # the invariants' ceiling: at strength 1 only, for the pairs that have a same-action clip of the style
+    assert [t["strength"] for t in panel["ceiling"]] == [1.0] and panel["ceiling_pairs"] >= 2
+    assert panel["ceiling_headline"][0]["style"] == min(
+        v["style_accuracy"] for v in panel["ceiling"][0]["judges"].values())
+    assert "ceiling: a real clip of the style on the content's timing" in md
     tsv = (out / "transfers.tsv").read_text().splitlines()
     assert "style:spectrum-svm" in tsv[0].split("\t")
 

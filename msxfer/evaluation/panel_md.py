@@ -10,7 +10,8 @@ WORST = "**worst judge**"
 def summary_rows(panel: dict) -> list[tuple[str, str]]:
     """(metric, value) pairs of the headline: the worst judge per strength, model and baseline."""
     out = []
-    for key, label in (("headline", "checkpoint"), ("no_flow_headline", "no-flow baseline")):
+    for key, label in (("headline", "checkpoint"), ("no_flow_headline", "no-flow baseline"),
+                       ("ceiling_headline", "ceiling of the invariants")):
         for h in panel.get(key, []):
             out.append((f"{label}, strength {h['strength']:g}: worst judge's style / content kept ({panel['split']})",
                         f"{pct(h['style'])} ({h['style_judge']}) / {pct(h['content'])} ({h['content_judge']})"))
@@ -28,7 +29,15 @@ def markdown(panel: dict) -> list[str]:
     models = [("checkpoint", panel["model"])]
     if "no_flow" in panel:
         models.append(("no flow: AdaIN on the input features (baseline)", panel["no_flow"]))
+    if "ceiling" in panel:
+        models.append(("ceiling: a real clip of the style on the content's timing, path and steps", panel["ceiling"]))
     lines += ["", "### Style / content kept, per judge", ""] + _overview(panel["judges"], models)
+    if "ceiling" in panel:
+        lines += ["", f"The ceiling row ({panel['ceiling_pairs']} pairs of the split that have another clip of the "
+                  "target style with the content's action) is the best any output that keeps the content's timing, "
+                  "root path and foot contacts could score: that real clip's joint rotations, time-warped onto the "
+                  "content's frames, on the content's root path and heading, feet locked "
+                  "(`msxfer/evaluation/ceiling.py`). Read a transfer's figures against it."]
     lines += ["", "### Style per target style", "",
               "Share of the transfers to each target style that the judge reads as that style.", ""]
     lines += _per_style(panel["judges"], models)

@@ -20,8 +20,8 @@ from ..data import DataError
 from ..judge import Judge, JudgeConfig, judge_path
 from ..model.adain import style_stats
 from ..transfer import encode_motion, min_frames
+from . import ceiling, plots, report, transfers, verdicts
 from . import metrics as M
-from . import plots, report, transfers, verdicts
 from .baseline import NAME as NO_FLOW, no_flow_checkpoint
 from .panel import PANEL, JudgeSpec, build_panel
 from .dataset import Clip, Split, load_split
@@ -48,6 +48,7 @@ class EvalConfig:
     split: str = "test"  # or "validation": choose on it, touch the test split once
     panel: tuple[JudgeSpec, ...] = PANEL  # beside the conv-net judge
     no_flow_baseline: bool = True  # also score AdaIN on the input features, no flow
+    ceiling: bool = True  # also score the invariants' ceiling (``ceiling.rows``)
 
 
 def evaluate(data_dir: str | Path, out_dir: str | Path, checkpoint: str | Path | None = None,
@@ -97,15 +98,17 @@ def _evaluate(data_dir: Path, out: Path, checkpoint, config: EvalConfig, progres
     result["transfer"]["foot_lock"] = config.foot_lock
     clock.lap("transfer matrix")
     base_rows = _no_flow_rows(split, ck, members, read, config, progress) if config.no_flow_baseline else []
-    result["panel"] = panel_result(members, split, rows, base_rows, config)
     clock.lap("no-flow baseline")
+    top_rows = ceiling.rows(split.test, members) if config.ceiling else []
+    result["panel"] = panel_result(members, split, rows, base_rows, config, top_rows)
+    clock.lap("ceiling")
     result["content_consistency"] = transfers.content_consistency(
         split.test, stats, ck, config.cc_fps, config.cc_max_frames, progress=progress, foot_lock=config.foot_lock)
     clock.lap("content consistency")
     result["figures"] = _figures(out, split, stats, ck, rows, config)
     clock.lap("figures")
     result["seconds"] = clock.laps | {"total": clock.total}
-    report.write(out, result, rows + base_rows)
+    report.write(out, result, rows + base_rows + top_rows)
     log(f"evaluate: report in {out} ({clock.total} s)")
     return result
 
@@ -150,9 +153,11 @@ def _no_flow_rows(split: Split, ck: Checkpoint, members: list, read: Callable[[]
     return rows
 
 
-def panel_result(members: list, split: Split, rows: list[dict], base_rows: list[dict], config: EvalConfig) -> dict:
+def panel_result(members: list, split: Split, rows: list[dict], base_rows: list[dict], config: EvalConfig,
+                 ceiling_rows: list[dict] | None = None) -> dict:
     """``report.json``'s ``panel``: the judges (with their ceilings on real clips of the split), the
-    tables of the model and of the no-flow baseline, and the worst judge per strength (the headline)."""
+    tables of the model, of the no-flow baseline and of the invariants' ceiling (strength 1 only),
+    and the worst judge per strength (the headline)."""
     names = [m.name for m in members]
     judges = [dict(name=m.name, description=m.description, status=m.status, cache=m.cache,
                    fingerprint=m.fingerprint, trained=m.info, real_clips=verdicts.ceiling(m, split.test),
@@ -162,6 +167,10 @@ def panel_result(members: list, split: Split, rows: list[dict], base_rows: list[
     if base_rows:
         out["no_flow"] = verdicts.panel_tables(base_rows, names, config.strengths)
         out["no_flow_headline"] = verdicts.headline(out["no_flow"])
+    if ceiling_rows:
+        out["ceiling"] = verdicts.panel_tables(ceiling_rows, names, (1.0,))
+        out["ceiling_headline"] = verdicts.headline(out["ceiling"])
+        out["ceiling_pairs"] = len(ceiling_rows)
     return out
 
 

@@ -1,0 +1,236 @@
+"""Which statistics AdaIN should swap, chosen on the validation split and scored by the whole panel.
+
+    python benchmarks/style_bands.py [--checkpoint CKPT] [--data ../shared/data/xia] [--rules ...]
+                                     [--strength 1] [--split validation]
+
+Every rule styles the same transfers as ``evaluate`` (each validation content x each style, the
+style from a clip of another content, foot lock on) and the panel's four judges score them; the
+worst judge is the figure that counts. Rules:
+
+  checkpoint      what ``msxfer transfer`` does today (whole-clip mean and std, style offsets)
+  bands-K         the latent cut into K frequency bands (``model.bands``); each band's per-channel
+                  std, and the mean, moved by style offsets fitted on the training files' band
+                  statistics (``style_offsets``), as the checkpoint's are on whole-clip statistics
+  plain-bands-K   the style clip's own band statistics (the paper's AdaIN, per band)
+  nf-...          the same, with no flow (AdaIN on the normalised input features: the baseline)
+
+Offsets are fitted here on the training files proper (never validation or test files).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+import importlib  # noqa: E402
+from msxfer.bvh import read_bvh  # noqa: E402
+from msxfer.checkpoint import load_checkpoint  # noqa: E402
+from msxfer.evaluation.baseline import no_flow_checkpoint  # noqa: E402
+from msxfer.evaluation.dataset import load_split  # noqa: E402
+from msxfer.evaluation.panel import build_panel  # noqa: E402
+from msxfer.evaluation.transfers import choose_style_clips  # noqa: E402
+from msxfer.judge import JudgeConfig, judge_path  # noqa: E402
+from msxfer.model.adain import style_stats  # noqa: E402
+from msxfer.style_offsets import fit_style_map  # noqa: E402
+
+TR = importlib.import_module("msxfer.transfer")
+FOOT_LOCK = "--no-foot-lock" not in sys.argv
+if not FOOT_LOCK:
+    sys.argv.remove("--no-foot-lock")
+ROOT = Path(__file__).resolve().parent.parent
+
+
+# ---- band statistics (prototype) ----
+def lowpass(z: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian low-pass of ``z (C, T)`` along time, edges reflected."""
+    r = int(np.ceil(3 * sigma))
+    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
+    k /= k.sum()
+    T = z.shape[1]
+    idx = np.arange(-r, T + r)
+    idx = np.abs(idx)
+    idx = np.where(idx >= T, 2 * (T - 1) - idx, idx)
+    idx = np.clip(idx, 0, T - 1)
+    zp = z[:, idx]
+    out = np.zeros_like(z)
+    for i, w in enumerate(k):
+        out += w * zp[:, i:i + T]
+    return out
+
+
+def bands(z: np.ndarray, sigmas: tuple[float, ...]) -> tuple[np.ndarray, list[np.ndarray]]:
+    """``z (C, T)`` = mean + sum of bands (finest first)."""
+    mean = z.mean(1, keepdims=True)
+    parts, prev = [], z
+    for s in sigmas:
+        low = lowpass(z, s)
+        parts.append(prev - low)
+        prev = low
+    parts.append(prev - mean)
+    return mean, parts
+
+
+def band_stats(z: np.ndarray, sigmas) -> tuple[np.ndarray, np.ndarray]:
+    mean, parts = bands(z, sigmas)
+    std = np.stack([np.sqrt(p.var(1) + 1e-5) for p in parts], 1)  # (C, K)
+    return mean[:, 0], std
+
+
+def band_adain(z: np.ndarray, sigmas, mean_t: np.ndarray, std_t: np.ndarray) -> np.ndarray:
+    mean, parts = bands(z, sigmas)
+    out = np.repeat(mean_t[:, None], z.shape[1], 1)
+    for k, p in enumerate(parts):
+        s = np.sqrt(p.var(1) + 1e-5)
+        out = out + p * (std_t[:, k] / s)[:, None]
+    return out
+
+
+SIGMAS = {1: (), 2: (2.0,), 3: (1.0, 4.0), 4: (1.0, 2.0, 6.0), 5: (1.0, 2.0, 4.0, 8.0)}
+
+
+def latent(ck, motion, name):
+    p = TR.prepare(motion, ck, name)
+    z = TR.encode_many(ck, [(p.x, p.r)])[0]
+    return p, z
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--checkpoint", default=None)
+    ap.add_argument("--data", default=str(ROOT.parent / "shared" / "data" / "xia"))
+    ap.add_argument("--rules", default="checkpoint,bands-3")
+    ap.add_argument("--strength", type=float, default=1.0)
+    ap.add_argument("--split", default="validation")
+    ap.add_argument("--limit", type=int, default=0, help="every Nth content only (quick looks)")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    warnings.simplefilter("ignore")
+    t0 = time.time()
+    ck = load_checkpoint(args.checkpoint)
+    split = load_split(Path(args.data), split=args.split)
+    clips = split.test[::args.limit] if args.limit else split.test
+    train_motions = {}
+
+    def read():
+        if not train_motions:
+            train_motions["m"] = [read_bvh(it.path) for it in split.train]
+        return train_motions["m"]
+    members = build_panel(split, judge_path(ck.path), JudgeConfig(), read, lambda s: None)
+    pick = choose_style_clips(clips, 0)
+    styles = sorted({c.style for c in clips})
+    nf = {}
+    print(f"{len(clips)} {args.split} contents x {len(styles)} styles at strength {args.strength:g} "
+          f"({time.time() - t0:.0f} s to load)", flush=True)
+    for rule in args.rules.split(","):
+        t1 = time.time()
+        base_ck = ck
+        r = rule
+        if r.startswith("nf-"):
+            if "ck" not in nf:
+                nf["ck"] = no_flow_checkpoint(ck, split.train, read())
+            base_ck, r = nf["ck"], r[3:]
+        outs, rows = run_rule(r, base_ck, clips, split, read, pick, styles, args.strength)
+        score(rule, members, outs, rows, styles, time.time() - t1)
+
+
+def train_band_map(ck, split, read, sigmas):
+    styles = list(ck.style_map.classes) if ck.style_map is not None else sorted({it.style for it in split.train})
+    contents = sorted({it.content for it in split.train if it.content})
+    M, S, si, ci = [], [], [], []
+    for it, m in zip(split.train, read()):
+        if it.style not in styles:
+            continue
+        try:
+            _, z = latent(ck, m, it.path.name)
+        except TR.TransferError:
+            continue
+        mean, std = band_stats(z.double().numpy(), sigmas)
+        M.append(mean)
+        S.append(std.T.reshape(-1))  # band-major
+        si.append(styles.index(it.style))
+        ci.append(contents.index(it.content) if it.content else -1)
+    return fit_style_map(np.stack(M), np.stack(S), np.array(si), np.array(ci), styles, contents)
+
+
+def map_target(smap, mean, std, weights):
+    from msxfer.style_offsets import _softmax  # noqa: F401
+    f = np.concatenate([mean, np.log(std.T.reshape(-1))])
+    q = smap.action_probabilities(f)
+    move = np.einsum("k,s,skd->d", q, weights - smap.probabilities(f), smap.cells)
+    g = f + move
+    C = len(mean)
+    return g[:C], np.exp(g[C:]).reshape(-1, C).T
+
+
+def run_rule(rule, ck, clips, split, read, pick, styles, strength):
+    prepared = [latent(ck, c.motion, c.name) for c in clips]
+    rec = TR.decode_many(ck, [(z, p.r, p.x.shape[-1]) for p, z in prepared])
+    outs, rows = [], []
+    if rule == "checkpoint":
+        stats = [TR.style_from_motions([(c.motion, c.name)], ck) for c in clips]
+        for i, c in enumerate(clips):
+            p, z = prepared[i]
+            zs = []
+            for s in styles:
+                st = stats[pick[(i, s)]]
+                zs.append(TR.adain(z[None], *TR.target_stats(z[None], st, ck), strength,
+                                   channels=TR.style_channel_mask(ck))[0])
+            dec = TR.decode_many(ck, [(zz, p.r, p.x.shape[-1]) for zz in zs])
+            for s, d in zip(styles, dec):
+                outs.append(TR.finish(p, (d, rec[i]), ck, FOOT_LOCK))
+                rows.append((c, s))
+        return outs, rows
+    plain = rule.startswith("plain-")
+    K = int(rule.split("-")[-1])
+    sig = SIGMAS[K]
+    zn = [z.double().numpy() for _, z in prepared]
+    bs = [band_stats(z, sig) for z in zn]
+    smap = None if plain else train_band_map(ck, split, read, sig)
+    weights = None if plain else [smap.probabilities(np.concatenate([m, np.log(s.T.reshape(-1))])) for m, s in bs]
+    dtype = prepared[0][1].dtype
+    for i, c in enumerate(clips):
+        p, z = prepared[i]
+        zs = []
+        for s in styles:
+            j = pick[(i, s)]
+            if plain:
+                mt, st = bs[j]
+            else:
+                mt, st = map_target(smap, *bs[i], weights[j])
+            styled = band_adain(zn[i], sig, mt, st)
+            zz = strength * styled + (1 - strength) * zn[i]
+            zs.append(torch.as_tensor(zz, dtype=dtype))
+        dec = TR.decode_many(ck, [(zz, p.r, p.x.shape[-1]) for zz in zs])
+        for s, d in zip(styles, dec):
+            outs.append(TR.finish(p, (d, rec[i]), ck, FOOT_LOCK))
+            rows.append((c, s))
+    return outs, rows
+
+
+def score(rule, members, outs, rows, styles, secs):
+    cells = []
+    worst_s, worst_c = 1.0, 1.0
+    per_style_worst = {s: 1.0 for s in styles}
+    for m in members:
+        ps, pc = m.judge.predict(outs)
+        hit = np.array([p == s for p, (c, s) in zip(ps, rows)])
+        known = [(p, c.content) for p, (c, s) in zip(pc or [], rows) if c.content in m.judge.content_names]
+        kept = np.mean([a == b for a, b in known]) if known else float("nan")
+        own = np.mean([p == c.style for p, (c, s) in zip(ps, rows) if s != c.style])
+        cells.append(f"{m.name} {hit.mean():.1%}/{kept:.1%} (own {own:.0%})")
+        worst_s, worst_c = min(worst_s, hit.mean()), min(worst_c, kept)
+        for s in styles:
+            per_style_worst[s] = min(per_style_worst[s], hit[[t == s for _, t in rows]].mean())
+    print(f"{rule:18s} worst {worst_s:.1%} / {worst_c:.1%} | " + " | ".join(cells)
+          + f" | {secs:.0f} s", flush=True)
+    print("   per style (worst): " + " ".join(f"{s} {v:.0%}" for s, v in per_style_worst.items()), flush=True)
+
+
+if __name__ == "__main__":
+    main()
