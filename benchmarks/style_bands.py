@@ -43,6 +43,9 @@ TR = importlib.import_module("msxfer.transfer")
 FOOT_LOCK = "--no-foot-lock" not in sys.argv
 if not FOOT_LOCK:
     sys.argv.remove("--no-foot-lock")
+BY_ACTION = "--by-action" in sys.argv
+if BY_ACTION:
+    sys.argv.remove("--by-action")
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -132,8 +135,10 @@ def main() -> None:
         base_ck = ck
         r = rule
         if r.startswith("nf-"):
-            if "ck" not in nf:
-                nf["ck"] = no_flow_checkpoint(ck, split.train, read())
+            if "ck" not in nf:  # offsets fitted without the checkpoint's held-out actions, as its own were
+                held = set(ck.extra.get("holdout_contents", []))
+                kept = [(it, m) for it, m in zip(split.train, read()) if it.content not in held]
+                nf["ck"] = no_flow_checkpoint(ck, [it for it, _ in kept], [m for _, m in kept])
             base_ck, r = nf["ck"], r[3:]
         outs, rows = run_rule(r, base_ck, clips, split, read, pick, styles, args.strength)
         score(rule, members, outs, rows, styles, time.time() - t1)
@@ -172,8 +177,18 @@ def run_rule(rule, ck, clips, split, read, pick, styles, strength):
     prepared = [latent(ck, c.motion, c.name) for c in clips]
     rec = TR.decode_many(ck, [(z, p.r, p.x.shape[-1]) for p, z in prepared])
     outs, rows = [], []
-    if rule == "checkpoint":
+    if rule.startswith("checkpoint"):
         stats = [TR.style_from_motions([(c.motion, c.name)], ck) for c in clips]
+        if rule != "checkpoint":
+            for c, st in zip(clips, stats):
+                w = st.weights
+                if rule == "checkpoint-named":  # what ``--style NAME`` gives: the true style, one-hot
+                    st.weights = ck.style_map.named(c.style)
+                elif rule == "checkpoint-sharp":  # the style clip's most likely style, one-hot
+                    st.weights = np.eye(len(w))[int(np.argmax(w))]
+                elif rule.startswith("checkpoint-t"):  # temperature: w ** (1/t), renormalised
+                    t = float(rule[len("checkpoint-t"):])
+                    st.weights = w ** (1 / t) / (w ** (1 / t)).sum()
         for i, c in enumerate(clips):
             p, z = prepared[i]
             zs = []
@@ -186,6 +201,8 @@ def run_rule(rule, ck, clips, split, read, pick, styles, strength):
                 outs.append(TR.finish(p, (d, rec[i]), ck, FOOT_LOCK))
                 rows.append((c, s))
         return outs, rows
+    if rule == "residual":
+        return run_residual(ck, clips, split, read, pick, styles, strength, prepared, rec)
     plain = rule.startswith("plain-")
     K = int(rule.split("-")[-1])
     sig = SIGMAS[K]
@@ -213,6 +230,59 @@ def run_rule(rule, ck, clips, split, read, pick, styles, strength):
     return outs, rows
 
 
+def additive(f, s_idx, c_idx, n_s, n_c):
+    """Least squares f ~ mu + A[s] + B[k], A and B centred: (mu, A (n_s, D), B (n_c, D))."""
+    X = np.zeros((len(f), 1 + n_s + n_c))
+    X[:, 0] = 1
+    X[np.arange(len(f)), 1 + s_idx] = 1
+    X[np.arange(len(f)), 1 + n_s + c_idx] = 1
+    # centring constraints as extra rows (sum A = 0, sum B = 0)
+    C = np.zeros((2, X.shape[1]))
+    C[0, 1:1 + n_s] = 1
+    C[1, 1 + n_s:] = 1
+    coef, *_ = np.linalg.lstsq(np.vstack([X, 1e3 * C]), np.vstack([f, np.zeros((2, f.shape[1]))]), rcond=None)
+    return coef[0], coef[1:1 + n_s], coef[1 + n_s:]
+
+
+def run_residual(ck, clips, split, read, pick, styles, strength, prepared, rec):
+    """f_target = f_c - p(f_c) @ A + (f_s - mu - q(f_s) @ B): the content's estimated style part out,
+    the style clip's whole residual after its action's mean (any style, seen or not) in."""
+    from msxfer.style_offsets import split_vector, stat_vector
+    smap = ck.style_map
+    names, actions = list(smap.classes), list(smap.actions)
+    F, si, ci = [], [], []
+    for it, m in zip(split.train, read()):
+        if it.style not in names or it.content not in actions:
+            continue
+        try:
+            st = TR.style_from_motions([(m, it.path.name)], ck)
+        except TR.TransferError:
+            continue
+        F.append(stat_vector(st.mean, st.std))
+        si.append(names.index(it.style))
+        ci.append(actions.index(it.content))
+    mu, A, B = additive(np.array(F), np.array(si), np.array(ci), len(names), len(actions))
+    stats = [TR.style_from_motions([(c.motion, c.name)], ck) for c in clips]
+    fs = [stat_vector(st.mean, st.std) for st in stats]
+    dtype = prepared[0][1].dtype
+    outs, rows = [], []
+    for i, c in enumerate(clips):
+        p, z = prepared[i]
+        zs = []
+        for s in styles:
+            j = pick[(i, s)]
+            part_s = fs[j] - mu - smap.action_probabilities(fs[j]) @ B
+            target = fs[i] - smap.probabilities(fs[i]) @ A + part_s
+            m, sd = split_vector(target)
+            zs.append(TR.adain(z[None], torch.as_tensor(m, dtype=dtype), torch.as_tensor(sd, dtype=dtype),
+                               strength)[0])
+        dec = TR.decode_many(ck, [(zz, p.r, p.x.shape[-1]) for zz in zs])
+        for s, d in zip(styles, dec):
+            outs.append(TR.finish(p, (d, rec[i]), ck, FOOT_LOCK))
+            rows.append((c, s))
+    return outs, rows
+
+
 def score(rule, members, outs, rows, styles, secs):
     cells = []
     worst_s, worst_c = 1.0, 1.0
@@ -230,6 +300,18 @@ def score(rule, members, outs, rows, styles, secs):
     print(f"{rule:18s} worst {worst_s:.1%} / {worst_c:.1%} | " + " | ".join(cells)
           + f" | {secs:.0f} s", flush=True)
     print("   per style (worst): " + " ".join(f"{s} {v:.0%}" for s, v in per_style_worst.items()), flush=True)
+    if BY_ACTION:
+        for action in sorted({c.content for c, _ in rows}):
+            sel = np.array([c.content == action for c, _ in rows])
+            cells, ws, wc = [], 1.0, 1.0
+            for m in members:
+                ps, pc = m.judge.predict([o for o, k in zip(outs, sel) if k])
+                sub = [r for r, k in zip(rows, sel) if k]
+                hit = np.mean([p == s for p, (c, s) in zip(ps, sub)])
+                kept = np.mean([p == c.content for p, (c, s) in zip(pc, sub)]) if pc is not None else float("nan")
+                ws, wc = min(ws, hit), min(wc, kept)
+                cells.append(f"{m.name} {hit:.0%}/{kept:.0%}")
+            print(f"   {action:6s} ({sel.sum():3d}) worst {ws:.1%} / {wc:.1%} | " + " | ".join(cells), flush=True)
 
 
 if __name__ == "__main__":
