@@ -19,6 +19,7 @@ Offsets are fitted here on the training files proper (never validation or test f
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 import sys
 import time
 import warnings
@@ -177,6 +178,9 @@ def run_rule(rule, ck, clips, split, read, pick, styles, strength):
     prepared = [latent(ck, c.motion, c.name) for c in clips]
     rec = TR.decode_many(ck, [(z, p.r, p.x.shape[-1]) for p, z in prepared])
     outs, rows = [], []
+    if rule == "checkpoint-A":  # one offset per style, whatever the action (the style map's A alone)
+        ck = replace(ck, style_map=action_free_map(ck, split, read))
+        rule = "checkpoint"
     if rule.startswith("checkpoint"):
         stats = [TR.style_from_motions([(c.motion, c.name)], ck) for c in clips]
         if rule != "checkpoint":
@@ -228,6 +232,29 @@ def run_rule(rule, ck, clips, split, read, pick, styles, strength):
             outs.append(TR.finish(p, (d, rec[i]), ck, FOOT_LOCK))
             rows.append((c, s))
     return outs, rows
+
+
+def action_free_map(ck, split, read):
+    """The checkpoint's style map with the per-action offsets replaced by the additive style offsets
+    A (fitted here on the training files' whole-clip latent statistics, held-out actions left out)."""
+    from msxfer.style_offsets import fit_offsets, stat_vector
+    smap = ck.style_map
+    held = set(ck.extra.get("holdout_contents", []))
+    names, actions = list(smap.classes), sorted({it.content for it in split.train if it.content not in held})
+    F, si, ci = [], [], []
+    for it, m in zip(split.train, read()):
+        if it.style not in names or it.content in held:
+            continue
+        try:
+            st = TR.style_from_motions([(m, it.path.name)], ck)
+        except TR.TransferError:
+            continue
+        F.append(stat_vector(st.mean, st.std))
+        si.append(names.index(it.style))
+        ci.append(actions.index(it.content) if it.content in actions else -1)
+    A = fit_offsets(np.array(F), np.array(si), np.array(ci), len(names))
+    return replace(smap, actions=[], action_coef=np.zeros((0, A.shape[1])), action_intercept=np.zeros(0),
+                   cells=A[:, None])
 
 
 def additive(f, s_idx, c_idx, n_s, n_c):
