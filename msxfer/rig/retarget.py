@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import rotations as rot
-from ..motion import Motion, Skeleton, forward_kinematics
+from ..motion import Motion, Skeleton, _levels, forward_kinematics
 from .axes import Axes, find_axes, rest_positions, world_axes
 from .frames import bone_frames, reference_pose
 from .roles import CHAINS, RigError, Roles, find_roles
@@ -151,10 +151,15 @@ def world_rotations(rotations: np.ndarray, parents: np.ndarray, need: np.ndarray
     """World rotations ``(T, J, 4)`` of local ``rotations (T, J, 4)`` (parents before children);
     with ``need (J,)`` bool, of those joints only (the others are left unset)."""
     world = np.empty_like(rotations)
-    for j, p in enumerate(parents):
-        if need is not None and not need[j]:
+    for level in _levels(tuple(int(p) for p in parents)):  # one product per depth (the same bits)
+        js = level if need is None else level[need[level]]
+        if not len(js):
             continue
-        world[:, j] = rotations[:, j] if p < 0 else rot.multiply(world[:, p], rotations[:, j])
+        ps = parents[js]
+        if ps[0] < 0:  # the roots
+            world[:, js] = rotations[:, js]
+        else:
+            world[:, js] = rot.multiply(world[:, ps], rotations[:, js])
     return world
 
 
@@ -193,13 +198,17 @@ def _locals(sk: Skeleton, target: dict[int, np.ndarray], fill: np.ndarray, t: in
     others the local rotations ``fill (J, 4)``."""
     world = np.empty((t, sk.n_joints, 4))
     local = np.empty_like(world)
-    for j, p in enumerate(sk.parents):
-        if j in target:
-            world[:, j] = target[j]
-            local[:, j] = world[:, j] if p < 0 else rot.multiply(rot.conjugate(world[:, p]), world[:, j])
-        else:
-            local[:, j] = fill[j]
-            world[:, j] = local[:, j] if p < 0 else rot.multiply(world[:, p], local[:, j])
+    for level in _levels(tuple(int(p) for p in sk.parents)):  # one product per depth (the same bits)
+        given = np.array([j in target for j in level], dtype=bool)
+        mine, rest = level[given], level[~given]
+        if len(mine):
+            world[:, mine] = np.stack([target[int(j)] for j in mine], axis=1)
+            ps = sk.parents[mine]
+            local[:, mine] = world[:, mine] if ps[0] < 0 else rot.multiply(rot.conjugate(world[:, ps]), world[:, mine])
+        if len(rest):
+            local[:, rest] = fill[rest]
+            ps = sk.parents[rest]
+            world[:, rest] = local[:, rest] if ps[0] < 0 else rot.multiply(world[:, ps], local[:, rest])
     return rot.normalize(local)
 
 
