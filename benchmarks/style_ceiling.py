@@ -47,12 +47,15 @@ def main() -> None:
     for name, outs in made.items():
         worst, per = 1.0, {s: 1.0 for s in styles}
         cells = []
+        worst_c = 1.0
         for m in members:
-            hit = np.array(m.judge.predict(outs)[0]) == target
-            worst = min(worst, hit.mean())
+            ps, pc = m.judge.predict(outs)
+            hit = np.array(ps) == target
+            kept = np.mean([p == clips[i].content for p, (i, _, _) in zip(pc, todo)]) if pc is not None else np.nan
+            worst, worst_c = min(worst, hit.mean()), min(worst_c, kept)
             per = {s: min(per[s], hit[target == s].mean()) for s in styles}
-            cells.append(f"{m.name} {hit.mean():.1%}")
-        print(f"{name:8s} worst {worst:.1%} | " + " | ".join(cells))
+            cells.append(f"{m.name} {hit.mean():.1%} / {kept:.1%}")
+        print(f"{name:8s} worst {worst:.1%} / {worst_c:.1%} (style / the content's action) | " + " | ".join(cells))
         print("         worst per style: " + " ".join(f"{s} {v:.0%}" for s, v in per.items()))
 
 
