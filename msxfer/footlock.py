@@ -20,6 +20,7 @@ from .motion import Motion, Skeleton, chain_kinematics, skeleton_height
 ANKLE_WORDS = ("foot", "ankle")
 _TINY = 1e-9
 SETTLED = 1e-4  # an ankle or toe this close to its goal (in skeleton heights) is left as it is
+IK_BLOCK = 4096  # frames solved at a time (memory on long takes, not results)
 
 
 def contact_mask(pos: np.ndarray, fps: float, scale: float, height: float = 0.05,
@@ -124,7 +125,7 @@ def lock_weights(contact: np.ndarray, pos: np.ndarray, frame_time: float, blend:
 
 def lock_feet(output: Motion, content: Motion, blend: float = 0.1, typical: np.ndarray | None = None,
               legs: list[Leg] | None = None, up: np.ndarray | None = None,
-              height: float | None = None) -> tuple[Motion, dict]:
+              height: float | None = None, in_place: bool = False) -> tuple[Motion, dict]:
     """``output`` with its ankles held to the content's during the content's foot contacts, and
     what was done.
 
@@ -146,27 +147,34 @@ def lock_feet(output: Motion, content: Motion, blend: float = 0.1, typical: np.n
     toward it, ``toe_frames`` where the foot was turned), ``skipped`` (side -> why), and
     ``reason`` when nothing was changed. ``legs`` (found by role, ``msxfer.rig``), the file's
     ``up (3,)`` axis and body ``height`` replace the search by joint name, +Y and the rest height.
+    ``in_place``: the new rotations are written into ``output.rotations`` and ``output`` itself is
+    returned (a 10-minute take is then not copied).
     """
     if output.n_frames != content.n_frames or not output.skeleton.same_topology(content.skeleton):
-        return output.copy(), {"legs": {}, "skipped": {},
-                               "reason": "output and content differ in frame count or skeleton"}
+        return _result(output, None, in_place), {"legs": {}, "skipped": {},
+                                                 "reason": "output and content differ in frame count or skeleton"}
     legs, skipped = find_legs(output) if legs is None else (legs, {})
     info: dict = {"legs": {}, "skipped": skipped}
     if not legs:
-        return output.copy(), info | {"reason": "no leg found: " + "; ".join(skipped.values())}
+        return _result(output, None, in_place), info | {"reason": "no leg found: " + "; ".join(skipped.values())}
     scale = skeleton_height(content.skeleton) if height is None else height
     chains = [j for leg in legs for j in (leg.ankle, leg.toe) if j is not None]  # and their ancestors
-    content_pos = chain_kinematics(content, chains)[1]
-    rotations = output.rotations.copy()
-    names = output.skeleton.names
+    content_pos = chain_kinematics(content, chains, rotations=False)[1]
+    parents, names = output.skeleton.parents, output.skeleton.names
+    # the knees' own rotations, before any leg changes them (a hinge from this clip's knee)
+    knees = None if typical is not None else {leg.knee: output.rotations[:, leg.knee].copy() for leg in legs}
     world_rot, world_pos = chain_kinematics(output, chains)
+    rotations = output.rotations if in_place else output.rotations.copy()
+    posed = _posed(output, rotations)
+    changed: set[int] = set()  # joints changed since the tracks were computed
     for k, leg in enumerate(legs):
-        if k and _moved_by(legs[:k], leg, output.skeleton.parents):  # an earlier leg carries this one
-            world_rot, world_pos = chain_kinematics(_posed(output, rotations), chains)
+        if k and _moved_by(legs[:k], leg, parents):  # an earlier leg carries this one
+            world_rot, world_pos = chain_kinematics(posed, chains)
+            changed = set()
         if typical is not None:
             hinge = knee_hinge(typical[leg.knee][None], min_bend=1e-3)
         else:
-            hinge = knee_hinge(np.concatenate([content.rotations[:, leg.knee], output.rotations[:, leg.knee]]))
+            hinge = knee_hinge(np.concatenate([content.rotations[:, leg.knee], knees[leg.knee]]))
         if hinge is None:
             info["skipped"][leg.label] = (f"{names[leg.knee]}: the knee hardly bends, so its hinge axis is unknown "
                                           "(the feet are left as they are)")
@@ -181,25 +189,66 @@ def lock_feet(output: Motion, content: Motion, blend: float = 0.1, typical: np.n
                      changed_frames=int(len(f)), unreachable_frames=0)
         info["legs"][leg.label] = entry
         if len(f):
-            new, unreachable = two_bone_ik(world_rot[f], world_pos[f], output.skeleton.parents, leg, target[f],
-                                           hinge)
-            for j, q in zip((leg.hip, leg.knee, leg.ankle), new):
-                rotations[f, j] = q
-            entry["unreachable_frames"] = int(unreachable.sum())
+            entry["unreachable_frames"] = _solve_legs(rotations, world_rot, world_pos, parents, leg, target, f, hinge)
         if leg.toe is not None:
-            entry["toe_frames"] = _hold_toe(leg, _posed(output, rotations), content_pos, scale, blend,
-                                            rotations, up)
+            # the toe's chain is the tracks' but for this leg's IK frames, unless an earlier leg moved a joint of it
+            fresh = not changed.intersection([leg.toe, *_ancestors(parents, leg.toe)])
+            pose = _leg_pose(world_rot, world_pos, posed, leg, f) if fresh else None
+            entry["toe_frames"] = _hold_toe(leg, posed, content_pos, scale, blend, rotations, up, pose)
+        changed |= {leg.hip, leg.knee, leg.ankle}
     if not info["legs"]:
         info["reason"] = "no usable leg: " + "; ".join(info["skipped"].values())
     elif not any(e["contact_frames"] for e in info["legs"].values()):
         info["reason"] = "no foot contact in the content"
-    return output.copy(rotations=rotations), info
+    return _result(output, rotations, in_place), info
+
+
+def _result(output: Motion, rotations: np.ndarray | None, in_place: bool) -> Motion:
+    """What ``lock_feet`` returns: ``output`` itself when locking in place, else a new Motion."""
+    if in_place:
+        return output
+    return output.copy() if rotations is None else output.copy(rotations=rotations)
 
 
 def _posed(motion: Motion, rotations: np.ndarray) -> Motion:
     """``motion`` with ``rotations`` (T, J, 4), sharing its arrays: for reading poses only (a copy of
     a 10-minute take is 120 MB)."""
     return Motion(motion.skeleton, rotations, motion.translations, motion.frame_time)
+
+
+def _solve_legs(rotations: np.ndarray, world_rot, world_pos, parents: np.ndarray, leg: Leg, target: np.ndarray,
+                f: np.ndarray, hinge: np.ndarray) -> int:
+    """``two_bone_ik`` on frames ``f``, ``IK_BLOCK`` at a time (each frame is solved alone, so the bits
+    are those of one call), written into ``rotations``; returns how many frames were out of reach."""
+    unreachable = 0
+    for a in range(0, len(f), IK_BLOCK):
+        fb = f[a:a + IK_BLOCK]
+        new, out = two_bone_ik(world_rot[fb], world_pos[fb], parents, leg, target[fb], hinge)
+        for j, q in zip((leg.hip, leg.knee, leg.ankle), new):
+            rotations[fb, j] = q
+        unreachable += int(out.sum())
+    return unreachable
+
+
+def _leg_pose(world_rot, world_pos, posed: Motion, leg: Leg, f: np.ndarray) -> tuple[np.ndarray, ...]:
+    """World rotations of ``leg``'s knee and ankle and world positions of its ankle and toe ``(T, .)``
+    in ``posed``, from tracks of the pose before its hip, knee and ankle changed on frames ``f``:
+    those frames recomputed from the hip down with ``chain_kinematics``'s products (the same bits)."""
+    r_knee, r_ankle = world_rot[:, leg.knee].copy(), world_rot[:, leg.ankle].copy()
+    p_ankle, p_toe = world_pos[:, leg.ankle].copy(), world_pos[:, leg.toe].copy()
+    parent = int(posed.skeleton.parents[leg.hip])
+    for a in range(0, len(f), IK_BLOCK):
+        fb = f[a:a + IK_BLOCK]
+        q, t = posed.rotations[fb], posed.translations[fb]
+        r, p = world_rot[fb, parent], world_pos[fb, parent]
+        for j in (leg.hip, leg.knee, leg.ankle):
+            p = p + rot.rotate(r, t[:, j])
+            r = rot.multiply(r, q[:, j])
+            if j == leg.knee:
+                r_knee[fb] = r
+        r_ankle[fb], p_ankle[fb] = r, p
+        p_toe[fb] = p + rot.rotate(r, t[:, leg.toe])
+    return r_knee, r_ankle, p_ankle, p_toe
 
 
 def _follow(contact: np.ndarray, out: np.ndarray, content: np.ndarray, frame_time: float, blend: float,
@@ -216,13 +265,17 @@ def _follow(contact: np.ndarray, out: np.ndarray, content: np.ndarray, frame_tim
 
 
 def _hold_toe(leg: Leg, output: Motion, content_pos: np.ndarray, scale: float, blend: float,
-              rotations: np.ndarray, up: np.ndarray | None = None) -> int:
+              rotations: np.ndarray, up: np.ndarray | None = None, pose: tuple[np.ndarray, ...] | None = None) -> int:
     """While the content's toe is planted, turn the output's foot (its ankle's world rotation, by
     the shortest arc about the ankle) so that its toe follows the content's toe as the ankle follows
     the content's ankle; writes the ankle's new local rotations into ``rotations`` and returns how
-    many frames changed. Without this the toe turns with the model's foot while the heel lifts."""
-    world_rot, world_pos = chain_kinematics(output, [leg.toe])
-    pa, pt = world_pos[:, leg.ankle], world_pos[:, leg.toe]
+    many frames changed. Without this the toe turns with the model's foot while the heel lifts.
+    ``pose``: ``output``'s knee and ankle world rotations and ankle and toe positions (``_leg_pose``),
+    computed here when not given."""
+    if pose is None:
+        world_rot, world_pos = chain_kinematics(output, [leg.toe])
+        pose = world_rot[:, leg.knee], world_rot[:, leg.ankle], world_pos[:, leg.ankle], world_pos[:, leg.toe]
+    r_knee, r_ankle, pa, pt = pose
     contact = contact_mask(content_pos[:, [leg.toe]], output.fps, scale, up=up)[:, 0]
     target, f = _follow(contact, pt, content_pos[:, leg.toe], output.frame_time, blend, scale)
     if not len(f):
@@ -231,8 +284,8 @@ def _hold_toe(leg: Leg, output: Motion, content_pos: np.ndarray, scale: float, b
     side = _unit(np.cross(now, [0.0, 1.0, 0.0] if up is None else up), np.broadcast_to([1.0, 0.0, 0.0], now.shape),
                  _TINY)
     turn = _arc(now, _unit(target[f] - pa[f], now, _TINY), side)
-    ankle_world = rot.multiply(turn, world_rot[f, leg.ankle])
-    rotations[f, leg.ankle] = rot.normalize(rot.multiply(rot.conjugate(world_rot[f, leg.knee]), ankle_world))
+    ankle_world = rot.multiply(turn, r_ankle[f])
+    rotations[f, leg.ankle] = rot.normalize(rot.multiply(rot.conjugate(r_knee[f]), ankle_world))
     return int(len(f))
 
 

@@ -105,8 +105,15 @@ class JointTracks:
         return self.data[frames, col]
 
 
-def chain_kinematics(motion: Motion, joints) -> tuple[JointTracks, JointTracks]:
-    """World rotations and positions of ``joints`` (indices) and their ancestors only, stored compactly."""
+FK_BLOCK = 8192  # frames per step of ``chain_kinematics``: small temporaries on long takes, the same bits
+
+
+def chain_kinematics(motion: Motion, joints, rotations: bool = True) -> tuple[JointTracks | None, JointTracks]:
+    """World rotations and positions of ``joints`` (indices) and their ancestors only, stored compactly.
+
+    Computed ``FK_BLOCK`` frames at a time (every product is per frame, so the bits are those of one
+    pass), so a 10-minute take needs no temporaries of its full length. ``rotations=False`` keeps
+    only the positions (the rotations come back as None)."""
     sk = motion.skeleton
     need = np.zeros(sk.n_joints, dtype=bool)
     for j in joints:
@@ -116,20 +123,28 @@ def chain_kinematics(motion: Motion, joints) -> tuple[JointTracks, JointTracks]:
     column = np.full(sk.n_joints, -1)
     column[need] = np.arange(int(need.sum()))
     t, n = motion.n_frames, int(need.sum())
-    world_rot, world_pos = np.empty((t, n, 4)), np.empty((t, n, 3))
-    for level in _levels(tuple(int(p) for p in sk.parents)):
-        js = level[need[level]]
-        if not len(js):
-            continue
-        cs, ps = column[js], sk.parents[js]
+    steps = [(js, column[js], sk.parents[js]) for js in (level[need[level]] for level in
+                                                       _levels(tuple(int(p) for p in sk.parents))) if len(js)]
+    world_pos = np.empty((t, n, 3))
+    world_rot = np.empty((t, n, 4)) if rotations else None
+    for a in range(0, t, FK_BLOCK):
+        b = min(t, a + FK_BLOCK)
+        block_rot = world_rot[a:b] if rotations else np.empty((b - a, n, 4))
+        _chain_block(block_rot, world_pos[a:b], motion.rotations[a:b], motion.translations[a:b], steps, column)
+    return (None if world_rot is None else JointTracks(world_rot, column)), JointTracks(world_pos, column)
+
+
+def _chain_block(world_rot: np.ndarray, world_pos: np.ndarray, rotations: np.ndarray, translations: np.ndarray,
+                 steps: list, column: np.ndarray) -> None:
+    """Forward kinematics of some frames, level by level, written into ``world_rot`` and ``world_pos``."""
+    for js, cs, ps in steps:
         if ps[0] < 0:  # the roots (depth 0)
-            world_rot[:, cs] = motion.rotations[:, js]
-            world_pos[:, cs] = motion.translations[:, js]
+            world_rot[:, cs] = rotations[:, js]
+            world_pos[:, cs] = translations[:, js]
             continue
         pc = column[ps]
-        world_rot[:, cs] = rot.multiply(world_rot[:, pc], motion.rotations[:, js])
-        world_pos[:, cs] = world_pos[:, pc] + rot.rotate(world_rot[:, pc], motion.translations[:, js])
-    return JointTracks(world_rot, column), JointTracks(world_pos, column)
+        world_rot[:, cs] = rot.multiply(world_rot[:, pc], rotations[:, js])
+        world_pos[:, cs] = world_pos[:, pc] + rot.rotate(world_rot[:, pc], translations[:, js])
 
 
 def forward_kinematics(motion: Motion, joints=None) -> tuple[np.ndarray, np.ndarray]:

@@ -233,36 +233,44 @@ def finish(item: Prepared, decoded: tuple[np.ndarray, np.ndarray], ck: Checkpoin
     """The content with the change between the two decodings applied at its own frames, its
     heading kept, and its feet locked during its contacts; mapped back onto the file's own
     skeleton when ``prepare`` mapped it."""
-    out = _finish_on_checkpoint(item, decoded, ck, foot_lock and item.rig is None)
+    delta = _change(item, decoded, ck)
+    del decoded  # freed here unless the caller keeps it (the decodings of a 10-minute take: 65 MB)
+    out = _finish_on_checkpoint(item, delta, ck, foot_lock and item.rig is None)
     if item.rig is None:
         return out
     out = item.rig.back(item.original, item.content, out)
     if foot_lock:
-        out, _ = lock_feet_by_role(out, item.original, item.rig)
+        out, _ = lock_feet_by_role(out, item.original, item.rig, in_place=True)
     return out
 
 
-def _finish_on_checkpoint(item: Prepared, decoded: tuple[np.ndarray, np.ndarray], ck: Checkpoint,
-                          foot_lock: bool) -> Motion:
-    content, name, h, m = item.content, item.name, item.heading, item.resampled
-    x_out, x_rec = decoded
-    parents = content.skeleton.parents
-    q_out = _decoded_rotations(x_out, parents, ck.tj, h)
-    q_rec = _decoded_rotations(x_rec, parents, ck.tj, h)
+def _change(item: Prepared, decoded: tuple[np.ndarray, np.ndarray], ck: Checkpoint) -> np.ndarray:
+    """The model's change ``delta = q_out * q_rec^-1 (T', J, 4)`` at its own frame rate, identity on
+    the held joints and on the trajectory joint's ancestors."""
+    parents = item.content.skeleton.parents
+    q_out = _decoded_rotations(decoded[0], parents, ck.tj, item.heading)
+    q_rec = _decoded_rotations(decoded[1], parents, ck.tj, item.heading)
     delta = rot.multiply(q_out, rot.conjugate(q_rec))
     delta[:, item.held] = np.array([1.0, 0.0, 0.0, 0.0])  # held joints keep the content's own motion
     # the trajectory joint's ancestors carry placement, not style: they stay the content's
     delta[:, feat.ancestors_of(parents, ck.tj)] = np.array([1.0, 0.0, 0.0, 0.0])
+    return delta
+
+
+def _finish_on_checkpoint(item: Prepared, delta: np.ndarray, ck: Checkpoint, foot_lock: bool) -> Motion:
+    content, name, m = item.content, item.name, item.resampled
+    parents = content.skeleton.parents
     rotations = np.empty_like(content.rotations)
     for a in range(0, content.n_frames, BLOCK):  # in blocks of frames: a 10-minute take needs no GBs
         b = min(content.n_frames, a + BLOCK)
         rotations[a:b] = _apply_change(delta, m.frame_time, content.rotations[a:b],
                                        np.arange(a, b) * content.frame_time, parents, ck.tj)
-    out = content.copy(rotations=rotations)
-    if not np.all(np.isfinite(out.rotations)):
+    del delta
+    if not np.all(np.isfinite(rotations)):
         raise TransferError(f"{name}: the model produced non-finite rotations; nothing was written")
+    out = content.copy(rotations=rotations)
     if foot_lock:  # the knees turn about the hinge of the training data's mean knee rotation
-        out, info = lock_feet(out, content, typical=ck.x_norm.mean.reshape(-1, 4))
+        out, info = lock_feet(out, content, typical=ck.x_norm.mean.reshape(-1, 4), in_place=True)
         if not info["legs"]:
             warnings.warn(f"{name}: feet not locked: {info.get('reason', 'no leg found')}", FootLockWarning,
                           stacklevel=2)

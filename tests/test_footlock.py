@@ -486,3 +486,58 @@ def test_forward_kinematics_of_some_joints_is_that_of_all_there():
     assert np.array_equal(some_rot[:, chain], full_rot[:, chain]) and np.array_equal(some_pos[:, chain], full_pos[:, chain])
     others = [j for j in range(len(JOINTS)) if j not in chain]
     assert np.isnan(some_pos[:, others]).all() and np.isnan(some_rot[:, others]).all()
+
+
+# ------------------------------------------------------------- blocks, in place, the same bits
+
+def _rehung(parents: dict[int, int]) -> tuple[Motion, Motion]:
+    """``_content_and_output`` on the test skeleton with some joints hung elsewhere."""
+    joints = tuple((n, parents.get(j, p), off) for j, (n, p, off) in enumerate(JOINTS))
+    content, output = _content_and_output()
+    sk = _skeleton(joints)
+    return _motion(sk, content.rotations), _motion(sk, output.rotations)
+
+
+SKELETONS = {"two legs": {}, "right leg under the left knee": {7: 4}, "two ankles on one knee": {9: 4}}
+
+
+@pytest.mark.parametrize("kind", SKELETONS)
+def test_the_lock_in_blocks_of_frames_and_in_place_gives_the_bits_of_one_pass(kind, monkeypatch):
+    from msxfer import motion as MO
+
+    content, output = _rehung(SKELETONS[kind])
+    before = output.rotations.copy()
+    whole, info = FL.lock_feet(output, content)
+    assert sum(e["changed_frames"] + e.get("toe_frames", 0) for e in info["legs"].values()) > 10, info
+    assert np.array_equal(output.rotations, before)  # not in place: the input is left as it is
+    monkeypatch.setattr(FL, "IK_BLOCK", 7)
+    monkeypatch.setattr(MO, "FK_BLOCK", 5)
+    blocks, _ = FL.lock_feet(output, content)
+    assert np.array_equal(blocks.rotations, whole.rotations)
+    mine = output.copy()
+    same, _ = FL.lock_feet(mine, content, in_place=True)
+    assert same is mine and np.array_equal(mine.rotations, whole.rotations)
+    assert np.array_equal(mine.translations, whole.translations)
+
+
+@pytest.mark.parametrize("kind", SKELETONS)
+def test_the_toe_hold_reads_the_pose_it_would_compute_anew(kind, monkeypatch):
+    """The toe hold reuses the forward kinematics of the pose before the IK, updated on the IK's
+    frames (``_leg_pose``): the bits of a fresh pass over the posed legs."""
+    content, output = _rehung(SKELETONS[kind])
+    reused, _ = FL.lock_feet(output, content)
+    monkeypatch.setattr(FL, "_leg_pose", lambda *a: None)  # _hold_toe then computes the pose itself
+    fresh, _ = FL.lock_feet(output, content)
+    assert np.array_equal(reused.rotations, fresh.rotations)
+
+
+def test_forward_kinematics_in_blocks_of_frames_is_one_pass(monkeypatch):
+    from msxfer import motion as MO
+
+    content, _ = _content_and_output()
+    rot_1, pos_1 = MO.chain_kinematics(content, [5, 10])
+    monkeypatch.setattr(MO, "FK_BLOCK", 4)
+    rot_b, pos_b = MO.chain_kinematics(content, [5, 10])
+    none, pos_only = MO.chain_kinematics(content, [5, 10], rotations=False)
+    assert np.array_equal(rot_b.data, rot_1.data) and np.array_equal(pos_b.data, pos_1.data)
+    assert none is None and np.array_equal(pos_only.data, pos_1.data)

@@ -11,7 +11,7 @@ from msxfer.checkpoint import load_checkpoint
 from msxfer.motion import world_positions
 from msxfer.rig import RigError, checkpoint_rig, find_roles, load_joint_map
 from msxfer.rig.names import parse
-from msxfer.transfer import _finish_on_checkpoint, hold_unseen, prepare, style_from_bank, stylize, transfer
+from msxfer.transfer import _change, _finish_on_checkpoint, hold_unseen, prepare, style_from_bank, stylize, transfer
 from msxfer.rig.reexpress import reexpress, to_file
 
 HEIGHT = 23.88  # the Xia skeleton's rest height (checkpoint units)
@@ -153,7 +153,7 @@ def test_file_on_the_checkpoint_skeleton_goes_through_as_before(xia_dir, ck):
         assert item.rig is None and item.held.size == 0
     m = read_bvh(test_files[0])
     item = prepare(m, ck, "m")
-    direct = _finish_on_checkpoint(item, stylize([item], style, ck)[0], ck, True)
+    direct = _finish_on_checkpoint(item, _change(item, stylize([item], style, ck)[0], ck), ck, True)
     assert np.array_equal(transfer(m, style, ck).rotations, direct.rotations)
 
 

@@ -36,7 +36,7 @@ def body_joints(skeleton) -> set[int]:
     return roles.mapped()
 
 
-def lock_feet_by_role(output, content, rig: Rig):
+def lock_feet_by_role(output, content, rig: Rig, in_place: bool = False):
     """``footlock.lock_feet`` with the legs found by role and the file's own up axis and size."""
     from ..footlock import Leg, lock_feet
 
@@ -45,7 +45,7 @@ def lock_feet_by_role(output, content, rig: Rig):
         j = rig.roles.joints
         legs.append(Leg(side, j[f"{side}_upper_leg"], j[f"{side}_lower_leg"], j[f"{side}_foot"],
                         j.get(f"{side}_toe")))
-    return lock_feet(output, content, legs=legs, up=np.asarray(rig.up), height=rig.axes.height)
+    return lock_feet(output, content, legs=legs, up=np.asarray(rig.up), height=rig.axes.height, in_place=in_place)
 
 
 def describe_files(paths: list[str], checkpoint=None, joint_map_path=None) -> list[dict]:
