@@ -15,7 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import rotations as rot
-from .motion import Motion, Skeleton, chain_kinematics, skeleton_height
+from .legik import knee_hinge, solve_legs, turn_feet, two_bone_ik  # noqa: F401 (two_bone_ik: its home was here)
+from .motion import Motion, Skeleton, chain_kinematics, chain_kinematics_many, skeleton_height
 
 ANKLE_WORDS = ("foot", "ankle")
 _TINY = 1e-9
@@ -67,7 +68,6 @@ def find_legs(motion: Motion) -> tuple[list[Leg], dict[str, str]]:
     sk: Skeleton = motion.skeleton
     names = [n.lower() for n in sk.names]
     is_ankle = [any(w in n for w in ANKLE_WORDS) and "toe" not in n for n in names]
-    lengths = np.linalg.norm(motion.translations, axis=-1).min(axis=0, initial=np.inf)
     legs, skipped = [], {}
     for a in range(sk.n_joints):
         if not is_ankle[a] or any(is_ankle[p] for p in _ancestors(sk.parents, a)):
@@ -79,7 +79,7 @@ def find_legs(motion: Motion) -> tuple[list[Leg], dict[str, str]]:
         hip = int(sk.parents[knee]) if knee >= 0 else -1
         if hip < 0 or sk.parents[hip] < 0:
             skipped[label] = f"{sk.names[a]}: chain too short (needs a hip that is not the root and a knee)"
-        elif min(lengths[knee], lengths[a]) <= _TINY:
+        elif np.linalg.norm(motion.translations[:, [knee, a]], axis=-1).min(initial=np.inf) <= _TINY:
             skipped[label] = f"{sk.names[a]}: a leg bone of zero length"
         else:
             toes = [c for c in np.flatnonzero(sk.parents == a) if "toe" in names[c]]
@@ -139,9 +139,9 @@ def lock_feet(output: Motion, content: Motion, blend: float = 0.1, typical: np.n
     Each knee turns about its hinge (``knee_hinge``): that of ``typical (J, 4)``, a typical local
     rotation per joint (a model's training mean, say) when given, else of this clip's knee. Only the
     local rotations of each leg's hip, knee and ankle change, and only on those frames
-    (``two_bone_ik``); the ankle keeps its world orientation, except while the content's toe is
+    (``legik.two_bone_ik``); the ankle keeps its world orientation, except while the content's toe is
     planted: then the foot turns so that the toe follows the content's toe in the same way
-    (``_hold_toe``). Returns a new Motion (the inputs are not changed) and an info dict: ``legs``
+    (``_hold_toes``). Returns a new Motion (the inputs are not changed) and an info dict: ``legs``
     (per leg label: joint names, ``contact_frames``, ``segments``, ``changed_frames``,
     ``unreachable_frames`` where the goal was out of the leg's reach and the leg was stretched
     toward it, ``toe_frames`` where the foot was turned), ``skipped`` (side -> why), and
@@ -159,43 +159,46 @@ def lock_feet(output: Motion, content: Motion, blend: float = 0.1, typical: np.n
         return _result(output, None, in_place), info | {"reason": "no leg found: " + "; ".join(skipped.values())}
     scale = skeleton_height(content.skeleton) if height is None else height
     chains = [j for leg in legs for j in (leg.ankle, leg.toe) if j is not None]  # and their ancestors
-    content_pos = chain_kinematics(content, chains, rotations=False)[1]
+    (_, content_pos), (world_rot, world_pos) = chain_kinematics_many([content, output], chains, [False, True])
     parents, names = output.skeleton.parents, output.skeleton.names
     # the knees' own rotations, before any leg changes them (a hinge from this clip's knee)
     knees = None if typical is not None else {leg.knee: output.rotations[:, leg.knee].copy() for leg in legs}
-    world_rot, world_pos = chain_kinematics(output, chains)
     rotations = output.rotations if in_place else output.rotations.copy()
     posed = _posed(output, rotations)
+    # legs that share no joint with another's chain are solved together (row by row: the same bits)
+    groups = [legs] if _independent(legs, parents) else [[leg] for leg in legs]
     changed: set[int] = set()  # joints changed since the tracks were computed
-    for k, leg in enumerate(legs):
-        if k and _moved_by(legs[:k], leg, parents):  # an earlier leg carries this one
+    done = 0
+    for group in groups:
+        if done and _moved_by(legs[:done], group[0], parents):  # an earlier leg carries this one
             world_rot, world_pos = chain_kinematics(posed, chains)
             changed = set()
-        if typical is not None:
-            hinge = knee_hinge(typical[leg.knee][None], min_bend=1e-3)
-        else:
-            hinge = knee_hinge(np.concatenate([content.rotations[:, leg.knee], knees[leg.knee]]))
-        if hinge is None:
-            info["skipped"][leg.label] = (f"{names[leg.knee]}: the knee hardly bends, so its hinge axis is unknown "
-                                          "(the feet are left as they are)")
-            continue
-        feet = [leg.ankle] if leg.toe is None else [leg.ankle, leg.toe]
-        contact = contact_mask(content_pos[:, feet], content.fps, scale, up=up).any(axis=1)
-        target, f = _follow(contact, world_pos[:, leg.ankle], content_pos[:, leg.ankle], output.frame_time,
-                            blend, scale)
-        entry = dict(hip=names[leg.hip], knee=names[leg.knee], ankle=names[leg.ankle],
-                     toe=None if leg.toe is None else names[leg.toe], contact_frames=int(contact.sum()),
-                     segments=int(np.sum(np.diff(np.concatenate([[0], contact.astype(np.int8)])) == 1)),
-                     changed_frames=int(len(f)), unreachable_frames=0)
-        info["legs"][leg.label] = entry
-        if len(f):
-            entry["unreachable_frames"] = _solve_legs(rotations, world_rot, world_pos, parents, leg, target, f, hinge)
-        if leg.toe is not None:
-            # the toe's chain is the tracks' but for this leg's IK frames, unless an earlier leg moved a joint of it
-            fresh = not changed.intersection([leg.toe, *_ancestors(parents, leg.toe)])
-            pose = _leg_pose(world_rot, world_pos, posed, leg, f) if fresh else None
-            entry["toe_frames"] = _hold_toe(leg, posed, content_pos, scale, blend, rotations, up, pose)
-        changed |= {leg.hip, leg.knee, leg.ankle}
+        plans = []
+        for leg in group:
+            hinge = (knee_hinge(typical[leg.knee][None], min_bend=1e-3) if typical is not None else
+                     knee_hinge(np.concatenate([content.rotations[:, leg.knee], knees[leg.knee]])))
+            if hinge is None:
+                info["skipped"][leg.label] = (f"{names[leg.knee]}: the knee hardly bends, so its hinge axis is "
+                                              "unknown (the feet are left as they are)")
+                continue
+            feet = [leg.ankle] if leg.toe is None else [leg.ankle, leg.toe]
+            contact = contact_mask(content_pos[:, feet], content.fps, scale, up=up).any(axis=1)
+            target, f = _follow(contact, world_pos[:, leg.ankle], content_pos[:, leg.ankle], output.frame_time,
+                                blend, scale)
+            entry = dict(hip=names[leg.hip], knee=names[leg.knee], ankle=names[leg.ankle],
+                         toe=None if leg.toe is None else names[leg.toe], contact_frames=int(contact.sum()),
+                         segments=int(np.sum(np.diff(np.concatenate([[0], contact.astype(np.int8)])) == 1)),
+                         changed_frames=int(len(f)), unreachable_frames=0)
+            info["legs"][leg.label] = entry
+            plans.append(_Plan(leg, hinge, target, f, entry))
+        _solve(rotations, world_rot, world_pos, parents, plans)
+        # a toe's chain is the tracks' but for its leg's IK frames, unless an earlier leg moved a joint of it
+        toes = [(p, _leg_pose(world_rot, world_pos, posed, p.leg, p.frames)
+                 if not changed.intersection([p.leg.toe, *_ancestors(parents, p.leg.toe)]) else None)
+                for p in plans if p.leg.toe is not None]
+        _hold_toes(toes, posed, content_pos, scale, blend, rotations, up)
+        changed |= {j for leg in group for j in (leg.hip, leg.knee, leg.ankle)}
+        done += len(group)
     if not info["legs"]:
         info["reason"] = "no usable leg: " + "; ".join(info["skipped"].values())
     elif not any(e["contact_frames"] for e in info["legs"].values()):
@@ -216,18 +219,60 @@ def _posed(motion: Motion, rotations: np.ndarray) -> Motion:
     return Motion(motion.skeleton, rotations, motion.translations, motion.frame_time)
 
 
-def _solve_legs(rotations: np.ndarray, world_rot, world_pos, parents: np.ndarray, leg: Leg, target: np.ndarray,
-                f: np.ndarray, hinge: np.ndarray) -> int:
-    """``two_bone_ik`` on frames ``f``, ``IK_BLOCK`` at a time (each frame is solved alone, so the bits
-    are those of one call), written into ``rotations``; returns how many frames were out of reach."""
-    unreachable = 0
-    for a in range(0, len(f), IK_BLOCK):
-        fb = f[a:a + IK_BLOCK]
-        new, out = two_bone_ik(world_rot[fb], world_pos[fb], parents, leg, target[fb], hinge)
-        for j, q in zip((leg.hip, leg.knee, leg.ankle), new):
-            rotations[fb, j] = q
-        unreachable += int(out.sum())
-    return unreachable
+@dataclass
+class _Plan:
+    """One leg's lock: its knee's hinge, its ankle's targets ``(T, 3)``, the frames to solve and its info."""
+
+    leg: Leg
+    hinge: np.ndarray
+    target: np.ndarray
+    frames: np.ndarray
+    entry: dict
+
+
+def _independent(legs: list[Leg], parents: np.ndarray) -> bool:
+    """Whether no leg's hip, knee or ankle is in another leg's chain (its end and the joints above):
+    then each leg's lock reads nothing another's changes, and all can be solved at once."""
+    chains = [{end, *_ancestors(parents, end)} for end in (leg.ankle if leg.toe is None else leg.toe for leg in legs)]
+    return not any(j in chains[k] for i, leg in enumerate(legs) for k in range(len(legs)) if k != i
+                   for j in (leg.hip, leg.knee, leg.ankle))
+
+
+def _batches(pieces: list[tuple]):
+    """``(item, frames)`` pieces cut into runs of at most ``IK_BLOCK`` frames, grouped into batches
+    of at most that many (a short clip's legs go in one batch). Yields lists of ``(item, frames of
+    the run, the run's place in its piece, its place in the batch)``."""
+    batch, n = [], 0
+    for item, f in pieces:
+        for a in range(0, len(f), IK_BLOCK):
+            fb = f[a:a + IK_BLOCK]
+            if batch and n + len(fb) > IK_BLOCK:
+                yield batch
+                batch, n = [], 0
+            batch.append((item, fb, slice(a, a + len(fb)), slice(n, n + len(fb))))
+            n += len(fb)
+    if batch:
+        yield batch
+
+
+def _solve(rotations: np.ndarray, world_rot, world_pos, parents: np.ndarray, plans: list[_Plan]) -> None:
+    """Two-bone IK (``legik.solve_legs``) on every plan's frames, the rows of all legs together in
+    batches of about ``IK_BLOCK`` frames (each row is solved alone, so the bits are those of a leg's
+    one call), written into ``rotations``; counts the frames out of reach in each plan's entry."""
+    for batch in _batches([(p, p.frames) for p in plans if len(p.frames)]):
+        def rows(tracks, joint):
+            return np.concatenate([tracks[fb, joint(p.leg)] for p, fb, _, _ in batch])
+
+        new, unreachable = solve_legs(
+            rows(world_pos, lambda leg: leg.hip), rows(world_pos, lambda leg: leg.knee),
+            rows(world_pos, lambda leg: leg.ankle), rows(world_rot, lambda leg: parents[leg.hip]),
+            rows(world_rot, lambda leg: leg.hip), rows(world_rot, lambda leg: leg.knee),
+            rows(world_rot, lambda leg: leg.ankle), np.concatenate([p.target[fb] for p, fb, _, _ in batch]),
+            np.concatenate([np.broadcast_to(p.hinge, (len(fb), 3)) for p, fb, _, _ in batch]))
+        for p, fb, _, at in batch:
+            for j, q in zip((p.leg.hip, p.leg.knee, p.leg.ankle), new):
+                rotations[fb, j] = q[at]
+            p.entry["unreachable_frames"] += int(unreachable[at].sum())
 
 
 def _leg_pose(world_rot, world_pos, posed: Motion, leg: Leg, f: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -264,108 +309,34 @@ def _follow(contact: np.ndarray, out: np.ndarray, content: np.ndarray, frame_tim
     return target, np.flatnonzero(moved)
 
 
-def _hold_toe(leg: Leg, output: Motion, content_pos: np.ndarray, scale: float, blend: float,
-              rotations: np.ndarray, up: np.ndarray | None = None, pose: tuple[np.ndarray, ...] | None = None) -> int:
+def _hold_toes(toes: list[tuple[_Plan, tuple | None]], output: Motion, content_pos: np.ndarray, scale: float,
+               blend: float, rotations: np.ndarray, up: np.ndarray | None = None) -> None:
     """While the content's toe is planted, turn the output's foot (its ankle's world rotation, by
     the shortest arc about the ankle) so that its toe follows the content's toe as the ankle follows
-    the content's ankle; writes the ankle's new local rotations into ``rotations`` and returns how
-    many frames changed. Without this the toe turns with the model's foot while the heel lifts.
-    ``pose``: ``output``'s knee and ankle world rotations and ankle and toe positions (``_leg_pose``),
-    computed here when not given."""
-    if pose is None:
-        world_rot, world_pos = chain_kinematics(output, [leg.toe])
-        pose = world_rot[:, leg.knee], world_rot[:, leg.ankle], world_pos[:, leg.ankle], world_pos[:, leg.toe]
-    r_knee, r_ankle, pa, pt = pose
-    contact = contact_mask(content_pos[:, [leg.toe]], output.fps, scale, up=up)[:, 0]
-    target, f = _follow(contact, pt, content_pos[:, leg.toe], output.frame_time, blend, scale)
-    if not len(f):
-        return 0
-    now = _unit(pt[f] - pa[f], np.broadcast_to([0.0, 0.0, 1.0], pt[f].shape), _TINY)
-    side = _unit(np.cross(now, [0.0, 1.0, 0.0] if up is None else up), np.broadcast_to([1.0, 0.0, 0.0], now.shape),
-                 _TINY)
-    turn = _arc(now, _unit(target[f] - pa[f], now, _TINY), side)
-    ankle_world = rot.multiply(turn, r_ankle[f])
-    rotations[f, leg.ankle] = rot.normalize(rot.multiply(rot.conjugate(r_knee[f]), ankle_world))
-    return int(len(f))
+    the content's ankle (``legik.turn_feet``, all legs' rows together); writes the ankles' new local
+    rotations into ``rotations`` and each plan's ``toe_frames``. Without this the toe turns with
+    the model's foot while the heel lifts. Per plan, ``output``'s knee and ankle world rotations and
+    ankle and toe positions (``_leg_pose``), or None to compute them here."""
+    pieces = []
+    for plan, pose in toes:
+        leg = plan.leg
+        if pose is None:
+            world_rot, world_pos = chain_kinematics(output, [leg.toe])
+            pose = world_rot[:, leg.knee], world_rot[:, leg.ankle], world_pos[:, leg.ankle], world_pos[:, leg.toe]
+        r_knee, r_ankle, pa, pt = pose
+        contact = contact_mask(content_pos[:, [leg.toe]], output.fps, scale, up=up)[:, 0]
+        target, f = _follow(contact, pt, content_pos[:, leg.toe], output.frame_time, blend, scale)
+        plan.entry["toe_frames"] = int(len(f))
+        if len(f):
+            pieces.append(((leg.ankle, pa[f], pt[f], target[f], r_knee[f], r_ankle[f]), f))
+    for batch in _batches(pieces):
+        pa, pt, goal, r_knee, r_ankle = (np.concatenate([item[k][run] for item, _, run, _ in batch]) for k in range(1, 6))
+        new = turn_feet(pa, pt, goal, r_knee, r_ankle, up)
+        for item, fb, _, at in batch:
+            rotations[fb, item[0]] = new[at]
 
 
 def _moved_by(earlier: list[Leg], leg: Leg, parents: np.ndarray) -> bool:
     """Whether a joint of an earlier leg is an ancestor of ``leg``'s hip (its pose then changed)."""
     changed = {j for e in earlier for j in (e.hip, e.knee, e.ankle)}
     return any(p in changed for p in _ancestors(parents, leg.hip))
-
-
-def knee_hinge(knee_rotations: np.ndarray, min_bend: float = np.radians(15.0)) -> np.ndarray | None:
-    """The knee's hinge axis ``(3,)`` in its parent's (the hip's) frame: the mean axis of its local
-    rotations ``(N, 4)``, weighted by how far each bends; None if none bends ``min_bend`` radians
-    (a nearly straight knee's rotations are about any axis, so they do not tell its hinge)."""
-    q = knee_rotations * np.where(knee_rotations[:, :1] < 0, -1.0, 1.0)  # the short way round
-    sin_half = np.linalg.norm(q[:, 1:], axis=-1)
-    if not len(q) or sin_half.max() < np.sin(min_bend / 2):
-        return None
-    v = q[:, 1:].sum(axis=0)  # sum of sin(angle / 2) * axis
-    return v / np.linalg.norm(v)
-
-
-def two_bone_ik(world_rot: np.ndarray, world_pos: np.ndarray, parents: np.ndarray, leg: Leg,
-                target: np.ndarray, hinge: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
-    """New local rotations ``(N, 4)`` of the hip, knee and ankle that put the ankle at ``target (N, 3)``.
-
-    ``world_rot (N, J, 4)`` and ``world_pos (N, J, 3)`` are the pose's forward kinematics (arrays, or
-    ``motion.JointTracks`` of the leg's chain); ``hinge
-    (3,)`` is the knee's axis in the hip's frame (``knee_hinge``). The knee turns about its hinge only
-    (whatever twist it had stays) by the least angle that gives the hip-ankle distance the target
-    needs; then the hip swings the leg, by the shortest arc, to point at the target. The ankle keeps
-    its world rotation. A target out of reach gets the knee as far as it goes and the leg pointed at
-    it. Also returns which frames were out of reach ``(N,)``.
-    """
-    ph, pk, pa = world_pos[:, leg.hip], world_pos[:, leg.knee], world_pos[:, leg.ankle]
-    hip_world, knee_world = world_rot[:, leg.hip], world_rot[:, leg.knee]
-    h = rot.rotate(hip_world, np.broadcast_to(hinge, ph.shape))  # the hinge in the world, per frame
-    k, sh = pk - ph, pa - pk
-    s_par = np.sum(sh * h, axis=-1, keepdims=True) * h
-    s_perp = sh - s_par
-    # |k + R(h, t) sh|^2 = |k|^2 + |sh|^2 + 2 (a + b cos t + c sin t)
-    a = np.sum(k * s_par, axis=-1)
-    b = np.sum(k * s_perp, axis=-1)
-    c = np.sum(k * np.cross(h, s_perp), axis=-1)
-    r = np.hypot(b, c)
-    d = np.linalg.norm(target - ph, axis=-1)
-    want = (0.5 * (d * d - np.sum(k * k, axis=-1) - np.sum(sh * sh, axis=-1)) - a) / np.maximum(r, _TINY)
-    unreachable = np.abs(want) > 1.0
-    phi = np.arctan2(c, b)
-    turn = np.arccos(np.clip(want, -1.0, 1.0))
-    options = np.stack([_wrap(phi + turn), _wrap(phi - turn)])
-    bend = np.where(r > _TINY, options[np.argmin(np.abs(options), axis=0), np.arange(len(r))], 0.0)
-    d_knee = rot.from_axis_angle(h, bend)  # in the world, about the knee
-    new_ankle = pk + rot.rotate(d_knee, sh)
-    d_hip = _arc(_unit(new_ankle - ph, -k, _TINY), _unit(target - ph, new_ankle - ph, _TINY), h)
-    hip_new = rot.multiply(d_hip, hip_world)
-    knee_new = rot.multiply(d_hip, rot.multiply(d_knee, knee_world))
-    local = (rot.multiply(rot.conjugate(world_rot[:, parents[leg.hip]]), hip_new),
-             rot.multiply(rot.conjugate(hip_new), knee_new),
-             rot.multiply(rot.conjugate(knee_new), world_rot[:, leg.ankle]))
-    return tuple(rot.normalize(q) for q in local), unreachable
-
-
-def _wrap(t: np.ndarray) -> np.ndarray:
-    return (t + np.pi) % (2.0 * np.pi) - np.pi
-
-
-def _unit(x: np.ndarray, fallback: np.ndarray, eps: np.ndarray) -> np.ndarray:
-    """``x (N, 3)`` normalised; rows not longer than ``eps`` take ``fallback`` normalised, or -Y."""
-    out = np.tile([0.0, -1.0, 0.0], (len(x), 1))
-    for c in (fallback, x):
-        n = np.linalg.norm(c, axis=-1)
-        ok = n > eps
-        out[ok] = c[ok] / n[ok, None]
-    return out
-
-
-def _arc(a: np.ndarray, b: np.ndarray, axis: np.ndarray) -> np.ndarray:
-    """Shortest rotations ``(N, 4)`` taking unit ``a`` to unit ``b``; a half turn about ``axis``
-    where they are opposite."""
-    q = np.concatenate([1.0 + np.sum(a * b, axis=-1, keepdims=True), np.cross(a, b)], axis=-1)
-    flat = np.linalg.norm(q, axis=-1) < 1e-12
-    q[flat] = np.concatenate([np.zeros((int(flat.sum()), 1)), axis[flat]], axis=-1)
-    return rot.normalize(q)

@@ -100,7 +100,7 @@ class JointTracks:
             return JointTracks(self.data[key], self.column)
         frames, joints = key
         col = self.column[joints]
-        if np.any(col < 0):
+        if (col < 0).any():
             raise IndexError(f"joint {joints} was not computed")
         return self.data[frames, col]
 
@@ -114,7 +114,17 @@ def chain_kinematics(motion: Motion, joints, rotations: bool = True) -> tuple[Jo
     Computed ``FK_BLOCK`` frames at a time (every product is per frame, so the bits are those of one
     pass), so a 10-minute take needs no temporaries of its full length. ``rotations=False`` keeps
     only the positions (the rotations come back as None)."""
-    sk = motion.skeleton
+    return chain_kinematics_many([motion], joints, [rotations])[0]
+
+
+def chain_kinematics_many(motions: list[Motion], joints, rotations: list[bool] | None = None
+                          ) -> list[tuple[JointTracks | None, JointTracks]]:
+    """``chain_kinematics`` of motions with one hierarchy and one frame count, their frames side by
+    side in one pass (a short clip's numpy calls once, not once per motion; each row's products are
+    its own, so the bits are those of one call per motion). ``rotations``: per motion, whether to
+    keep its world rotations (default all)."""
+    sk, k = motions[0].skeleton, len(motions)
+    keep = [True] * k if rotations is None else list(rotations)
     need = np.zeros(sk.n_joints, dtype=bool)
     for j in joints:
         while j >= 0 and not need[j]:
@@ -122,16 +132,27 @@ def chain_kinematics(motion: Motion, joints, rotations: bool = True) -> tuple[Jo
             j = sk.parents[j]
     column = np.full(sk.n_joints, -1)
     column[need] = np.arange(int(need.sum()))
-    t, n = motion.n_frames, int(need.sum())
+    t, n = motions[0].n_frames, int(need.sum())
     steps = [(js, column[js], sk.parents[js]) for js in (level[need[level]] for level in
                                                        _levels(tuple(int(p) for p in sk.parents))) if len(js)]
-    world_pos = np.empty((t, n, 3))
-    world_rot = np.empty((t, n, 4)) if rotations else None
-    for a in range(0, t, FK_BLOCK):
-        b = min(t, a + FK_BLOCK)
-        block_rot = world_rot[a:b] if rotations else np.empty((b - a, n, 4))
-        _chain_block(block_rot, world_pos[a:b], motion.rotations[a:b], motion.translations[a:b], steps, column)
-    return (None if world_rot is None else JointTracks(world_rot, column)), JointTracks(world_pos, column)
+    world_pos = [np.empty((t, n, 3)) for _ in motions]
+    world_rot = [np.empty((t, n, 4)) if kept else None for kept in keep]
+    step = max(1, FK_BLOCK // k)
+    for a in range(0, t, step):
+        b = min(t, a + step)
+        if k == 1:
+            block_rot = world_rot[0][a:b] if keep[0] else np.empty((b - a, n, 4))
+            _chain_block(block_rot, world_pos[0][a:b], motions[0].rotations[a:b], motions[0].translations[a:b],
+                         steps, column)
+            continue
+        block_rot, block_pos = np.empty((k * (b - a), n, 4)), np.empty((k * (b - a), n, 3))
+        _chain_block(block_rot, block_pos, np.concatenate([m.rotations[a:b] for m in motions]),
+                     np.concatenate([m.translations[a:b] for m in motions]), steps, column)
+        for i in range(k):
+            world_pos[i][a:b] = block_pos[i * (b - a):(i + 1) * (b - a)]
+            if keep[i]:
+                world_rot[i][a:b] = block_rot[i * (b - a):(i + 1) * (b - a)]
+    return [(None if r is None else JointTracks(r, column), JointTracks(p, column)) for r, p in zip(world_rot, world_pos)]
 
 
 def _chain_block(world_rot: np.ndarray, world_pos: np.ndarray, rotations: np.ndarray, translations: np.ndarray,

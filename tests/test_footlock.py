@@ -541,3 +541,16 @@ def test_forward_kinematics_in_blocks_of_frames_is_one_pass(monkeypatch):
     none, pos_only = MO.chain_kinematics(content, [5, 10], rotations=False)
     assert np.array_equal(rot_b.data, rot_1.data) and np.array_equal(pos_b.data, pos_1.data)
     assert none is None and np.array_equal(pos_only.data, pos_1.data)
+
+
+@pytest.mark.parametrize("block", [8192, 5])
+def test_forward_kinematics_of_two_motions_side_by_side_is_that_of_each(block, monkeypatch):
+    from msxfer import motion as MO
+
+    content, output = _content_and_output()
+    output.translations[:, 4] *= 1.1  # other bone lengths too
+    alone = [MO.chain_kinematics(m, [6, 10]) for m in (content, output)]
+    monkeypatch.setattr(MO, "FK_BLOCK", block)
+    (none, pos_c), (rot_o, pos_o) = MO.chain_kinematics_many([content, output], [6, 10], [False, True])
+    assert none is None and np.array_equal(pos_c.data, alone[0][1].data)
+    assert np.array_equal(rot_o.data, alone[1][0].data) and np.array_equal(pos_o.data, alone[1][1].data)
