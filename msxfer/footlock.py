@@ -31,7 +31,7 @@ def contact_mask(pos: np.ndarray, fps: float, scale: float, height: float = 0.05
     per second."""
     elevation = pos[..., 1] if up is None else pos @ up  # up (3,): the file's up axis, default +Y
     ground = elevation.min(axis=0)
-    v = np.linalg.norm(np.diff(pos, axis=0, prepend=pos[:1]), axis=-1) * fps
+    v = rot.norm(np.diff(pos, axis=0, prepend=pos[:1])) * fps
     if len(pos) > 1:
         v[0] = v[1]
     return (elevation - ground < height * scale) & (v < speed * scale)
@@ -106,19 +106,22 @@ def lock_weights(contact: np.ndarray, pos: np.ndarray, frame_time: float, blend:
     frames within ``blend`` seconds before and after it (and not in another segment) ramp from 0 to
     1 (smoothstep). Where ramps overlap the goals are averaged by weight. Weight 0 elsewhere.
     """
+    contact = np.asarray(contact, dtype=bool)
     t = len(contact)
     total = np.zeros(t)
     goal_sum = np.zeros((t, 3))
     edges = np.flatnonzero(np.diff(np.concatenate([[0], contact.astype(np.int8), [0]])))
     ramp = int(np.floor(blend / frame_time + 1e-9)) if blend > 0 else 0
-    for s, e in zip(edges[::2], edges[1::2]):
-        idx = np.arange(max(0, s - ramp), min(t, e + ramp))
+    for s, e in zip(edges[::2].tolist(), edges[1::2].tolist()):
+        lo, hi = max(0, s - ramp), min(t, e + ramp)
+        idx = np.arange(lo, hi)
         dist = np.maximum(np.maximum(s - idx, idx - (e - 1)), 0) * frame_time
         x = np.clip(1.0 - dist / blend, 0.0, 1.0) if blend > 0 else (dist == 0).astype(float)
         w = x * x * (3.0 - 2.0 * x)
-        w[contact[idx] & ((idx < s) | (idx >= e))] = 0.0  # a ramp never reaches into another segment
-        total[idx] += w
-        goal_sum[idx] += w[:, None] * pos[s:e].mean(axis=0)
+        w[:s - lo][contact[lo:s]] = 0.0  # a ramp never reaches into another segment
+        w[e - lo:][contact[e:hi]] = 0.0
+        total[lo:hi] += w
+        goal_sum[lo:hi] += w[:, None] * pos[s:e].mean(axis=0)
     goal = goal_sum / np.where(total > 0, total, 1.0)[:, None]
     return np.minimum(total, 1.0), goal
 
@@ -305,7 +308,7 @@ def _follow(contact: np.ndarray, out: np.ndarray, content: np.ndarray, frame_tim
     it is: near a straight knee, solving for such a step would bend the knee by its square root."""
     shift, offset = lock_weights(contact, out - content, frame_time, blend)
     target = out + shift[:, None] * (content + offset - out)
-    moved = (shift > 0) & (np.linalg.norm(target - out, axis=-1) > SETTLED * scale)
+    moved = (shift > 0) & (rot.norm(target - out) > SETTLED * scale)
     return target, np.flatnonzero(moved)
 
 

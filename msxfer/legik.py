@@ -17,7 +17,7 @@ def knee_hinge(knee_rotations: np.ndarray, min_bend: float = np.radians(15.0)) -
     rotations ``(N, 4)``, weighted by how far each bends; None if none bends ``min_bend`` radians
     (a nearly straight knee's rotations are about any axis, so they do not tell its hinge)."""
     q = knee_rotations * np.where(knee_rotations[:, :1] < 0, -1.0, 1.0)  # the short way round
-    sin_half = np.linalg.norm(q[:, 1:], axis=-1)
+    sin_half = rot.norm(q[:, 1:])
     if not len(q) or sin_half.max() < np.sin(min_bend / 2):
         return None
     v = q[:, 1:].sum(axis=0)  # sum of sin(angle / 2) * axis
@@ -54,9 +54,9 @@ def solve_legs(ph: np.ndarray, pk: np.ndarray, pa: np.ndarray, above: np.ndarray
     # |k + R(h, t) sh|^2 = |k|^2 + |sh|^2 + 2 (a + b cos t + c sin t)
     a = np.sum(k * s_par, axis=-1)
     b = np.sum(k * s_perp, axis=-1)
-    c = np.sum(k * np.cross(h, s_perp), axis=-1)
+    c = np.sum(k * rot.cross(h, s_perp), axis=-1)
     r = np.hypot(b, c)
-    d = np.linalg.norm(target - ph, axis=-1)
+    d = rot.norm(target - ph)
     want = (0.5 * (d * d - np.sum(k * k, axis=-1) - np.sum(sh * sh, axis=-1)) - a) / np.maximum(r, _TINY)
     unreachable = np.abs(want) > 1.0
     phi = np.arctan2(c, b)
@@ -79,7 +79,7 @@ def turn_feet(pa: np.ndarray, pt: np.ndarray, goal: np.ndarray, knee_world: np.n
     """New local ankle rotations ``(N, 4)`` that turn each foot (its ankle's world rotation, by the
     shortest arc about the ankle at ``pa (N, 3)``) so that its toe at ``pt`` points at ``goal``."""
     now = _unit(pt - pa, np.broadcast_to([0.0, 0.0, 1.0], pt.shape), _TINY)
-    side = _unit(np.cross(now, [0.0, 1.0, 0.0] if up is None else up), np.broadcast_to([1.0, 0.0, 0.0], now.shape),
+    side = _unit(rot.cross(now, [0.0, 1.0, 0.0] if up is None else up), np.broadcast_to([1.0, 0.0, 0.0], now.shape),
                  _TINY)
     turn = _arc(now, _unit(goal - pa, now, _TINY), side)
     return rot.normalize(rot.multiply(rot.conjugate(knee_world), rot.multiply(turn, ankle_world)))
@@ -93,7 +93,7 @@ def _unit(x: np.ndarray, fallback: np.ndarray, eps: float) -> np.ndarray:
     """``x (N, 3)`` normalised; rows not longer than ``eps`` take ``fallback`` normalised, or -Y."""
     out = np.tile([0.0, -1.0, 0.0], (len(x), 1))
     for c in (fallback, x):
-        n = np.linalg.norm(c, axis=-1)
+        n = rot.norm(c)
         ok = n > eps
         out[ok] = c[ok] / n[ok, None]
     return out
@@ -102,7 +102,7 @@ def _unit(x: np.ndarray, fallback: np.ndarray, eps: float) -> np.ndarray:
 def _arc(a: np.ndarray, b: np.ndarray, axis: np.ndarray) -> np.ndarray:
     """Shortest rotations ``(N, 4)`` taking unit ``a`` to unit ``b``; a half turn about ``axis``
     where they are opposite."""
-    q = np.concatenate([1.0 + np.sum(a * b, axis=-1, keepdims=True), np.cross(a, b)], axis=-1)
-    flat = np.linalg.norm(q, axis=-1) < 1e-12
+    q = np.concatenate([1.0 + np.sum(a * b, axis=-1, keepdims=True), rot.cross(a, b)], axis=-1)
+    flat = rot.norm(q) < 1e-12
     q[flat] = np.concatenate([np.zeros((int(flat.sum()), 1)), axis[flat]], axis=-1)
     return rot.normalize(q)

@@ -15,9 +15,29 @@ EULER_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
 _GIMBAL_EPS = 1e-12
 
 
+def norm(x: np.ndarray, keepdims: bool = False) -> np.ndarray:
+    """``np.linalg.norm(x, axis=-1)``: the same sum of squares and square root, so the same bits,
+    without its argument handling (most of its cost on arrays of a few hundred rows)."""
+    x = np.asarray(x)
+    if x.dtype.kind != "f":
+        return np.linalg.norm(x, axis=-1, keepdims=keepdims)
+    return np.sqrt(np.add.reduce(x * x, axis=-1, keepdims=keepdims))
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of broadcastable ``(..., 3)`` arrays, term for term (the same bits), written out."""
+    a, b = np.asarray(a), np.asarray(b)
+    a0, a1, a2, b0, b1, b2 = a[..., 0], a[..., 1], a[..., 2], b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape), dtype=np.result_type(a, b))
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out
+
+
 def normalize(q: np.ndarray) -> np.ndarray:
     """Unit quaternions ``(..., 4)``; a zero quaternion becomes the identity."""
-    n = np.linalg.norm(q, axis=-1, keepdims=True)
+    n = norm(q, keepdims=True)
     ident = np.zeros_like(q)
     ident[..., 0] = 1.0
     return np.where(n > 1e-12, q / np.maximum(n, 1e-12), ident)
