@@ -100,7 +100,7 @@ class JointTracks:
             return JointTracks(self.data[key], self.column)
         frames, joints = key
         col = self.column[joints]
-        if (col < 0).any():
+        if (col < 0 if isinstance(joints, (int, np.integer)) else (col < 0).any()):
             raise IndexError(f"joint {joints} was not computed")
         return self.data[frames, col]
 

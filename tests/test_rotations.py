@@ -236,3 +236,15 @@ def test_yaw_angle_of_yaw_then_swing(yaw, tilt, tilt_dir):
     assert abs(rot.yaw_angle(q) - yaw) < 1e-9
     assert np.allclose(rot.heading(q), rot.yaw_quat(yaw) * np.sign(np.cos(yaw / 2)), atol=1e-9)
     assert abs(rot.yaw_angle(rot.yaw_quat(yaw)) - yaw) < 1e-12
+
+
+def test_norm_and_cross_are_numpys_to_the_bit():
+    rng = np.random.default_rng(7)
+    a, b = rng.normal(size=(257, 3)) * 10.0 ** rng.integers(-8, 8, size=(257, 1)), rng.normal(size=(257, 3))
+    q = rng.normal(size=(5, 31, 4))
+    assert np.array_equal(rot.norm(a), np.linalg.norm(a, axis=-1))
+    assert np.array_equal(rot.norm(q, keepdims=True), np.linalg.norm(q, axis=-1, keepdims=True))
+    assert np.array_equal(rot.norm(np.arange(6).reshape(2, 3)), np.linalg.norm(np.arange(6).reshape(2, 3), axis=-1))
+    assert np.array_equal(rot.cross(a, b), np.cross(a, b))
+    assert np.array_equal(rot.cross(a, [0.0, 1.0, 0.0]), np.cross(a, [0.0, 1.0, 0.0]))
+    assert np.array_equal(rot.cross(a[:, None], b[None, :4]), np.cross(a[:, None], b[None, :4]))
