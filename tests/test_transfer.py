@@ -336,3 +336,32 @@ def test_a_skeleton_whose_legs_are_not_found_is_warned_about(clips, style_stats,
     with pytest.warns(T.FootLockWarning, match="feet not locked: no leg found"):
         out = transfer(m, style_stats["old" if s != "old" else "sexy"], ck, 1.0, "walk.bvh")
     assert out.n_frames == m.n_frames
+
+
+def test_a_take_styled_in_small_blocks_of_frames_has_the_bytes_of_one_pass(xia_dir, ck, tmp_path, monkeypatch):
+    """The change, the forward kinematics and the foot lock's IK run in blocks of frames (memory on
+    long takes); blocks far smaller than the take give the same bytes as one block."""
+    import importlib
+
+    from msxfer import footlock, motion
+
+    T = importlib.import_module("msxfer.transfer")
+    clips = [read_bvh(p) for p in sorted(xia_dir.glob("neutral_*.bvh"))[:4]]
+    rots, trans = [], []
+    for c in clips:  # end to end, each moved to start where the last ended
+        t = c.translations.copy()
+        if trans:
+            t[:, 0, [0, 2]] += trans[-1][-1, 0, [0, 2]] - t[0, 0, [0, 2]]
+        rots.append(c.rotations)
+        trans.append(t)
+    take = tmp_path / "take.bvh"
+    write_bvh(take, clips[0].copy(rotations=np.concatenate(rots), translations=np.concatenate(trans)))
+    m = read_bvh(take)
+    style = style_from_bank("old", ck)
+    write_bvh(tmp_path / "one.bvh", transfer(m, style, ck))
+    monkeypatch.setattr(T, "BLOCK", 97)
+    monkeypatch.setattr(motion, "FK_BLOCK", 61)
+    monkeypatch.setattr(footlock, "IK_BLOCK", 29)
+    write_bvh(tmp_path / "blocks.bvh", transfer(m, style, ck))
+    assert m.n_frames > 10 * 97
+    assert (tmp_path / "blocks.bvh").read_bytes() == (tmp_path / "one.bvh").read_bytes()
