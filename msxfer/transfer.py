@@ -265,7 +265,6 @@ def _finish_on_checkpoint(item: Prepared, delta: np.ndarray, ck: Checkpoint, foo
         b = min(content.n_frames, a + BLOCK)
         rotations[a:b] = _apply_change(delta, m.frame_time, content.rotations[a:b],
                                        np.arange(a, b) * content.frame_time, parents, ck.tj)
-    del delta
     if not np.all(np.isfinite(rotations)):
         raise TransferError(f"{name}: the model produced non-finite rotations; nothing was written")
     out = content.copy(rotations=rotations)
