@@ -209,3 +209,20 @@ def test_forearm_twist_unlike_the_training_data_is_given_its_twist(bandai_dir, c
     assert not names & {ck.skeleton.names[j] for j in item.held}
     back = item.rig.back(m, item.content, item.content)
     assert np.abs(world_positions(back) - world_positions(m)).max() < 1e-6 * item.rig.axes.height
+
+
+def test_native_check_reads_each_clips_own_up_axis_with_the_skeletons_roles_cached(walk, ck):
+    """The checkpoint's own skeleton is native; the same skeleton turned Z-up by its root's rotation
+    is not, even right after the skeleton's roles were cached, and a clip of another rig never is."""
+    from msxfer import rotations as rot
+    from msxfer.rig import is_native
+    from msxfer.rig.retarget import _rest_roles
+
+    _rest_roles.cache_clear()
+    assert is_native(walk, ck.skeleton) and is_native(walk, ck.skeleton)
+    assert _rest_roles.cache_info().hits >= 1  # the second file of the rig reuses its roles
+    turn = rot.from_axis_angle(np.array([1.0, 0.0, 0.0]), np.pi / 2)  # Y up -> Z up
+    q = walk.rotations.copy()
+    q[:, 0] = rot.multiply(np.broadcast_to(turn, q[:, 0].shape), q[:, 0])
+    assert not is_native(walk.copy(rotations=q), ck.skeleton)
+    assert not is_native(reexpress(walk, names="mixamo"), ck.skeleton)

@@ -218,12 +218,25 @@ def is_native(motion: Motion, ck_sk: Skeleton, degrees: float = 1.0) -> bool:
     sk = motion.skeleton
     if not sk.same_topology(ck_sk) or not _same_bones(sk, ck_sk, degrees):
         return False
+    found = _rest_roles(sk.names, np.asarray(sk.parents, np.int64).tobytes(),
+                        np.asarray(sk.offsets, np.float64).tobytes())
+    if found is None:  # a checkpoint trained on a skeleton with no roles: its own files as they are
+        return True
+    up, _ = world_axes(motion, *found)
+    return bool(up[1] == 1.0)
+
+
+@functools.lru_cache(maxsize=64)
+def _rest_roles(names: tuple[str, ...], parents: bytes, offsets: bytes) -> tuple[Roles, Axes] | None:
+    """Roles and rest-pose axes of a skeleton (names, hierarchy and offsets only), or None when it
+    has no roles: computed once per skeleton, as a folder of one rig's takes asks again and again."""
+    sk = Skeleton(names, np.frombuffer(parents, dtype=np.int64).copy(),
+                  np.frombuffer(offsets, dtype=np.float64).reshape(-1, 3).copy(), tuple(() for _ in names))
     try:
         roles = find_roles(sk)
-    except RigError:  # a checkpoint trained on a skeleton with no roles: its own files as they are
-        return True
-    up, _ = world_axes(motion, roles, find_axes(roles, None, check_upright=False))
-    return bool(up[1] == 1.0)
+    except RigError:
+        return None
+    return roles, find_axes(roles, None, check_upright=False)
 
 
 def _same_bones(sk: Skeleton, ck_sk: Skeleton, degrees: float) -> bool:
