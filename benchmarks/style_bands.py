@@ -234,16 +234,14 @@ def run_rule(rule, ck, clips, split, read, pick, styles, strength):
     return outs, rows
 
 
-def action_free_map(ck, split, read):
-    """The checkpoint's style map with the per-action offsets replaced by the additive style offsets
-    A (fitted here on the training files' whole-clip latent statistics, held-out actions left out)."""
-    from msxfer.style_offsets import fit_offsets, stat_vector
-    smap = ck.style_map
-    held = set(ck.extra.get("holdout_contents", []))
-    names, actions = list(smap.classes), sorted({it.content for it in split.train if it.content not in held})
+def training_stats(ck, split, read, names, actions):
+    """Whole-clip latent ``f = concat(mean, log std)`` of the training files of the styles ``names``
+    and the actions ``actions`` (others, and clips too short for the model, left out), with their
+    style and action indices: ``(F (N, D), style (N,), action (N,))``."""
+    from msxfer.style_offsets import stat_vector
     F, si, ci = [], [], []
     for it, m in zip(split.train, read()):
-        if it.style not in names or it.content in held:
+        if it.style not in names or it.content not in actions:
             continue
         try:
             st = TR.style_from_motions([(m, it.path.name)], ck)
@@ -251,8 +249,19 @@ def action_free_map(ck, split, read):
             continue
         F.append(stat_vector(st.mean, st.std))
         si.append(names.index(it.style))
-        ci.append(actions.index(it.content) if it.content in actions else -1)
-    A = fit_offsets(np.array(F), np.array(si), np.array(ci), len(names))
+        ci.append(actions.index(it.content))
+    return np.array(F), np.array(si), np.array(ci)
+
+
+def action_free_map(ck, split, read):
+    """The checkpoint's style map with the per-action offsets replaced by the additive style offsets
+    A (fitted here on the training files' whole-clip latent statistics, held-out actions left out)."""
+    from msxfer.style_offsets import fit_offsets
+    smap = ck.style_map
+    held = set(ck.extra.get("holdout_contents", []))
+    names, actions = list(smap.classes), sorted({it.content for it in split.train if it.content not in held})
+    F, si, ci = training_stats(ck, split, read, names, actions)
+    A = fit_offsets(F, si, ci, len(names))
     return replace(smap, actions=[], action_coef=np.zeros((0, A.shape[1])), action_intercept=np.zeros(0),
                    cells=A[:, None])
 
@@ -277,18 +286,8 @@ def run_residual(ck, clips, split, read, pick, styles, strength, prepared, rec):
     from msxfer.style_offsets import split_vector, stat_vector
     smap = ck.style_map
     names, actions = list(smap.classes), list(smap.actions)
-    F, si, ci = [], [], []
-    for it, m in zip(split.train, read()):
-        if it.style not in names or it.content not in actions:
-            continue
-        try:
-            st = TR.style_from_motions([(m, it.path.name)], ck)
-        except TR.TransferError:
-            continue
-        F.append(stat_vector(st.mean, st.std))
-        si.append(names.index(it.style))
-        ci.append(actions.index(it.content))
-    mu, A, B = additive(np.array(F), np.array(si), np.array(ci), len(names), len(actions))
+    F, si, ci = training_stats(ck, split, read, names, actions)
+    mu, A, B = additive(F, si, ci, len(names), len(actions))
     stats = [TR.style_from_motions([(c.motion, c.name)], ck) for c in clips]
     fs = [stat_vector(st.mean, st.std) for st in stats]
     dtype = prepared[0][1].dtype
