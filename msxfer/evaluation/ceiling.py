@@ -10,8 +10,8 @@ outputs for every (content, target style) of the evaluated split for which the s
 clip of that style and the content's action, and gives them to the panel as transfer rows at
 strength 1 (``model`` = ``NAME``).
 
-Measured on the Xia validation split (``benchmarks/style_ceiling.py``): the judges read 82-96% of
-the real style clips as their style, and 53-91% of these oracle outputs, the spectrum judge least:
+Measured on the Xia validation split (``benchmarks/style_ceiling.py``): the judges read 85-96% of
+the real style clips as their style, and 49-91% of these oracle outputs, the spectrum judge least:
 the rhythm it reads is mostly the content's timing and steps, which the invariants keep. A
 transfer's figures are to be read against this row.
 """
@@ -25,6 +25,7 @@ from ..footlock import lock_feet
 from ..judge import clip_features
 from ..motion import Motion
 from .dataset import Clip
+from .transfers import judge_rows
 
 NAME = "ceiling: a real clip of the style on the content's timing, path and steps"
 FPS = 30.0  # the alignment's frame rate (the judges')
@@ -97,11 +98,5 @@ def rows(clips: list[Clip], members: list) -> list[dict]:
     result = [dict(content=clips[i].name, content_style=clips[i].style, content_label=clips[i].content, target=s,
                    style_clip=clips[j].name, strength=1.0, model=NAME) for i, s, j in todo]
     for member in members:
-        styles, contents = member.judge.predict(outs)
-        for k, row in enumerate(result):
-            known = contents is not None and row["content_label"] in member.judge.content_names
-            row.setdefault("panel", {})[member.name] = dict(
-                style=styles[k], content=contents[k] if contents is not None else None,
-                style_hit=styles[k] == row["target"],
-                content_hit=(contents[k] == row["content_label"]) if known else None)
+        judge_rows(member, outs, result, first=False)
     return result

@@ -2,6 +2,7 @@
 per strength and per target style, for the checkpoint and for the no-flow baseline."""
 from __future__ import annotations
 
+from .ceiling import NAME as CEILING
 from .fmt import pct, table
 
 WORST = "**worst judge**"
@@ -30,7 +31,7 @@ def markdown(panel: dict) -> list[str]:
     if "no_flow" in panel:
         models.append(("no flow: AdaIN on the input features (baseline)", panel["no_flow"]))
     if "ceiling" in panel:
-        models.append(("ceiling: a real clip of the style on the content's timing, path and steps", panel["ceiling"]))
+        models.append((CEILING, panel["ceiling"]))
     lines += ["", "### Style / content kept, per judge", ""] + _overview(panel["judges"], models)
     if "ceiling" in panel:
         lines += ["", f"The ceiling row ({panel['ceiling_pairs']} pairs of the split that have another clip of the "

@@ -88,7 +88,7 @@ def transfer_matrix(clips: list[Clip], stats: list[StyleStats], ck: Checkpoint, 
                 mine.append(row)
                 bar.update()
         for k, member in enumerate(judges):
-            _judge_rows(member, outs, mine, first=k == 0)
+            judge_rows(member, outs, mine, first=k == 0)
         rows += mine
     bar.close()
     return rows
@@ -109,7 +109,7 @@ def _row(content: _Content, out: Motion, style_clip: Clip, f_target: np.ndarray,
                 style_dist_output=M.style_distance(f_out, f_target))
 
 
-def _judge_rows(member, outs: list[Motion], rows: list[dict], first: bool) -> None:
+def judge_rows(member, outs: list[Motion], rows: list[dict], first: bool) -> None:
     """Each row's verdict of one panel member in ``row["panel"][name]``: (style, content, style
     hit, content hit; None where the judge has no content or does not know the content label)."""
     judge = member.judge

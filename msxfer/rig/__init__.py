@@ -26,11 +26,10 @@ def checkpoint_rig(motion, ck, joint_map: dict[str, str] | None = None, name: st
 
 def body_joints(skeleton) -> set[int]:
     """The joints of a checkpoint's skeleton that have a role (empty for a skeleton with no roles)."""
-    from .retarget import _checkpoint_side
+    from .retarget import _checkpoint_side, skeleton_key
 
     try:
-        roles = _checkpoint_side(skeleton.names, np.asarray(skeleton.parents, np.int64).tobytes(),
-                                 np.asarray(skeleton.offsets, np.float64).tobytes())[0]
+        roles = _checkpoint_side(*skeleton_key(skeleton))[0]
     except RigError:
         return set()
     return roles.mapped()

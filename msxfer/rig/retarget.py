@@ -218,8 +218,7 @@ def is_native(motion: Motion, ck_sk: Skeleton, degrees: float = 1.0) -> bool:
     sk = motion.skeleton
     if not sk.same_topology(ck_sk) or not _same_bones(sk, ck_sk, degrees):
         return False
-    found = _rest_roles(sk.names, np.asarray(sk.parents, np.int64).tobytes(),
-                        np.asarray(sk.offsets, np.float64).tobytes())
+    found = _rest_roles(*skeleton_key(sk))
     if found is None:  # a checkpoint trained on a skeleton with no roles: its own files as they are
         return True
     up, _ = world_axes(motion, *found)
@@ -230,8 +229,7 @@ def is_native(motion: Motion, ck_sk: Skeleton, degrees: float = 1.0) -> bool:
 def _rest_roles(names: tuple[str, ...], parents: bytes, offsets: bytes) -> tuple[Roles, Axes] | None:
     """Roles and rest-pose axes of a skeleton (names, hierarchy and offsets only), or None when it
     has no roles: computed once per skeleton, as a folder of one rig's takes asks again and again."""
-    sk = Skeleton(names, np.frombuffer(parents, dtype=np.int64).copy(),
-                  np.frombuffer(offsets, dtype=np.float64).reshape(-1, 3).copy(), tuple(() for _ in names))
+    sk = _from_key(names, parents, offsets)
     try:
         roles = find_roles(sk)
     except RigError:
@@ -268,11 +266,21 @@ def choose_reference(motion: Motion, roles: Roles, name: str, check_upright: boo
             raise
 
 
+def skeleton_key(sk: Skeleton) -> tuple[tuple[str, ...], bytes, bytes]:
+    """A hashable key of what roles and axes depend on: names, hierarchy and rest offsets."""
+    return sk.names, np.asarray(sk.parents, np.int64).tobytes(), np.asarray(sk.offsets, np.float64).tobytes()
+
+
+def _from_key(names: tuple[str, ...], parents: bytes, offsets: bytes) -> Skeleton:
+    """The skeleton of a ``skeleton_key`` (no channels: roles and axes do not read them)."""
+    return Skeleton(names, np.frombuffer(parents, dtype=np.int64).copy(),
+                    np.frombuffer(offsets, dtype=np.float64).reshape(-1, 3).copy(), tuple(() for _ in names))
+
+
 @functools.lru_cache(maxsize=8)
 def _checkpoint_side(names: tuple[str, ...], parents: bytes, offsets: bytes) -> tuple[Roles, Axes, dict]:
     """Roles, axes and rest bone frames of a checkpoint's skeleton (computed once per skeleton)."""
-    sk = Skeleton(names, np.frombuffer(parents, dtype=np.int64).copy(),
-                  np.frombuffer(offsets, dtype=np.float64).reshape(-1, 3).copy(), tuple(() for _ in names))
+    sk = _from_key(names, parents, offsets)
     roles = find_roles(sk, None, "the checkpoint's skeleton")
     axes = find_axes(roles, None, "the checkpoint's skeleton")
     return roles, axes, bone_frames(roles, rest_positions(sk), axes.left, axes.forward)
@@ -284,8 +292,7 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
     rotations of checkpoint joints the file lacks (its training mean). ``RigError`` when the
     file's roles cannot be found; a joint map skips the check that the body stands."""
     roles = find_roles(motion.skeleton, joint_map, name)
-    ck_roles, ck_axes, frames_c = _checkpoint_side(ck_skeleton.names, np.asarray(ck_skeleton.parents, np.int64).tobytes(),
-                                                   np.asarray(ck_skeleton.offsets, np.float64).tobytes())
+    ck_roles, ck_axes, frames_c = _checkpoint_side(*skeleton_key(ck_skeleton))
     g, p, axes, ref = choose_reference(motion, roles, name, check_upright=not joint_map)
     phi_f = bone_frames(roles, p, axes.body_left, axes.body_forward)
     frames_f = {j: rot.multiply(rot.conjugate(g[j]), q) for j, q in phi_f.items()}
