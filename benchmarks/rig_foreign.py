@@ -23,7 +23,7 @@ from msxfer.evaluation.transfers import choose_style_clips
 from msxfer.judge import judge_path, load_or_train
 from msxfer.rig import checkpoint_rig
 from msxfer.rig.reexpress import reexpress
-from msxfer.transfer import style_from_motions, transfer
+from msxfer.pipeline import style_from_motions, transfer
 
 XIA = Path(__file__).resolve().parents[2] / "shared" / "data" / "xia"
 CONTENT_AS = dict(names="mixamo", axes="apose", scale=7.0)

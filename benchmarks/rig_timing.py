@@ -17,7 +17,7 @@ from msxfer.bvh import read_bvh
 from msxfer.checkpoint import load_checkpoint
 from msxfer.rig import checkpoint_rig
 from msxfer.rig.reexpress import reexpress
-from msxfer.transfer import style_from_bank, transfer
+from msxfer.pipeline import style_from_bank, transfer
 
 WALK = Path(__file__).resolve().parents[2] / "shared" / "data" / "xia" / "neutral_01_000.bvh"
 

@@ -17,7 +17,7 @@ from msxfer.bvh import BvhError, read_bvh
 from msxfer.checkpoint import load_checkpoint
 from msxfer.rig import RigError, checkpoint_rig, find_axes, find_roles
 from msxfer.rig.plausible import plausibility
-from msxfer.transfer import TransferError, style_from_bank, style_from_motions, transfer
+from msxfer.pipeline import TransferError, style_from_bank, style_from_motions, transfer
 
 WILD = Path(__file__).resolve().parents[2] / "shared" / "data" / "wild"
 STYLE_CLIP = WILD.parent / "xia" / "proud_01_000.bvh"  # a walk of the test split

@@ -40,7 +40,7 @@ from msxfer.judge import JudgeConfig, judge_path  # noqa: E402
 from msxfer.model.adain import style_stats  # noqa: E402
 from msxfer.style_offsets import fit_style_map  # noqa: E402
 
-TR = importlib.import_module("msxfer.transfer")
+TR = importlib.import_module("msxfer.pipeline")
 FOOT_LOCK = "--no-foot-lock" not in sys.argv
 if not FOOT_LOCK:
     sys.argv.remove("--no-foot-lock")

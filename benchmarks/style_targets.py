@@ -33,7 +33,7 @@ from msxfer.evaluation import transfers as T  # noqa: E402
 from msxfer.evaluation.dataset import load_split  # noqa: E402
 from msxfer.judge import JudgeConfig, judge_path, load_or_train  # noqa: E402
 from msxfer.style_offsets import fit_offsets, fit_style_map, split_vector, stat_vector  # noqa: E402
-from msxfer.transfer import StyleStats, min_frames, style_from_motions, transfer  # noqa: E402
+from msxfer.pipeline import StyleStats, min_frames, style_from_motions, transfer  # noqa: E402
 
 RULES = ("checkpoint", "plain", "oracle", "cell", "ridge", "logistic", "logistic-action")
 

@@ -7,16 +7,38 @@ The Python API::
     style = msxfer.style_from_bank("old", ck)          # or msxfer.style_from_motions([(m, "s.bvh")], ck)
     out = msxfer.transfer(msxfer.read_bvh("walk.bvh"), style, ck, strength=1.0)
     msxfer.write_bvh("old_walk.bvh", out)
+
+The names are imported on first use (PEP 562), so ``import msxfer`` does not import torch: the
+command line starts its worker processes before this process pays for torch, and ``msxfer
+--help`` answers at once. ``msxfer.transfer`` is the function; the pipeline behind it is the
+module ``msxfer.pipeline``.
 """
+from __future__ import annotations
+
+import importlib
+
 __version__ = "0.1.0"
 
-from .bvh import BvhError, parse_bvh, read_bvh, write_bvh  # noqa: E402
-from .checkpoint import Checkpoint, CheckpointError, load_checkpoint  # noqa: E402
-from .footlock import lock_feet  # noqa: E402
-from .motion import Motion, Skeleton, world_positions  # noqa: E402
-# The function shadows the submodule of the same name on purpose: ``msxfer.transfer(...)``.
-from .transfer import StyleStats, TransferError, style_from_bank, style_from_motions, transfer  # noqa: E402
+_WHERE = {
+    "BvhError": "bvh", "parse_bvh": "bvh", "read_bvh": "bvh", "write_bvh": "bvh",
+    "Checkpoint": "checkpoint", "CheckpointError": "checkpoint", "load_checkpoint": "checkpoint",
+    "lock_feet": "footlock",
+    "Motion": "motion", "Skeleton": "motion", "world_positions": "motion",
+    "StyleStats": "pipeline", "TransferError": "pipeline", "style_from_bank": "pipeline",
+    "style_from_motions": "pipeline", "transfer": "pipeline",
+}
 
-__all__ = ["BvhError", "Checkpoint", "CheckpointError", "Motion", "Skeleton", "StyleStats", "TransferError",
-           "load_checkpoint", "lock_feet", "parse_bvh", "read_bvh", "style_from_bank", "style_from_motions", "transfer",
-           "world_positions", "write_bvh", "__version__"]
+__all__ = sorted(_WHERE) + ["__version__"]
+
+
+def __getattr__(name: str):
+    module = _WHERE.get(name)
+    if module is None:
+        raise AttributeError(f"module 'msxfer' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value  # looked up once
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_WHERE))

@@ -118,21 +118,69 @@ def check_outputs(jobs: list[Job], inputs: list[str], force: bool) -> list[Resul
     return skipped
 
 
-def _init_worker(checkpoint: str | None, stats, strength: float, threads: int, ck=None,
-                 foot_lock: bool = True, joint_map: dict | None = None) -> None:
+def _warm(checkpoint: str | None) -> None:
+    """A worker's start, while the parent process starts too: torch and the pipeline imported, one
+    thread, and the checkpoint loaded when it can be (a bad one is the parent's error to report)."""
     import torch
 
+    torch.set_num_threads(1)
+    from . import pipeline  # noqa: F401
     from .checkpoint import load_checkpoint
 
-    if threads:
-        torch.set_num_threads(threads)
-    _WORKER.update(ck=ck or load_checkpoint(checkpoint), style=stats, strength=strength, foot_lock=foot_lock,
-                   joint_map=joint_map)
+    try:
+        _WORKER["ck"] = load_checkpoint(checkpoint)
+    except Exception:  # noqa: BLE001 - the parent loads it too, and says what is wrong
+        _WORKER.pop("ck", None)
+
+
+def _configure(setup: tuple) -> None:
+    """Take a task's ``(checkpoint path, stats, strength, foot_lock, joint_map)``: the checkpoint is
+    loaded again only if it is another file than the one loaded at start."""
+    path, stats, strength, foot_lock, joint_map = setup
+    ck = _WORKER.get("ck")
+    if ck is None or ck.path != path:
+        from .checkpoint import load_checkpoint
+
+        ck = load_checkpoint(path)
+    _WORKER.update(ck=ck, style=stats, strength=strength, foot_lock=foot_lock, joint_map=joint_map)
+
+
+class Workers:
+    """``n`` worker processes, started before the work is known, so that they import torch while
+    this process does the same (``msxfer transfer`` starts them before it loads anything)."""
+
+    def __init__(self, n: int, checkpoint: str | None = None):
+        self.n = n
+        self.pool = cf.ProcessPoolExecutor(n, mp_context=mp.get_context("spawn"), initializer=_warm,
+                                           initargs=(checkpoint,)) if n > 0 else None
+        # the pool starts a process per task submitted while none is idle: one task each starts them all
+        self.up = [self.pool.submit(_ready) for _ in range(n)] if self.pool else []
+
+    def close(self) -> None:
+        """End the workers; those still starting are stopped rather than waited for."""
+        if self.pool is None:
+            return
+        if not all(f.done() for f in self.up):
+            _stop_workers(self.pool)
+        self.pool.shutdown(wait=True, cancel_futures=True)
+        self.pool = None
+
+    def __enter__(self) -> "Workers":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def extra_workers(jobs: list[Job], workers: int) -> int:
+    """How many worker processes beside this one a run of ``jobs`` with ``--jobs workers`` uses:
+    one per group at most."""
+    return max(0, min(workers, len(groups(jobs))) - 1) if workers > 1 else 0
 
 
 def resolve_style(style: StyleRequest, ck, joint_map: dict | None = None):
     """Style statistics for a request (raises the library's errors for a bad name or file)."""
-    from .transfer import style_from_bank, style_from_motions
+    from .pipeline import style_from_bank, style_from_motions
 
     if style.name:
         return style_from_bank(style.name, ck)
@@ -168,11 +216,14 @@ def _failed(job: Job, t0: float, e: BaseException) -> Result:
     return Result(job.input, job.output, "failed", seconds=round(time.time() - t0, 3), error=" ".join(str(e).split()))
 
 
-def _run_group(group: list[Job]) -> list[Result]:
+def _run_group(group: list[Job], setup: tuple | None = None) -> list[Result]:
     """Style a group of files: each read and prepared alone, the flow on all at once, each finished
-    and written alone. One bad file fails alone; its warnings stay with its own result."""
-    from .transfer import TransferError, prepare, stylize
+    and written alone. One bad file fails alone; its warnings stay with its own result. A worker's
+    task carries its ``setup`` (``_configure``)."""
+    from .pipeline import TransferError, prepare, stylize
 
+    if setup is not None:
+        _configure(setup)
     ck, errors = _WORKER["ck"], (BvhError, TransferError, OSError, ValueError)
     results: dict[int, Result] = {}
     ready = []  # (index, job, prepared, seconds so far, warnings)
@@ -199,7 +250,7 @@ def _run_group(group: list[Job]) -> list[Result]:
 
 
 def _finish_one(job: Job, item, decoded, caught: list, spent: float) -> Result:
-    from .transfer import TransferError, finish
+    from .pipeline import TransferError, finish
 
     t0 = time.time() - spent  # its seconds: its own reading, preparing, finishing and writing, and its share
     try:
@@ -215,28 +266,34 @@ def _finish_one(job: Job, item, decoded, caught: list, spent: float) -> Result:
 
 
 def run_jobs(jobs: list[Job], ck, stats, strength: float, workers: int = 1,
-             progress: bool = True, foot_lock: bool = True, joint_map: dict | None = None) -> list[Result]:
+             progress: bool = True, foot_lock: bool = True, joint_map: dict | None = None,
+             started: Workers | None = None) -> list[Result]:
     """Run jobs in this process and ``workers - 1`` worker processes; results in job order.
 
-    ``ck`` is the loaded checkpoint (workers reload it from ``ck.path``, once each); ``stats`` the
-    style. Jobs go in ``groups``, the unit of work, which this process and the workers take in turn
-    as each finishes one: this process works too rather than wait, from the start, while the
-    workers are still importing torch. Every process computes with one thread (throughput comes
-    from processes; several threads per process only contend), and a group's result is the same
-    whoever computes it."""
+    ``ck`` is the loaded checkpoint (workers load it from ``ck.path``, once each); ``stats`` the
+    style; ``started``: workers already started (``Workers``, ``extra_workers(jobs, workers)`` of
+    them), used instead of starting new ones, and left for the caller to close. Jobs go in
+    ``groups``, the unit of work, which this process and the workers take in turn as each finishes
+    one: this process works too rather than wait, from the start, while the workers are still
+    importing torch. Every process computes with one thread (throughput comes from processes;
+    several threads per process only contend), and a group's result is the same whoever computes it."""
     import torch
     from tqdm import tqdm
 
     parts = groups(jobs)
     bar = tqdm(total=len(jobs), unit="file", file=sys.stderr, disable=not progress or len(jobs) < 2)
     threads = torch.get_num_threads()
-    _init_worker(None, stats, strength, 1, ck, foot_lock, joint_map)
+    torch.set_num_threads(1)
+    _WORKER.update(ck=ck, style=stats, strength=strength, foot_lock=foot_lock, joint_map=joint_map)
+    extra = started.n if started is not None else extra_workers(jobs, workers)
     try:
-        if workers <= 1 or len(parts) < 2:
+        if extra == 0:
             done = [_run_group(g) for g in _counted(parts, bar)]
+        elif started is not None:
+            done = _run_shared(parts, started, (ck.path, stats, strength, foot_lock, joint_map), bar)
         else:
-            done = _run_shared(parts, ck.path, stats, strength, foot_lock, min(workers, len(parts)) - 1, bar,
-                               joint_map)
+            with Workers(extra, ck.path) as own:
+                done = _run_shared(parts, own, (ck.path, stats, strength, foot_lock, joint_map), bar)
         return [r for rs in done for r in rs]
     finally:
         torch.set_num_threads(threads)
@@ -261,16 +318,16 @@ def _counted(parts: list[list[Job]], bar):
         bar.update(len(g))
 
 
-def _run_shared(parts: list[list[Job]], path: str, stats, strength: float, foot_lock: bool, extra: int,
-                bar, joint_map: dict | None = None) -> list[list[Result]]:
-    """Groups taken in turn by this process and ``extra`` worker processes. A group whose worker
-    died is done here instead, so nothing is lost or left waiting."""
+def _run_shared(parts: list[list[Job]], workers: Workers, setup: tuple, bar) -> list[list[Result]]:
+    """Groups taken in turn by this process and the ``workers``, each as soon as it is up. A group
+    whose worker died is done here instead, so nothing is lost or left waiting."""
     import threading
 
     results: list[list[Result] | None] = [None] * len(parts)
     lock, todo = threading.Lock(), list(range(len(parts)))[::-1]
     finished = threading.Event()
-    pending = [0]
+    pending = [workers.n]
+    pool, pool_ok = workers.pool, [True]
 
     def take() -> int | None:
         with lock:
@@ -281,7 +338,7 @@ def _run_shared(parts: list[list[Job]], path: str, stats, strength: float, foot_
             todo.append(index)
             pool_ok[0] = False
 
-    def feed(pool, future=None, index=None) -> None:  # runs in the pool's own thread as a task ends
+    def feed(future=None, index=None) -> None:  # runs in the pool's own thread as a task ends
         if future is not None and index is not None:
             try:
                 results[index] = future.result()
@@ -290,34 +347,29 @@ def _run_shared(parts: list[list[Job]], path: str, stats, strength: float, foot_
                 give_back(index)
         while (i := take() if pool_ok[0] else None) is not None:
             try:
-                f = pool.submit(_run_group, parts[i])
+                f = pool.submit(_run_group, parts[i], setup)
             except BaseException:
                 give_back(i)
                 continue
-            f.add_done_callback(lambda fut, i=i: feed(pool, fut, i))
+            f.add_done_callback(lambda fut, i=i: feed(fut, i))
             return
         with lock:  # this chain of tasks has ended
             pending[0] -= 1
             if pending[0] == 0:
                 finished.set()
 
-    pool_ok = [True]
-    ctx = mp.get_context("spawn")
-    with cf.ProcessPoolExecutor(extra, mp_context=ctx, initializer=_init_worker,
-                                initargs=(path, stats, strength, 1, None, foot_lock, joint_map)) as pool:
-        pending[0] = extra
-        for _ in range(extra):  # a worker takes a group only once it is up (a small folder may be done first)
-            pool.submit(_ready).add_done_callback(lambda fut: feed(pool, fut))
-        while (i := take()) is not None:
-            results[i] = _run_group(parts[i])
-            bar.update(len(parts[i]))
-        with lock:  # everything was taken: a worker still starting up will get nothing to do
-            pool_ok[0] = False
-            idle = all(r is not None for r in results)
-        if idle:
-            _stop_workers(pool)
-        finished.wait()
-        while (i := take()) is not None:  # groups given back by a worker that died
-            results[i] = _run_group(parts[i])
-            bar.update(len(parts[i]))
+    for up in workers.up:  # a worker takes a group only once it is up (a small folder may be done first)
+        up.add_done_callback(lambda fut: feed())
+    while (i := take()) is not None:
+        results[i] = _run_group(parts[i])
+        bar.update(len(parts[i]))
+    with lock:  # everything was taken: a worker still starting up will get nothing to do
+        pool_ok[0] = False
+        idle = all(r is not None for r in results)
+    if idle:
+        _stop_workers(pool)
+    finished.wait()
+    while (i := take()) is not None:  # groups given back by a worker that died
+        results[i] = _run_group(parts[i])
+        bar.update(len(parts[i]))
     return results  # type: ignore[return-value]

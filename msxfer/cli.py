@@ -22,7 +22,7 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     from .reports import ReportError
     from .rig import RigError
     from .training import TrainError
-    from .transfer import TransferError
+    from .pipeline import TransferError
 
     return (BvhError, CheckpointError, DataError, PreviewError, ReportError, RigError, TrainError, TransferError,
             OSError)
@@ -208,14 +208,12 @@ def transfer(content, style_path, style_name, output, strength, checkpoint, foot
     --style NAME from the checkpoint's style bank.
     """
     from . import batch
-    from .checkpoint import load_checkpoint
     from .rig import load_joint_map
 
-    ck = load_checkpoint(checkpoint)
     joint_map = load_joint_map(joint_map) if joint_map else None
     style_joint_map = load_joint_map(style_joint_map) if style_joint_map else None
     if list_styles:
-        return _print_styles(ck, as_json)
+        return _print_styles(_load(checkpoint), as_json)
     if content is None or output is None:
         raise click.UsageError("need CONTENT and -o OUTPUT (or --list-styles)")
     if not content.exists():
@@ -229,7 +227,6 @@ def transfer(content, style_path, style_name, output, strength, checkpoint, foot
         files = tuple(str(p) for p in batch.scan_folder(style_path)) if style_path.is_dir() else (str(style_path),)
         if not files:
             raise click.ClickException(f"{style_path}: no .bvh style clips found")
-    stats = batch.resolve_style(batch.StyleRequest(style_name, files), ck, style_joint_map)
     try:
         jobs_list = batch.plan(content, output, shard)
     except ValueError as e:
@@ -237,7 +234,12 @@ def transfer(content, style_path, style_name, output, strength, checkpoint, foot
     blocked = batch.check_outputs(jobs_list, [j.input for j in jobs_list] + list(files), force)
     blocked_in = {r.input for r in blocked}
     todo = [j for j in jobs_list if j.input not in blocked_in]
-    results = batch.run_jobs(todo, ck, stats, strength, jobs, foot_lock=foot_lock, joint_map=joint_map) + blocked
+    # the workers start first: they import torch and load the checkpoint while this process does
+    with batch.Workers(batch.extra_workers(todo, jobs), checkpoint) as workers:
+        ck = _load(checkpoint)
+        stats = batch.resolve_style(batch.StyleRequest(style_name, files), ck, style_joint_map)
+        results = batch.run_jobs(todo, ck, stats, strength, jobs, foot_lock=foot_lock, joint_map=joint_map,
+                                 started=workers) + blocked
     order = {j.input: k for k, j in enumerate(jobs_list)}
     results.sort(key=lambda r: order[r.input])
     _report(results, as_json, single=not content.is_dir())
@@ -245,6 +247,12 @@ def transfer(content, style_path, style_name, output, strength, checkpoint, foot
         sys.exit(1)
     if content.is_file() and results and results[0].status == "skipped":
         raise click.ClickException(results[0].error)
+
+
+def _load(checkpoint):
+    from .checkpoint import load_checkpoint
+
+    return load_checkpoint(checkpoint)
 
 
 def _report(results, as_json: bool, single: bool) -> None:

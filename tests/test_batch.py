@@ -286,3 +286,52 @@ def test_warnings_stay_with_their_own_file_in_a_folder(work, xia_dir):
     assert rows["broken.bvh"]["status"] == "failed" and "broken.bvh" in rows["broken.bvh"]["error"]
     others = [r for name, r in rows.items() if name not in ("odd.bvh", "broken.bvh")]
     assert len(others) == 4 and all(r["status"] == "done" and not r["warning"] for r in others)
+
+
+def test_workers_start_before_this_process_loads_anything(work, monkeypatch):
+    """``--jobs 2`` on a folder starts its worker before loading the checkpoint and the style, so
+    that both processes import torch at once; the worker is closed on success and on failure."""
+    from msxfer import cli
+
+    events = []
+
+    class Recorded(batch.Workers):
+        def __init__(self, n, checkpoint=None):
+            events.append(("start", n))
+            super().__init__(n, checkpoint)
+
+        def close(self):
+            events.append(("close", self.n))
+            super().close()
+
+    loading = cli._load
+    monkeypatch.setattr(batch, "Workers", Recorded)
+    monkeypatch.setattr(cli, "_load", lambda c: events.append(("load", None)) or loading(c))
+    monkeypatch.setattr(batch, "GROUP_FILES", 2)  # two groups: one worker beside this process
+    assert _run("in", "style.bvh", "-o", "out", "--jobs", "2").exit_code == 0
+    assert events == [("start", 1), ("load", None), ("close", 1)]
+    assert _tree(work / "out") == _relative_inputs()
+    events.clear()
+    bad = _run("in", "--style", "no-such-style", "-o", "out2", "--jobs", "2")
+    assert bad.exit_code != 0 and "no-such-style" in bad.output and "Traceback" not in bad.output
+    assert events == [("start", 1), ("load", None), ("close", 1)]
+    assert not (work / "out2").exists()
+
+
+def test_a_worker_loads_the_checkpoint_its_task_names(monkeypatch):
+    """A worker's task carries its setup: a checkpoint other than the one it loaded at start is
+    loaded, and the same one is not loaded again."""
+    from msxfer import checkpoint
+
+    loads = []
+    real = checkpoint.load_checkpoint
+    monkeypatch.setattr(checkpoint, "load_checkpoint", lambda p=None: loads.append(p) or real(p))
+    monkeypatch.setattr(batch, "_WORKER", {})
+    batch._warm(None)
+    ck = batch._WORKER["ck"]
+    batch._configure((ck.path, "stats", 1.0, True, None))
+    assert batch._WORKER["ck"] is ck and batch._WORKER["style"] == "stats" and loads == [None]
+    other = checkpoint.shipped_dir() / "xia-unseen-strutting.pt"
+    batch._configure((str(other), "s2", 0.5, False, None))
+    assert batch._WORKER["ck"].path == str(other) and loads == [None, str(other)]
+    assert (batch._WORKER["strength"], batch._WORKER["foot_lock"]) == (0.5, False)

@@ -380,7 +380,7 @@ def test_locked_real_legs_stay_within_the_training_data(xia_dir):
     standard deviations away from the training data's)."""
     import msxfer
     from msxfer import features as feat
-    from msxfer.transfer import style_from_motions, transfer
+    from msxfer.pipeline import style_from_motions, transfer
 
     ck = msxfer.load_checkpoint()
     content = read_bvh(xia_dir / "neutral_01_000.bvh")

@@ -104,3 +104,14 @@ def test_a_wheel_installed_in_a_fresh_virtualenv_styles_the_example(tmp_path):
                             capture_output=True, text=True)
     assert styles.returncode == 0 and "old" in styles.stdout, styles.stderr
     assert sorted(p.name for p in work.iterdir()) == ["old.bvh", "walk.bvh"]
+
+
+def test_importing_the_package_does_not_import_torch_and_keeps_the_function():
+    """``import msxfer`` (and the command line's own modules) leave torch for first use, so that
+    ``msxfer transfer --jobs N`` starts its workers first; ``msxfer.transfer`` stays the function
+    whatever is imported before it."""
+    code = ("import sys, msxfer, msxfer.cli, msxfer.batch, msxfer.rig; assert 'torch' not in sys.modules, 'torch'; "
+            "import msxfer.pipeline; assert callable(msxfer.transfer) and msxfer.transfer is msxfer.pipeline.transfer; "
+            "assert set(msxfer.__all__) <= set(dir(msxfer)); [getattr(msxfer, n) for n in msxfer.__all__]")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr

@@ -16,7 +16,7 @@ from msxfer.evaluation import verdicts as V
 from msxfer.evaluation.baseline import IdentityFlow, no_flow_checkpoint
 from msxfer.evaluation.dataset import load_split
 from msxfer.judge import JudgeError
-from msxfer.transfer import style_from_motions, transfer
+from msxfer.pipeline import style_from_motions, transfer
 
 STYLES = ("angry", "depressed")
 

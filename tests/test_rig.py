@@ -11,7 +11,7 @@ from msxfer.checkpoint import load_checkpoint
 from msxfer.motion import world_positions
 from msxfer.rig import RigError, checkpoint_rig, find_roles, load_joint_map
 from msxfer.rig.names import parse
-from msxfer.transfer import _change, _finish_on_checkpoint, hold_unseen, prepare, style_from_bank, stylize, transfer
+from msxfer.pipeline import _change, _finish_on_checkpoint, hold_unseen, prepare, style_from_bank, stylize, transfer
 from msxfer.rig.reexpress import reexpress, to_file
 
 HEIGHT = 23.88  # the Xia skeleton's rest height (checkpoint units)

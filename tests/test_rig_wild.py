@@ -12,7 +12,7 @@ from msxfer.bvh import read_bvh, write_bvh
 from msxfer.checkpoint import load_checkpoint
 from msxfer.rig import RigError, checkpoint_rig, find_axes, find_roles
 from msxfer.rig.plausible import plausibility
-from msxfer.transfer import TransferError, min_frames, style_from_bank, style_from_motions, transfer
+from msxfer.pipeline import TransferError, min_frames, style_from_bank, style_from_motions, transfer
 
 WILD = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "wild"  # as conftest.SHARED
 NOT_HUMANOID = ("ganimator_crab_dance.bvh", "ganimator_elephant_idle1.bvh", "fairmotion_sinusoidal.bvh",

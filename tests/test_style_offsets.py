@@ -13,7 +13,7 @@ from msxfer.model.losses import mpfn_losses
 from msxfer.motion import world_positions
 from msxfer.style_offsets import fit_offsets, fit_style_map, pool_by_file, shifted_stats, split_vector, stat_vector
 from msxfer.training import TrainConfig, Trainer, run_training
-from msxfer.transfer import style_from_bank, style_from_motions, transfer
+from msxfer.pipeline import style_from_bank, style_from_motions, transfer
 
 TINY = dict(steps=2, width=16, heads=2, ff=32)
 

@@ -16,7 +16,7 @@ from msxfer import features as feat
 from msxfer import load_checkpoint, read_bvh, write_bvh
 from msxfer import rotations as rot
 from msxfer.motion import forward_kinematics, world_positions
-from msxfer.transfer import TransferError, min_frames, style_from_bank, style_from_motions, transfer
+from msxfer.pipeline import TransferError, min_frames, style_from_bank, style_from_motions, transfer
 
 POS_TOL = 1e-3  # file units
 
@@ -330,7 +330,7 @@ def test_the_foot_lock_removes_the_sliding_the_transfer_adds(transferred, clips,
 def test_a_skeleton_whose_legs_are_not_found_is_warned_about(clips, style_stats, ck, monkeypatch):
     import importlib
 
-    T = importlib.import_module("msxfer.transfer")  # the module (msxfer.transfer is the function)
+    T = importlib.import_module("msxfer.pipeline")  # the module behind msxfer.transfer
     monkeypatch.setattr(T, "lock_feet", lambda out, content, **kw: (out, {"legs": {}, "reason": "no leg found: test"}))
     _, s, m = clips[0]
     with pytest.warns(T.FootLockWarning, match="feet not locked: no leg found"):
@@ -345,7 +345,7 @@ def test_a_take_styled_in_small_blocks_of_frames_has_the_bytes_of_one_pass(xia_d
 
     from msxfer import footlock, motion
 
-    T = importlib.import_module("msxfer.transfer")
+    T = importlib.import_module("msxfer.pipeline")
     clips = [read_bvh(p) for p in sorted(xia_dir.glob("neutral_*.bvh"))[:4]]
     rots, trans = [], []
     for c in clips:  # end to end, each moved to start where the last ended

@@ -21,7 +21,7 @@ from ..checkpoint import Checkpoint
 from ..data import Labelled
 from ..motion import Motion
 from ..style_offsets import fit_style_map
-from ..transfer import TransferError, style_from_motions
+from ..pipeline import TransferError, style_from_motions
 
 NAME = "no flow: AdaIN on the input features"
 

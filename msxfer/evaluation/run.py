@@ -19,7 +19,7 @@ from ..checkpoint import Checkpoint, load_checkpoint
 from ..data import DataError
 from ..judge import Judge, JudgeConfig, judge_path
 from ..model.adain import style_stats
-from ..transfer import encode_motion, min_frames
+from ..pipeline import encode_motion, min_frames
 from . import ceiling, plots, report, transfers, verdicts
 from . import metrics as M
 from .baseline import NAME as NO_FLOW, no_flow_checkpoint

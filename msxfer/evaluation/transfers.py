@@ -12,7 +12,7 @@ from ..bvh import format_bvh, parse_bvh
 from ..checkpoint import Checkpoint
 from ..judge import Judge, skeleton_height
 from ..motion import Motion, world_positions
-from ..transfer import StyleStats, style_from_motions, transfer
+from ..pipeline import StyleStats, style_from_motions, transfer
 from . import metrics as M
 from .dataset import Clip
 

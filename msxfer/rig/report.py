@@ -11,7 +11,7 @@ def describe(motion, ck, joint_map: dict[str, str] | None = None, name: str = "f
     """A JSON-ready summary of ``motion``'s skeleton against checkpoint ``ck``: roles, unmapped
     joints, up axis, height and units, and whether ``transfer.prepare`` accepts it (with the
     checkpoint joints it would hold at their training values)."""
-    from ..transfer import TransferError, prepare
+    from ..pipeline import TransferError, prepare
 
     info = dict(file=name, joints=motion.skeleton.n_joints, frames=motion.n_frames, fps=round(motion.fps, 6))
     try:
