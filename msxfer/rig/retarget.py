@@ -22,7 +22,7 @@ from .. import rotations as rot
 from ..motion import Motion, Skeleton, _levels, forward_kinematics
 from .axes import Axes, find_axes, rest_positions, world_axes
 from .frames import bone_frames, reference_pose
-from .roles import CHAINS, RigError, Roles, find_roles
+from .roles import CHAINS, SIDES, RigError, Roles, find_roles
 
 _IDENT = np.array([1.0, 0.0, 0.0, 0.0])
 
@@ -55,25 +55,66 @@ class Rig:
     def onto(self, motion: Motion) -> Motion:
         """``motion`` (on the file's skeleton) on the checkpoint's skeleton."""
         hips = self.roles.joints["hips"]
-        g_f = world_rotations(motion.rotations, self.skeleton.parents, self._needed())
-        u = np.broadcast_to(self.u, g_f.shape[:1] + (4,))
-        bones = {j: rot.multiply(g_f[:, j], q) for j, q in self.frames_f.items()}  # (T, 4) posed frames
-        target = {}
-        for chain, _, kind, _ in CHAINS:
-            c_joints, f_joints = self.ck_roles.chains[chain], self.roles.chains[chain]
-            if not c_joints or not f_joints:
-                continue
-            base = _base(self.roles, chain, bones)
-            for c, frame in zip(c_joints, _along(f_joints, bones, base, len(c_joints), kind)):
-                target[c] = rot.multiply(rot.multiply(u, frame), rot.conjugate(self.frames_c[c]))
+        cols, target = self.targets(motion.rotations)
         ck_sk = self.ck_skeleton
-        for j in self.untwist:
-            target[j] = self._with_training_twist(target, j)
-        rotations = _locals(ck_sk, target, self.fill, motion.n_frames)
+        if self.untwist:
+            where = {int(c): k for k, c in enumerate(cols)}
+            for j in self.untwist:
+                parent = target[where[int(ck_sk.parents[j])]]
+                target[where[j]] = self._with_training_twist(parent, target[where[j]], j)
+        rotations = _locals(ck_sk, cols, target, self.fill, motion.n_frames)
         trans = np.tile(ck_sk.offsets, (motion.n_frames, 1, 1))
         # the file's origin is its floor, as the training data's is
+        u = np.broadcast_to(self.u, (motion.n_frames, 4))
         trans[:, 0] = self.scale * rot.rotate(u, forward_kinematics(motion, [hips])[1][:, hips])
         return Motion(ck_sk, rotations, trans, motion.frame_time)
+
+    def targets(self, rotations: np.ndarray, chains: tuple[str, ...] | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """The checkpoint joints ``cols (n,)`` that have a role and the world rotations
+        ``(n, T, 4)`` (joint-major) ``onto`` gives them before ``untwist``, from the file's local
+        ``rotations (T, J, 4)``; of ``chains`` only when given."""
+        cols, posed = self.posed(rotations, chains)
+        return cols, rot.multiply(posed, rot.conjugate(np.stack([self.frames_c[c] for c in cols]))[:, None])
+
+    def posed(self, rotations: np.ndarray, chains: tuple[str, ...] | None = None
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """``targets`` before the checkpoint's rest bone frames: per joint ``cols (n,)``, ``u`` times
+        the file's posed bone frame ``(n, T, 4)`` (what the fit computes once while it turns
+        ``frames_c``).
+
+        Every product covers all the joints at once (one call per step, not per joint: on clips of a
+        few hundred frames the calls cost more than the arithmetic), on joint-major arrays (picking
+        joints copies whole blocks); each element's arithmetic is the one-joint-at-a-time
+        product's, so the bits are the same."""
+        pairs = self._pairs(chains)
+        joints = sorted(self.frames_f) if chains is None else sorted(self._read(pairs))
+        g_f = world_by_joint(rotations, self.skeleton.parents, self._needed(joints))
+        bones = rot.multiply(g_f[joints], np.stack([self.frames_f[j] for j in joints])[:, None])  # posed frames
+        values = dict(zip(joints, bones))
+        cols, frames = [], []
+        for chain, kind in pairs:
+            c_joints, f_joints = self.ck_roles.chains[chain], self.roles.chains[chain]
+            cols += c_joints
+            frames += _along(f_joints, values, _base(self.roles, chain, values), len(c_joints), kind)
+        return np.array(cols, dtype=np.int64), rot.multiply(self.u, np.stack(frames))
+
+    def _pairs(self, chains: tuple[str, ...] | None = None) -> list[tuple[str, str]]:
+        """(chain, kind) of the chains (of ``chains`` when given) both skeletons have."""
+        return [(chain, kind) for chain, _, kind, _ in CHAINS if (chains is None or chain in chains)
+                and self.ck_roles.chains[chain] and self.roles.chains[chain]]
+
+    def _read(self, pairs: list[tuple[str, str]]) -> set[int]:
+        """The file joints whose bone frames ``_along`` reads for ``pairs`` (chain, kind): each
+        chain's joints and, for a bend chain, the chain joint it hangs from."""
+        out = set()
+        for chain, kind in pairs:
+            f_joints = self.roles.chains[chain]
+            out.update(f_joints)
+            base = int(self.skeleton.parents[f_joints[0]])
+            if kind == "bend" and base in self.frames_f:
+                out.add(base)
+        return out
 
     def _twist_axis(self, j: int) -> np.ndarray:
         """``(3,)`` the bone axis of checkpoint joint ``j`` in its own frame (toward its child)."""
@@ -81,44 +122,48 @@ class Rig:
         child = next(c for c in range(sk.n_joints) if sk.parents[c] == j)
         return sk.offsets[child] / np.linalg.norm(sk.offsets[child])
 
-    def _with_training_twist(self, target: dict[int, np.ndarray], j: int) -> np.ndarray:
-        """World rotation ``(T, 4)`` of checkpoint joint ``j`` whose local rotation keeps its swing
-        (where the bone points) and takes the training mean's twist about the bone."""
-        parent = target[int(self.ck_skeleton.parents[j])]
-        local = rot.multiply(rot.conjugate(parent), target[j])
+    def _with_training_twist(self, parent: np.ndarray, target: np.ndarray, j: int) -> np.ndarray:
+        """World rotation ``(T, 4)`` of checkpoint joint ``j`` (now ``target``, its parent's
+        ``parent``) whose local rotation keeps its swing (where the bone points) and takes the
+        training mean's twist about the bone."""
+        local = rot.multiply(rot.conjugate(parent), target)
         axis = self._twist_axis(j)
         swing = rot.multiply(local, rot.conjugate(twist_about(local, axis)))
         return rot.multiply(parent, rot.multiply(swing, twist_about(self.fill[j], axis)))
 
-    def _needed(self) -> np.ndarray:
-        """``(J,)`` bool: the chain joints and their ancestors (not the fingers and face)."""
-        need = np.zeros(self.skeleton.n_joints, dtype=bool)
-        for j in self.frames_f:
-            while j >= 0 and not need[j]:
-                need[j] = True
-                j = int(self.skeleton.parents[j])
-        return need
+    def _needed(self, joints=None) -> np.ndarray:
+        """``(J,)`` bool: ``joints`` (default: the chain joints) and their ancestors (not the
+        fingers and face)."""
+        return _ancestry(self.skeleton.parents, self.frames_f if joints is None else joints)
 
     def back(self, content: Motion, ck_in: Motion, ck_out: Motion) -> Motion:
         """``content`` with the change from ``ck_in`` to ``ck_out`` (both on the checkpoint's skeleton,
-        frame by frame) applied to its own joints."""
+        frame by frame) applied to its own joints.
+
+        Joint-major throughout, and only the joints that are read: the checkpoint's chain joints
+        and the joints they hang from, the file's chain joints and their ancestors."""
+        pairs = self._pairs()
+        read_c = {c for chain, _ in pairs for c in self.ck_roles.chains[chain]}
+        read_c |= {int(self.ck_skeleton.parents[self.ck_roles.chains[chain][0]]) for chain, _ in pairs} - {-1}
+        need_c = _ancestry(self.ck_skeleton.parents, read_c)
+        js = np.flatnonzero(need_c)
         parents_c = self.ck_skeleton.parents
-        d_c = rot.multiply(world_rotations(ck_out.rotations, parents_c),
-                           rot.conjugate(world_rotations(ck_in.rotations, parents_c)))  # (T, Jc, 4) world change
+        d_c = rot.multiply(world_by_joint(ck_out.rotations, parents_c, need_c)[js],
+                           rot.conjugate(world_by_joint(ck_in.rotations, parents_c, need_c)[js]))  # world change
         d_c = np.concatenate([d_c[..., :1], d_c[..., 1:] @ rot.to_matrix(self.u)], axis=-1)  # u^-1 d u: file axes
-        deltas = self._file_deltas(d_c)  # (T, 4) world change per file chain joint
+        deltas = self._file_deltas(dict(zip(js.tolist(), d_c)), pairs)  # (T, 4) world change per file chain joint
         sk = self.skeleton
         need = self._needed()  # joints below no chain joint keep their local rotation: nothing to do
-        g_f = world_rotations(content.rotations, sk.parents, need)
+        world = world_by_joint(content.rotations, sk.parents, need)
         chain = np.array(sorted(deltas), dtype=np.int64)
         # chains are unbroken paths from the hips, so the other joints a chain needs are the hips'
         # ancestors (a root above them), whose world rotation does not change
-        new_world = g_f.copy()
-        new_world[:, chain] = rot.multiply(np.stack([deltas[j] for j in chain], axis=1), g_f[:, chain])
-        out = content.rotations.copy()
+        new = rot.multiply(np.stack([deltas[j] for j in chain]), world[chain])
+        world[chain] = new
         parents = sk.parents[chain]
-        local = rot.multiply(rot.conjugate(new_world[:, np.maximum(parents, 0)]), new_world[:, chain])
-        out[:, chain] = rot.normalize(np.where((parents < 0)[:, None], new_world[:, chain], local))
+        local = rot.multiply(rot.conjugate(world[np.maximum(parents, 0)]), new)
+        out = content.rotations.copy()
+        out[:, chain] = rot.normalize(np.where((parents < 0)[:, None, None], new, local)).transpose(1, 0, 2)
         return content.copy(rotations=out)
 
     def facing(self, motion: Motion) -> np.ndarray:
@@ -133,34 +178,41 @@ class Rig:
         twist = np.concatenate([q[:, :1], (q[:, 1:] @ self.up)[:, None] * self.up], axis=-1)
         return rot.normalize(twist * np.where(twist[:, :1] < 0, -1.0, 1.0))
 
-    def _file_deltas(self, d_c: np.ndarray) -> dict[int, np.ndarray]:
-        """World change ``(T, 4)`` per file chain joint, from the checkpoint's ``d_c (T, Jc, 4)``."""
+    def _file_deltas(self, d_c: dict[int, np.ndarray], pairs: list[tuple[str, str]]) -> dict[int, np.ndarray]:
+        """World change ``(T, 4)`` per file chain joint, from the checkpoint's ``d_c`` (joint ->
+        ``(T, 4)``, its chain joints and the joints they hang from) along ``pairs`` (``_pairs``)."""
         out: dict[int, np.ndarray] = {}
-        for chain, prev, kind, _ in CHAINS:
+        for chain, kind in pairs:
             c_joints, f_joints = self.ck_roles.chains[chain], self.roles.chains[chain]
-            if not c_joints or not f_joints:
-                continue
-            c_deltas = {c: d_c[:, c] for c in c_joints}
-            base_c = _base(self.ck_roles, chain, c_deltas | {j: d_c[:, j] for j in range(d_c.shape[1])})
-            for f, d in zip(f_joints, _along(c_joints, c_deltas, base_c, len(f_joints), kind)):
+            base_c = _base(self.ck_roles, chain, d_c)
+            for f, d in zip(f_joints, _along(c_joints, d_c, base_c, len(f_joints), kind)):
                 out[f] = d
         return out
 
 
-def world_rotations(rotations: np.ndarray, parents: np.ndarray, need: np.ndarray | None = None) -> np.ndarray:
-    """World rotations ``(T, J, 4)`` of local ``rotations (T, J, 4)`` (parents before children);
-    with ``need (J,)`` bool, of those joints only (the others are left unset)."""
-    world = np.empty_like(rotations)
-    for level in _levels(tuple(int(p) for p in parents)):  # one product per depth (the same bits)
+def world_by_joint(rotations: np.ndarray, parents: np.ndarray, need: np.ndarray | None = None) -> np.ndarray:
+    """World rotations ``(J, T, 4)``, joint-major, of local ``rotations (T, J, 4)`` (parents before
+    children); with ``need (J,)`` bool, of those joints only (the others are left unset). One
+    product per depth (the same bits as one per joint)."""
+    local = np.ascontiguousarray(rotations.transpose(1, 0, 2))
+    world = np.empty_like(local)
+    for level in _levels(tuple(int(p) for p in parents)):
         js = level if need is None else level[need[level]]
         if not len(js):
             continue
         ps = parents[js]
-        if ps[0] < 0:  # the roots
-            world[:, js] = rotations[:, js]
-        else:
-            world[:, js] = rot.multiply(world[:, ps], rotations[:, js])
+        world[js] = local[js] if ps[0] < 0 else rot.multiply(world[ps], local[js])  # the roots first
     return world
+
+
+def _ancestry(parents: np.ndarray, joints) -> np.ndarray:
+    """``(J,)`` bool: ``joints`` and their ancestors."""
+    need = np.zeros(len(parents), dtype=bool)
+    for j in joints:
+        while j >= 0 and not need[j]:
+            need[j] = True
+            j = int(parents[j])
+    return need
 
 
 def _base(roles: Roles, chain: str, values: dict[int, np.ndarray]) -> np.ndarray | None:
@@ -193,23 +245,27 @@ def _along(src: tuple[int, ...], values: dict[int, np.ndarray], base: np.ndarray
     return out
 
 
-def _locals(sk: Skeleton, target: dict[int, np.ndarray], fill: np.ndarray, t: int) -> np.ndarray:
-    """Local rotations ``(T, J, 4)`` giving the joints in ``target`` those world rotations and the
-    others the local rotations ``fill (J, 4)``."""
-    world = np.empty((t, sk.n_joints, 4))
-    local = np.empty_like(world)
-    for level in _levels(tuple(int(p) for p in sk.parents)):  # one product per depth (the same bits)
-        given = np.array([j in target for j in level], dtype=bool)
-        mine, rest = level[given], level[~given]
-        if len(mine):
-            world[:, mine] = np.stack([target[int(j)] for j in mine], axis=1)
-            ps = sk.parents[mine]
-            local[:, mine] = world[:, mine] if ps[0] < 0 else rot.multiply(rot.conjugate(world[:, ps]), world[:, mine])
+def _locals(sk: Skeleton, cols: np.ndarray, target: np.ndarray, fill: np.ndarray, t: int) -> np.ndarray:
+    """Local rotations ``(T, J, 4)`` giving the joints ``cols (n,)`` the world rotations ``target
+    (n, T, 4)`` and the others the local rotations ``fill (J, 4)``.
+
+    The world rotations of the filled joints come one depth at a time (a child of a filled joint
+    needs its parent's); then every given joint's local rotation is one product."""
+    given = np.zeros(sk.n_joints, dtype=bool)
+    given[cols] = True
+    world = np.empty((sk.n_joints, t, 4))
+    world[cols] = target
+    for level in _levels(tuple(int(p) for p in sk.parents)):
+        rest = level[~given[level]]
         if len(rest):
-            local[:, rest] = fill[rest]
             ps = sk.parents[rest]
-            world[:, rest] = local[:, rest] if ps[0] < 0 else rot.multiply(world[:, ps], local[:, rest])
-    return rot.normalize(local)
+            world[rest] = fill[rest][:, None] if ps[0] < 0 else rot.multiply(world[ps], fill[rest][:, None])
+    local = np.empty_like(world)
+    local[~given] = fill[~given][:, None]
+    ps = sk.parents[cols]
+    inner = rot.multiply(rot.conjugate(world[np.maximum(ps, 0)]), target)
+    local[cols] = np.where((ps < 0)[:, None, None], target, inner)
+    return np.ascontiguousarray(rot.normalize(local).transpose(1, 0, 2))
 
 
 def is_native(motion: Motion, ck_sk: Skeleton, degrees: float = 1.0) -> bool:
@@ -301,9 +357,28 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
     fill = rot.normalize(np.asarray(fill, dtype=float))
     rig = Rig(roles, ck_roles, axes, ck_axes, u, ck_axes.leg / axes.leg, frames_f, dict(frames_c), fill, ref, up,
               ck_skeleton)
-    align_hinges(rig, motion)
-    untwist_forearms(rig, motion)
+    step = max(1, motion.n_frames // 256)  # a few hundred frames tell how the elbows bend and twist
+    arms = rig.posed(motion.rotations[::step], ARMS)
+    align_hinges(rig, arms)
+    untwist_forearms(rig, arms)
     return rig
+
+
+ARMS = tuple(f"{s}_{r}" for s in SIDES for r in ("upper_arm", "forearm"))  # the chains the fit reads
+
+
+def forearm_locals(rig: Rig, arms: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """``(2, T, 4)``: the left and right checkpoint forearms' local rotations as ``onto`` gives them
+    (before ``untwist``), from the arms' ``Rig.posed`` frames ``arms``: the upper arm's target
+    inverted times the forearm's, normalised as ``_locals`` does (the same bits). The fit reads
+    only these, so it maps the arms alone, not the whole body (twice). A forearm's parent is its
+    upper arm chain's last joint: chains are unbroken paths and both are required roles."""
+    cols, posed = arms
+    at = {int(c): k for k, c in enumerate(cols)}
+    fore = [rig.ck_roles.joints[f"{s}_forearm"] for s in SIDES]
+    joints = [int(rig.ck_skeleton.parents[j]) for j in fore] + fore
+    t = rot.multiply(posed[[at[j] for j in joints]], rot.conjugate(np.stack([rig.frames_c[j] for j in joints]))[:, None])
+    return rot.normalize(rot.multiply(rot.conjugate(t[:2]), t[2:]))
 
 
 TWIST_SLACK = np.radians(10.0)  # a forearm twisting this far from the training data's is given its twist
@@ -316,18 +391,18 @@ def twist_about(q: np.ndarray, axis: np.ndarray) -> np.ndarray:
     return t * np.where(t[..., :1] < 0, -1.0, 1.0)
 
 
-def untwist_forearms(rig: Rig, motion: Motion) -> None:
+def untwist_forearms(rig: Rig, arms: tuple[np.ndarray, np.ndarray]) -> None:
     """Forearms whose twist about their own bone (the palm turning) leaves the training data's by
     more than ``TWIST_SLACK`` are given the training mean's twist for the model; the file keeps its
     own (``back`` applies world changes), so the elbow is styled instead of held. The training data's
-    forearms hardly twist; another rig's rest pose may turn the palm another way (Bandai-Namco)."""
-    step = max(1, motion.n_frames // 256)
-    on_ck = rig.onto(motion.copy(rotations=motion.rotations[::step], translations=motion.translations[::step]))
+    forearms hardly twist; another rig's rest pose may turn the palm another way (Bandai-Namco).
+    ``arms``: ``Rig.posed`` of the ``ARMS`` chains on the clip's frames (or some of them)."""
+    local = forearm_locals(rig, arms)
     out = []
-    for side in ("left", "right"):
+    for k, side in enumerate(SIDES):
         j = rig.ck_roles.joints[f"{side}_forearm"]
         axis = rig._twist_axis(j)
-        d = rot.multiply(twist_about(on_ck.rotations[:, j], axis), rot.conjugate(twist_about(rig.fill[j], axis)))
+        d = rot.multiply(twist_about(local[k], axis), rot.conjugate(twist_about(rig.fill[j], axis)))
         if np.any(2.0 * np.arccos(np.clip(np.abs(d[:, 0]), 0.0, 1.0)) > TWIST_SLACK):
             out.append(j)
     rig.untwist = tuple(out)
@@ -337,24 +412,24 @@ HINGE_SLACK = np.radians(20.0)  # elbows and knees whose hinge is this close to 
 MIN_BEND = np.radians(30.0)  # a limb that bends less than this does not tell its hinge well enough
 
 
-def align_hinges(rig: Rig, motion: Motion) -> None:
+def align_hinges(rig: Rig, arms: tuple[np.ndarray, np.ndarray]) -> None:
     """Turn each arm's upper arm and forearm about the arm's rest axis so that the elbow's hinge, as
     the clip bends it, lies where the training data's does.
 
     A rest pose says where a bone points but not how it is turned about itself: a CMU conversion's
     arms, read with the same convention as the training skeleton's, bend their elbows about an axis
     30 degrees away, which the network has never seen (measured: 33 sd). Bone directions do not
-    change (the turn is about the bone), only which way the joint's rotation reads as a hinge."""
+    change (the turn is about the bone), only which way the joint's rotation reads as a hinge.
+    ``arms``: as for ``untwist_forearms``."""
     from ..footlock import knee_hinge
 
-    step = max(1, motion.n_frames // 256)
-    on_ck = rig.onto(motion.copy(rotations=motion.rotations[::step], translations=motion.translations[::step]))
+    local = forearm_locals(rig, arms)
     sk = rig.ck_skeleton
-    for side in ("left", "right"):
+    for k, side in enumerate(SIDES):
         for upper, lower in (("upper_arm", "forearm"),):  # knees: measured within 9 degrees on every wild file
             u, low = rig.ck_roles.joints[f"{side}_{upper}"], rig.ck_roles.joints[f"{side}_{lower}"]
             b = sk.offsets[low] / np.linalg.norm(sk.offsets[low])  # the limb's rest axis
-            h, h0 = knee_hinge(on_ck.rotations[:, low], MIN_BEND), knee_hinge(rig.fill[low][None], 1e-3)
+            h, h0 = knee_hinge(local[k], MIN_BEND), knee_hinge(rig.fill[low][None], 1e-3)
             if h is None or h0 is None:
                 continue
             h, h0 = h - (h @ b) * b, h0 - (h0 @ b) * b
