@@ -226,3 +226,17 @@ def test_native_check_reads_each_clips_own_up_axis_with_the_skeletons_roles_cach
     q[:, 0] = rot.multiply(np.broadcast_to(turn, q[:, 0].shape), q[:, 0])
     assert not is_native(walk.copy(rotations=q), ck.skeleton)
     assert not is_native(reexpress(walk, names="mixamo"), ck.skeleton)
+
+
+def test_fit_reuses_a_standing_rest_pose_and_keeps_the_files_own_skeleton(walk, ck):
+    """A second take of a rig reuses its skeleton's side of the fit (roles, axes, bone frames); the
+    rig still holds the file's own skeleton, and maps both takes as a fit from scratch does."""
+    from msxfer.rig.retarget import _standing_rest
+
+    m = reexpress(walk, names="mixamo", axes="apose", scale=7.0)
+    _standing_rest.cache_clear()
+    first, second = checkpoint_rig(m, ck), checkpoint_rig(m, ck)
+    assert _standing_rest.cache_info().hits >= 1
+    assert second.skeleton is m.skeleton and second.reference == "rest pose"
+    assert np.array_equal(first.onto(m).rotations, second.onto(m).rotations)
+    assert all(np.array_equal(first.frames_c[j], second.frames_c[j]) for j in first.frames_c)

@@ -14,7 +14,7 @@ joint keeps its local rotation. Translations (root path, bone lengths) are never
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -342,16 +342,49 @@ def _checkpoint_side(names: tuple[str, ...], parents: bytes, offsets: bytes) -> 
     return roles, axes, bone_frames(roles, rest_positions(sk), axes.left, axes.forward)
 
 
+def _file_frames(motion: Motion, roles: Roles, name: str, check_upright: bool
+                 ) -> tuple[Roles, Axes, dict[int, np.ndarray], str]:
+    """The file's side of the fit that its skeleton and reference pose fix: roles, axes, per chain
+    joint its bone frame in joint coordinates, and which pose (``choose_reference``)."""
+    g, p, axes, ref = choose_reference(motion, roles, name, check_upright)
+    phi_f = bone_frames(roles, p, axes.body_left, axes.body_forward)
+    joints = list(phi_f)  # one product for all (the same bits as one per joint)
+    q = rot.multiply(rot.conjugate(g[joints]), np.stack([phi_f[j] for j in joints]))
+    return roles, axes, dict(zip(joints, q)), ref
+
+
+@functools.lru_cache(maxsize=64)
+def _standing_rest(names: tuple[str, ...], parents: bytes, offsets: bytes
+                   ) -> tuple[Roles, Axes, dict[int, np.ndarray]] | None:
+    """``_file_frames`` of a skeleton (no joint map) whose rest pose stands, which depends on the
+    skeleton alone: computed once per skeleton, as a folder of one rig's takes asks again and
+    again (the roles' skeleton is the key's, with no channels: the fit puts the file's own in).
+    None when its roles cannot be found or its rest pose does not stand: the fit then reads the
+    file as it is, to name it in its error or to read the first frame."""
+    sk = _from_key(names, parents, offsets)
+    try:
+        roles, axes, frames_f, ref = _file_frames(Motion(sk, np.zeros((0, sk.n_joints, 4)), np.zeros((0, sk.n_joints, 3)),
+                                                         1.0), find_roles(sk), "file", True)
+    except RigError:
+        return None
+    for q in frames_f.values():
+        q.flags.writeable = False  # shared by every rig of this skeleton
+    return (roles, axes, frames_f) if ref == "rest pose" else None
+
+
 def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: dict[str, str] | None = None,
             name: str = "file") -> Rig:
     """The mapping of ``motion``'s skeleton onto ``ck_skeleton``; ``fill (Jc, 4)`` the local
     rotations of checkpoint joints the file lacks (its training mean). ``RigError`` when the
     file's roles cannot be found; a joint map skips the check that the body stands."""
-    roles = find_roles(motion.skeleton, joint_map, name)
     ck_roles, ck_axes, frames_c = _checkpoint_side(*skeleton_key(ck_skeleton))
-    g, p, axes, ref = choose_reference(motion, roles, name, check_upright=not joint_map)
-    phi_f = bone_frames(roles, p, axes.body_left, axes.body_forward)
-    frames_f = {j: rot.multiply(rot.conjugate(g[j]), q) for j, q in phi_f.items()}
+    standing = None if joint_map else _standing_rest(*skeleton_key(motion.skeleton))
+    if standing is not None:
+        roles, axes, frames_f = standing
+        roles, frames_f, ref = replace(roles, skeleton=motion.skeleton), dict(frames_f), "rest pose"
+    else:
+        roles = find_roles(motion.skeleton, joint_map, name)
+        roles, axes, frames_f, ref = _file_frames(motion, roles, name, check_upright=not joint_map)
     up, left = world_axes(motion, roles, axes)
     u = rot.from_matrix(ck_axes.frame() @ np.stack([left, up, np.cross(left, up)], axis=1).T)
     fill = rot.normalize(np.asarray(fill, dtype=float))
