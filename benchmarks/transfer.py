@@ -1,6 +1,7 @@
 """Transfer benchmark: CLI start-up, cost and memory against clip length, folder throughput.
 
     python benchmarks/transfer.py [--checkpoint CKPT] [--skip-long] [--compare SRC_DIR] [--repeat N]
+                                [--folder-repeat N]
 
 Prints, in one run, each figure next to its baseline measured the same way:
 (1) CLI start-up: one 10 s 120 fps clip through ``msxfer transfer``, next to a bare
@@ -142,6 +143,8 @@ def main() -> None:
     ap.add_argument("--skip-long", action="store_true", help="Leave out the 10-minute take.")
     ap.add_argument("--compare", type=Path, default=None, help="Another source tree to time the same way.")
     ap.add_argument("--repeat", type=int, default=3, help="Best of N for the start-up timings.")
+    ap.add_argument("--folder-repeat", type=int, default=1,
+                    help="Rounds of the folder runs (each tree and --jobs value once per round); the median.")
     args = ap.parse_args()
     ck_args = ["--checkpoint", args.checkpoint] if args.checkpoint else []
     trees = [("this", None)] + ([("compare", args.compare.resolve())] if args.compare else [])
@@ -175,14 +178,22 @@ def main() -> None:
             floor.mkdir()
             t_io = timed([sys.executable, "-c", IO_FLOOR, str(inp), str(floor)], env_for(None), 1)
             print(f"    read + write with msxfer.bvh only: {t_io:6.2f} s  {frames / t_io:8.0f} frames/s")
-            for label, src in trees:
-                t = {}
+            times: dict = {}  # (label, jobs) -> seconds of each round
+            for _ in range(args.folder_repeat):  # rounds interleave the trees, so a busy spell slows both
+                for label, src in trees:
+                    for jobs in (1, 2):
+                        out = tmp / f"out_{label}_{len(files)}_{jobs}"
+                        times.setdefault((label, jobs), []).append(timed(
+                            [sys.executable, "-m", "msxfer", "transfer", str(inp), "--style", "old", "-o", str(out),
+                             "--force", "--jobs", str(jobs)] + ck_args, env_for(src), 1,
+                            ok=(0, 1)))  # 1: three Xia clips are too short for the model, and say so
+            for label, _ in trees:
+                t = {jobs: float(np.median(times[label, jobs])) for jobs in (1, 2)}
                 for jobs in (1, 2):
-                    out = tmp / f"out_{label}_{len(files)}_{jobs}"
-                    t[jobs] = timed([sys.executable, "-m", "msxfer", "transfer", str(inp), "--style", "old", "-o",
-                                     str(out), "--force", "--jobs", str(jobs)] + ck_args, env_for(src), 1,
-                                    ok=(0, 1))  # 1: three Xia clips are too short for the model, and say so
-                    print(f"    {label:>7} --jobs {jobs}: {t[jobs]:6.2f} s  {frames / t[jobs]:8.0f} content frames/s")
+                    spread = times[label, jobs]
+                    print(f"    {label:>7} --jobs {jobs}: {t[jobs]:6.2f} s  {frames / t[jobs]:8.0f} content frames/s"
+                          + (f"  (median of {len(spread)}: {min(spread):.2f}-{max(spread):.2f} s)" if len(spread) > 1
+                             else ""))
                 runs[label, frames] = t
                 same = same_bytes(tmp / f"out_{label}_{len(files)}_1", tmp / f"out_{label}_{len(files)}_2")
                 print(f"    {label:>7} scaling 1 -> 2 jobs: {t[1] / t[2]:.2f}x ({100 * t[1] / (2 * t[2]):.0f}% of linear); "

@@ -97,9 +97,8 @@ class Prepared:
 def prepare(motion: Motion, ck: Checkpoint, name: str, joint_map: dict[str, str] | None = None) -> Prepared:
     """Map ``motion`` (any humanoid skeleton) onto the checkpoint's skeleton and compute its model-rate
     features (raises TransferError, or ``rig.RigError`` for a skeleton it cannot map)."""
-    rig = checkpoint_rig(motion, ck, joint_map, name)
-    original, motion = (None, motion) if rig is None else (motion, rig.onto(motion))
-    check_skeleton(motion.skeleton, ck, name)
+    on_ck, rig = onto_checkpoint(motion, ck, name, joint_map)
+    original, motion = (None, motion) if rig is None else (motion, on_ck)
     m = feat.resample(motion, ck.fps)
     if m.n_frames < min_frames(ck):
         raise TransferError(f"{name}: too short: {motion.n_frames} frames ({motion.n_frames * motion.frame_time:.2f} s); "
@@ -111,6 +110,16 @@ def prepare(motion: Motion, ck: Checkpoint, name: str, joint_map: dict[str, str]
     _refuse_if_mostly_held(held, ck, name)
     return Prepared(motion, name, torch.as_tensor(xn, dtype=dtype), torch.as_tensor(ck.r_norm.transform(r), dtype=dtype),
                     h, m, held, rig, original)
+
+
+def onto_checkpoint(motion: Motion, ck: Checkpoint, name: str = "content", joint_map: dict[str, str] | None = None
+                    ) -> tuple[Motion, Rig | None]:
+    """``motion`` on the checkpoint's skeleton (itself when it is already there) and the mapping
+    used (None then); raises ``rig.RigError`` for a skeleton it cannot map."""
+    rig = checkpoint_rig(motion, ck, joint_map, name)
+    on_ck = motion if rig is None else rig.onto(motion)
+    check_skeleton(on_ck.skeleton, ck, name)
+    return on_ck, rig
 
 
 def _refuse_if_mostly_held(held: np.ndarray, ck: Checkpoint, name: str) -> None:

@@ -240,3 +240,26 @@ def test_fit_reuses_a_standing_rest_pose_and_keeps_the_files_own_skeleton(walk, 
     assert second.skeleton is m.skeleton and second.reference == "rest pose"
     assert np.array_equal(first.onto(m).rotations, second.onto(m).rotations)
     assert all(np.array_equal(first.frames_c[j], second.frames_c[j]) for j in first.frames_c)
+
+
+def test_a_take_that_starts_mid_stride_is_read_in_its_first_frame_that_stands(bandai_dir, ck):
+    """Bandai-Namco's rest pose does not stand, so its bone frames are read in a frame of the take:
+    the first that stands. A take (or a styled output read back as a style clip) whose first frame
+    has a leg swung far out is read in its second frame, with the same bone frames as the take that
+    starts there; a take in which no frame stands gets the rest pose's error."""
+    from msxfer import rotations as rot
+
+    m = read_bvh(bandai_dir / "dataset-1_walk_normal_001.bvh")
+    leg = find_roles(m.skeleton).joints["right_upper_leg"]
+    splayed = m.rotations.copy()
+    # Bandai-Namco's bones lie along their joint's X axis: a turn about Y swings the leg out
+    splayed[0, leg] = rot.multiply(splayed[0, leg], rot.from_axis_angle(np.array([0.0, 1.0, 0.0]), np.radians(80)))
+    rig = checkpoint_rig(m.copy(rotations=splayed), ck)
+    assert checkpoint_rig(m, ck).reference == "first frame" and rig.reference == "frame 1"
+    later = checkpoint_rig(m.copy(rotations=m.rotations[1:], translations=m.translations[1:]), ck)
+    assert later.reference == "first frame"
+    assert rig.frames_f.keys() == later.frames_f.keys()
+    assert all(np.array_equal(rig.frames_f[j], later.frames_f[j]) for j in rig.frames_f)
+    never = np.broadcast_to(splayed[:1], m.rotations.shape).copy()
+    with pytest.raises(RigError, match="legs do not point the same way"):
+        checkpoint_rig(m.copy(rotations=never), ck)

@@ -132,7 +132,7 @@ def _separation_md(result: dict) -> list[str]:
         kinds.insert(1, (f"latent concat(mean, std) per {w['window_frames']}-frame window, {w['hop_frames']} apart ({w['points']})", w))
     rows = [[name, num(v["silhouette"]), num(v["calinski_harabasz"], 4)] for name, v in kinds]
     return (["", "## Style separation", "",
-             f"Per test clip, `f = concat(mean, std)` of its latent (`transfer.encode` over the whole clip at "
+             f"Per test clip, `f = concat(mean, std)` of its latent (`pipeline.encode_motion` over the whole clip at "
              f"the model's fps), by style label ({s['clips']} clips). Higher is better for both. The per-window "
              "row computes the same over every training-length window of the clips' latents, overlapping: "
              "near-duplicate windows of one clip raise the silhouette, and Calinski-Harabasz grows with the "

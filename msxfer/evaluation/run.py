@@ -19,7 +19,7 @@ from ..checkpoint import Checkpoint, load_checkpoint
 from ..data import DataError
 from ..judge import Judge, JudgeConfig, judge_path
 from ..model.adain import style_stats
-from ..pipeline import encode_motion, min_frames
+from ..pipeline import encode_motion, min_frames, onto_checkpoint
 from . import ceiling, plots, report, transfers, verdicts
 from . import metrics as M
 from .baseline import NAME as NO_FLOW, no_flow_checkpoint
@@ -244,7 +244,8 @@ def window_vectors(clips: list[Clip], ck: Checkpoint) -> tuple[np.ndarray, list[
 
 
 def _input_vector(clip: Clip, ck: Checkpoint) -> np.ndarray:
-    x, _, _ = feat.motion_to_features(feat.resample(clip.motion, ck.fps), ck.tj)
+    on_ck, _ = onto_checkpoint(clip.motion, ck, clip.name)  # a foreign skeleton's clips too
+    x, _, _ = feat.motion_to_features(feat.resample(on_ck, ck.fps), ck.tj)
     x = ck.x_norm.transform(x)
     return np.concatenate([x.mean(-1), x.std(-1)])
 

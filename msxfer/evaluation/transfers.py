@@ -24,7 +24,7 @@ def style_vector(stats: StyleStats) -> np.ndarray:
 
 def target_vector(content: StyleStats, style: StyleStats, ck: Checkpoint) -> np.ndarray:
     """The ``f`` a transfer aims at: the style's own statistics (plain AdaIN), or with a style map
-    the content's statistics with the style's offset swapped in (``transfer.target_stats``)."""
+    the content's statistics with the style's offset swapped in (``pipeline.target_stats``)."""
     if ck.style_map is None or style.weights is None:
         return style_vector(style)
     return np.concatenate(ck.style_map.target(content.mean, content.std, style.weights))

@@ -9,7 +9,7 @@ from .roles import RigError, find_roles
 
 def describe(motion, ck, joint_map: dict[str, str] | None = None, name: str = "file") -> dict:
     """A JSON-ready summary of ``motion``'s skeleton against checkpoint ``ck``: roles, unmapped
-    joints, up axis, height and units, and whether ``transfer.prepare`` accepts it (with the
+    joints, up axis, height and units, and whether ``pipeline.prepare`` accepts it (with the
     checkpoint joints it would hold at their training values)."""
     from ..pipeline import TransferError, prepare
 

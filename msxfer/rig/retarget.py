@@ -306,20 +306,42 @@ def _same_bones(sk: Skeleton, ck_sk: Skeleton, degrees: float) -> bool:
 def choose_reference(motion: Motion, roles: Roles, name: str, check_upright: bool
                      ) -> tuple[np.ndarray, np.ndarray, Axes, str]:
     """The pose the file's bone frames are read in: its rest pose if it stands, else its first
-    frame (Bandai-Namco's rest pose has every bone along one axis). Returns that pose's world
-    rotations ``(J, 4)`` and positions ``(J, 3)``, its axes, and which pose it is."""
+    frame that stands (Bandai-Namco's rest pose has every bone along one axis; a take, or a styled
+    output, may start mid-stride with a leg swung far back). Returns that pose's world rotations
+    ``(J, 4)`` and positions ``(J, 3)``, its axes, and which pose it is."""
     try:
         g, p = reference_pose(motion, None)
         return g, p, find_axes(roles, p, name, check_upright), "rest pose"
     except RigError:
         if motion.n_frames == 0:
             raise
-        g, p = reference_pose(motion, 0)
-        try:
-            return g, p, find_axes(roles, p, name, check_upright), "first frame"
-        except RigError:
+        k = _first_standing_frame(motion, roles, name, check_upright)
+        if k is None:
             find_axes(roles, None, name, check_upright)  # the rest pose's error is the clearer one
             raise
+        g, p = reference_pose(motion, k)
+        return g, p, find_axes(roles, p, name, check_upright), "first frame" if k == 0 else f"frame {k}"
+
+
+SCAN_FRAMES = 512  # frames tried, evenly spread, for one that stands
+
+
+def _first_standing_frame(motion: Motion, roles: Roles, name: str, check_upright: bool) -> int | None:
+    """The first frame (of ``SCAN_FRAMES`` spread over the clip, frame 0 first) in which the body
+    stands as ``find_axes`` asks, or None."""
+    j = roles.joints
+    joints = sorted({j["hips"], j["head"]} | {j[f"{s}_{r}"] for s in SIDES for r in ("upper_leg", "foot")})
+    step = max(1, motion.n_frames // SCAN_FRAMES)
+    frames = np.arange(0, motion.n_frames, step)
+    p = forward_kinematics(motion.copy(rotations=motion.rotations[frames], translations=motion.translations[frames]),
+                           joints)[1]
+    for i, k in enumerate(frames):
+        try:
+            find_axes(roles, p[i], name, check_upright)
+            return int(k)
+        except RigError:
+            continue
+    return None
 
 
 def skeleton_key(sk: Skeleton) -> tuple[tuple[str, ...], bytes, bytes]:
