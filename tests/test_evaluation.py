@@ -130,6 +130,25 @@ def test_bone_length_error_sees_a_stretched_bone(xia_dir):
     assert M.bone_length_error(longer, m, pos_l, pos) == pytest.approx(0.1 * np.linalg.norm(offsets[3] / 1.1))
 
 
+def test_input_features_of_a_foreign_skeleton_are_read_through_the_mapping(xia_dir):
+    """The style separation's input features of a clip on another skeleton (Mixamo names, A-pose,
+    centimetres: re-expressed exactly) are those of the clip itself: read on the checkpoint's
+    skeleton, as transfers read it (they were read on the file's own, and ``evaluate`` stopped)."""
+    from msxfer.checkpoint import load_checkpoint
+    from msxfer.evaluation.run import _input_vector
+    from msxfer.rig.reexpress import reexpress
+
+    from msxfer.rig import body_joints
+
+    ck = load_checkpoint(None)
+    m = read_bvh(xia_dir / "old_01_000.bvh")
+    native = _input_vector(Clip("old_01_000.bvh", "old", "walk", "01", m), ck)
+    foreign = _input_vector(Clip("f.bvh", "old", "walk", "01", reexpress(m, names="mixamo", axes="apose", scale=7.0)), ck)
+    # the joints with roles (the fingers, which the re-expressed file lacks, take the training mean)
+    body = np.repeat(np.isin(np.arange(ck.skeleton.n_joints), sorted(body_joints(ck.skeleton))), 4)
+    assert native.shape == foreign.shape and np.abs(foreign - native)[np.tile(body, 2)].max() < 1e-6
+
+
 def test_quaternion_norm_error_sees_a_non_unit_quaternion(xia_dir):
     m = read_bvh(xia_dir / "old_01_000.bvh")
     assert M.quat_norm_error(m) < 1e-12
