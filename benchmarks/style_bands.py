@@ -8,6 +8,8 @@ style from a clip of another content, foot lock on) and the panel's four judges 
 worst judge is the figure that counts. Rules:
 
   checkpoint      what ``msxfer transfer`` does today (whole-clip mean and std, style offsets)
+  plain           the paper's AdaIN: the style clip's own whole-clip mean and std (no offsets; what
+                  a style the checkpoint never saw could be carried by)
   bands-K         the latent cut into K frequency bands (``model.bands``); each band's per-channel
                   std, and the mean, moved by style offsets fitted on the training files' band
                   statistics (``style_offsets``), as the checkpoint's are on whole-clip statistics
@@ -125,7 +127,7 @@ def main() -> None:
         if not train_motions:
             train_motions["m"] = [read_bvh(it.path) for it in split.train]
         return train_motions["m"]
-    members = build_panel(split, judge_path(ck.path), JudgeConfig(), read, lambda s: None)
+    members = build_panel(split, judge_path(ck.path, split.root), JudgeConfig(), read, lambda s: None)
     pick = choose_style_clips(clips, 0)
     styles = sorted({c.style for c in clips})
     nf = {}
@@ -178,6 +180,9 @@ def run_rule(rule, ck, clips, split, read, pick, styles, strength):
     prepared = [latent(ck, c.motion, c.name) for c in clips]
     rec = TR.decode_many(ck, [(z, p.r, p.x.shape[-1]) for p, z in prepared])
     outs, rows = [], []
+    if rule == "plain":  # the paper's AdaIN: the style clip's own whole-clip statistics, no offsets
+        ck = replace(ck, style_map=None)
+        rule = "checkpoint"
     if rule == "checkpoint-A":  # one offset per style, whatever the action (the style map's A alone)
         ck = replace(ck, style_map=action_free_map(ck, split, read))
         rule = "checkpoint"

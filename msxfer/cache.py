@@ -28,13 +28,14 @@ def cache_dir() -> Path:
     return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache").expanduser() / "msxfer"
 
 
-def cache_file(kind: str, source: str | Path, suffix: str = ".pt") -> Path:
-    """A cache file for ``source`` (a checkpoint, say): ``<cache>/<kind>/<stem>-<hash of its path><suffix>``.
+def cache_file(kind: str, source: str | Path, suffix: str = ".pt", key: str | None = None) -> Path:
+    """A cache file for ``source`` (a checkpoint, say): ``<cache>/<kind>/<stem>-<hash><suffix>``, the
+    hash of ``key`` (default: the resolved path of ``source``).
 
     The hash of the resolved path keeps two checkpoints of the same name apart; the file's own
     fingerprint (checked on load) decides whether what is there is still valid."""
     p = Path(source)
-    key = hashlib.sha256(str(p.resolve()).encode()).hexdigest()[:12]
+    key = hashlib.sha256((str(p.resolve()) if key is None else key).encode()).hexdigest()[:12]
     return cache_dir() / kind / f"{p.stem}-{key}{suffix}"
 
 

@@ -253,10 +253,13 @@ def _fit(seqs: list[np.ndarray], labels: list[int], classes: int, cfg: JudgeConf
     return net
 
 
-def judge_path(checkpoint_path: str | Path) -> Path:
+def judge_path(checkpoint_path: str | Path, data_root: str | Path | None = None) -> Path:
     """Where the judge of a checkpoint is cached: in the user's cache directory (``msxfer.cache``),
-    never beside the checkpoint."""
-    return cache_file("judges", checkpoint_path)
+    never beside the checkpoint; one per labelled folder it is trained on, so that evaluating on
+    two datasets in turn does not retrain each time (the fingerprint would refuse the other's)."""
+    if data_root is None:
+        return cache_file("judges", checkpoint_path)
+    return cache_file("judges", checkpoint_path, key=f"{Path(checkpoint_path).resolve()}|{Path(data_root).resolve()}")
 
 
 def load_cached(path: Path, expected: str) -> Judge | None:

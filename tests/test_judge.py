@@ -121,6 +121,9 @@ def test_judge_cache_lives_in_the_user_cache_not_beside_the_checkpoint(tmp_path,
     assert path.parent.parent == tmp_path / "cache" and path.parent.name == "judges"
     assert ck.parent not in path.parents
     assert judge_path(tmp_path / "other" / "model.pt") != path  # same stem, another checkpoint
+    # one judge per labelled folder: two datasets evaluated in turn do not evict each other
+    assert judge_path(ck, tmp_path / "xia") != judge_path(ck, tmp_path / "bandai") != path
+    assert judge_path(ck, tmp_path / "xia") == judge_path(ck, tmp_path / "xia")
     monkeypatch.delenv("MSXFER_CACHE_DIR")
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
     if sys.platform.startswith("linux"):
