@@ -33,7 +33,7 @@ STYLE_AS = dict(names="biped", up="Z", scale=2.54)
 def run(every: int = 1) -> dict:
     split = load_split(XIA)
     ck = load_checkpoint(None)
-    judge, _ = load_or_train(judge_path(ck.path, split.root), split.train, lambda: _read_all(split, print), log=print)
+    judge, _ = load_or_train(judge_path(ck.path, split.train), split.train, lambda: _read_all(split, print), log=print)
     clips = split.test
     pick = choose_style_clips(clips)
     styles = sorted({c.style for c in clips})

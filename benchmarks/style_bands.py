@@ -127,7 +127,7 @@ def main() -> None:
         if not train_motions:
             train_motions["m"] = [read_bvh(it.path) for it in split.train]
         return train_motions["m"]
-    members = build_panel(split, judge_path(ck.path, split.root), JudgeConfig(), read, lambda s: None)
+    members = build_panel(split, judge_path(ck.path, split.train), JudgeConfig(), read, lambda s: None)
     pick = choose_style_clips(clips, 0)
     styles = sorted({c.style for c in clips})
     nf = {}

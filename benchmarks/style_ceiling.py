@@ -35,7 +35,7 @@ def main() -> None:
     warnings.simplefilter("ignore")
     ck = load_checkpoint(None)
     split = load_split(Path(args.data), split=args.split)
-    members = build_panel(split, judge_path(ck.path, split.root), JudgeConfig(), lambda: None, lambda s: None)
+    members = build_panel(split, judge_path(ck.path, split.train), JudgeConfig(), lambda: None, lambda s: None)
     clips = split.test
     todo = ceiling.pairs(clips)
     styles = sorted({c.style for c in clips})

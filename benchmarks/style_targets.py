@@ -71,7 +71,7 @@ def main() -> None:
     ridge = lambda v: (v - f.mean(0)) @ W + A[s_lab].mean(0)  # noqa: E731
     print(f"{len(train)} training files, {time.time() - t0:.0f} s", file=sys.stderr)
 
-    judge, _ = load_or_train(judge_path(ck.path, split.root), split.train, lambda: [read_bvh(it.path) for it in split.train],
+    judge, _ = load_or_train(judge_path(ck.path, split.train), split.train, lambda: [read_bvh(it.path) for it in split.train],
                              JudgeConfig(), lambda m: print(m, file=sys.stderr))
     clips = [c for c in split.test if feat.resample(c.motion, ck.fps).n_frames >= min_frames(ck)]
     stats = T.clip_stats(clips, ck)

@@ -253,13 +253,15 @@ def _fit(seqs: list[np.ndarray], labels: list[int], classes: int, cfg: JudgeConf
     return net
 
 
-def judge_path(checkpoint_path: str | Path, data_root: str | Path | None = None) -> Path:
+def judge_path(checkpoint_path: str | Path, items: list[Labelled] | None = None,
+               config: JudgeConfig = JudgeConfig()) -> Path:
     """Where the judge of a checkpoint is cached: in the user's cache directory (``msxfer.cache``),
-    never beside the checkpoint; one per labelled folder it is trained on, so that evaluating on
-    two datasets in turn does not retrain each time (the fingerprint would refuse the other's)."""
-    if data_root is None:
+    never beside the checkpoint. With the training ``items`` (and ``config``), one file per training
+    set (its ``fingerprint``): evaluating on two datasets in turn does not retrain each time, and a
+    copy of a folder finds the judge of the original."""
+    if items is None:
         return cache_file("judges", checkpoint_path)
-    return cache_file("judges", checkpoint_path, key=f"{Path(checkpoint_path).resolve()}|{Path(data_root).resolve()}")
+    return cache_file("judges", checkpoint_path, key=f"{Path(checkpoint_path).resolve()}|{fingerprint(items, config)}")
 
 
 def load_cached(path: Path, expected: str) -> Judge | None:

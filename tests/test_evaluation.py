@@ -143,7 +143,8 @@ def test_input_features_of_a_foreign_skeleton_are_read_through_the_mapping(xia_d
     ck = load_checkpoint(None)
     m = read_bvh(xia_dir / "old_01_000.bvh")
     native = _input_vector(Clip("old_01_000.bvh", "old", "walk", "01", m), ck)
-    foreign = _input_vector(Clip("f.bvh", "old", "walk", "01", reexpress(m, names="mixamo", axes="apose", scale=7.0)), ck)
+    f = reexpress(m, names="mixamo", axes="apose", scale=7.0)
+    foreign = _input_vector(Clip("f.bvh", "old", "walk", "01", f), ck)
     # the joints with roles (the fingers, which the re-expressed file lacks, take the training mean)
     body = np.repeat(np.isin(np.arange(ck.skeleton.n_joints), sorted(body_joints(ck.skeleton))), 4)
     assert native.shape == foreign.shape and np.abs(foreign - native)[np.tile(body, 2)].max() < 1e-6
@@ -249,7 +250,8 @@ def test_cli_prints_a_table_and_reuses_the_judge(run, setup, tmp_path):
     assert "msxfer evaluate" in res.stdout and "strength 1: worst judge's style / content kept" in res.stdout
     assert "judge: reusing" in res.stderr
     report = json.loads((tmp_path / "r" / "report.json").read_text())
-    assert report["judge"]["status"] == "reused"  # the conv net's cache is keyed by the checkpoint
+    # the conv net's cache is keyed by the checkpoint and the training files (not their folder)
+    assert report["judge"]["status"] == "reused"
     assert [p["strength"] for p in report["transfer"]["per_strength"]] == [1.0]
     assert report["data"]["test_clips"] == 4
 

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from msxfer.bvh import read_bvh
-from msxfer.data import label_files
+from msxfer.data import Labelled, label_files
 from msxfer.judge import (FORMAT, VERSION, Judge, JudgeConfig, JudgeError, clip_features, clip_windows,
                           fingerprint, judge_path, load_or_train, skeleton_height)
 from msxfer.motion import Motion
@@ -121,9 +121,11 @@ def test_judge_cache_lives_in_the_user_cache_not_beside_the_checkpoint(tmp_path,
     assert path.parent.parent == tmp_path / "cache" and path.parent.name == "judges"
     assert ck.parent not in path.parents
     assert judge_path(tmp_path / "other" / "model.pt") != path  # same stem, another checkpoint
-    # one judge per labelled folder: two datasets evaluated in turn do not evict each other
-    assert judge_path(ck, tmp_path / "xia") != judge_path(ck, tmp_path / "bandai") != path
-    assert judge_path(ck, tmp_path / "xia") == judge_path(ck, tmp_path / "xia")
+    # one judge per training set: two datasets evaluated in turn do not evict each other
+    a, b = [Labelled(tmp_path / f"{s}_01_000.bvh", s, "walk", None) for s in ("old", "proud")], \
+        [Labelled(tmp_path / f"{s}_01_000.bvh", s, "walk", None) for s in ("old", "sexy")]
+    assert judge_path(ck, a) != judge_path(ck, b) and path not in (judge_path(ck, a), judge_path(ck, b))
+    assert judge_path(ck, a) == judge_path(ck, list(a))
     monkeypatch.delenv("MSXFER_CACHE_DIR")
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
     if sys.platform.startswith("linux"):

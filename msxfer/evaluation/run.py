@@ -79,12 +79,12 @@ def _evaluate(data_dir: Path, out: Path, checkpoint, config: EvalConfig, progres
     log(f"evaluate: {len(split.test)} {split.name} clips, {len(split.train)} training files ({split.source})")
     clock.lap("read")
     read = _memo(lambda: _read_all(split, log))
-    members = build_panel(split, judge_path(ck.path, split.root), config.judge, read, log, config.panel)
+    members = build_panel(split, judge_path(ck.path, split.train, config.judge), config.judge, read, log, config.panel)
     judge = members[0].judge
     clock.lap("judges")
     result = _header(ck, split, config)
     result["data"]["skipped_short"] = skipped
-    result["judge"] = judge_ceiling(judge, split.test, members[0].status, judge_path(ck.path, split.root))
+    result["judge"] = judge_ceiling(judge, split.test, members[0].status, judge_path(ck.path, split.train, config.judge))
     stats = transfers.clip_stats(split.test, ck)
     result["style_separation"] = style_separation(split.test, stats, ck)
     clock.lap("separation")
