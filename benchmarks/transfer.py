@@ -12,11 +12,10 @@ Prints, in one run, each figure next to its baseline measured the same way:
 (3) folder throughput on all 572 Xia files (79,829 frames) and on the 56 test files, with --jobs 1
     and 2, start-up included, in content frames/s (targets: 12,000 with 2 jobs, 8,000 with 1, and
     within 10% of linear scaling), next to the floor of reading and writing the same files with the
-    project's own BVH I/O, and checks that --jobs 1 and 2 write the same bytes;
-(4) the marginal throughput, from the difference of the two folders' runs: the start-up, paid once
-    per run and in parallel by the workers, cancels, so this is how well a second worker is used.
-    With start-up ``S`` and work ``W`` (one process), linear scaling start-up included is at most
-    ``(S + W) / (2 S + W)``: 84% for the 572 files' S = 1.9 s and W = 8.3 s.
+    project's own BVH I/O, and checks that --jobs 1 and 2 write the same bytes.
+    Linear scaling start-up included is out of reach by construction: with start-up ``S`` (paid by
+    every process, in parallel) and work ``W`` (one process), it is at most ``(S + W) / (2 S + W)``,
+    84% for the 572 files' S = 1.9 s and W = 8.3 s on the project's machine.
 ``--compare SRC_DIR`` runs (1) and (3) with another source tree too (``PYTHONPATH=SRC_DIR``, a
 ``git worktree`` of an earlier commit, say), interleaved with this one. Long takes are made by
 concatenating Xia clips in memory and written to a temporary folder, never into the project.
@@ -170,7 +169,6 @@ def main() -> None:
         if 600 in costs:
             print(f"    10 min / 1 min cost: {costs[600]['seconds'] / costs[60]['seconds']:.2f}x (target <= 11x); "
                   f"peak {costs[600]['peak_mb']:.0f} MB (target <= 1024)")
-        runs = {}  # (label, frames) -> {jobs: seconds}
         for name, files in (("all 572 Xia files", xia_files()), ("the 56 Xia test files", xia_files("test"))):
             inp, frames = folder(files, tmp / f"in_{len(files)}")
             print(f"(3) folder throughput, {name}, {frames} frames (start-up included)")
@@ -194,16 +192,10 @@ def main() -> None:
                     print(f"    {label:>7} --jobs {jobs}: {t[jobs]:6.2f} s  {frames / t[jobs]:8.0f} content frames/s"
                           + (f"  (median of {len(spread)}: {min(spread):.2f}-{max(spread):.2f} s)" if len(spread) > 1
                              else ""))
-                runs[label, frames] = t
                 same = same_bytes(tmp / f"out_{label}_{len(files)}_1", tmp / f"out_{label}_{len(files)}_2")
                 print(f"    {label:>7} scaling 1 -> 2 jobs: {t[1] / t[2]:.2f}x ({100 * t[1] / (2 * t[2]):.0f}% of linear); "
                       f"same bytes with 1 and 2 jobs: {same}")
-        print("(4) marginal throughput: the 572 files' run less the 56 files' (start-up, the same in both, cancels)")
-        (big, small) = sorted({f for _, f in runs}, reverse=True)
-        for label, _ in trees:
-            rate = {j: (big - small) / (runs[label, big][j] - runs[label, small][j]) for j in (1, 2)}
-            print(f"    {label:>7}: --jobs 1 {rate[1]:8.0f}, --jobs 2 {rate[2]:8.0f} content frames/s; "
-                  f"{100 * rate[2] / (2 * rate[1]):.0f}% of linear")
+
 
 
 if __name__ == "__main__":
