@@ -335,3 +335,30 @@ def test_a_worker_loads_the_checkpoint_its_task_names(monkeypatch):
     batch._configure((str(other), "s2", 0.5, False, None))
     assert batch._WORKER["ck"].path == str(other) and loads == [None, str(other)]
     assert (batch._WORKER["strength"], batch._WORKER["foot_lock"]) == (0.5, False)
+
+
+def test_the_thread_count_does_not_change_a_byte(work, monkeypatch):
+    """Alone, a process styles with torch's own thread count (its cores); workers use one thread
+    each. A file's bytes are the same with any count, so ``--jobs`` never changes an output."""
+    import torch
+
+    from msxfer.checkpoint import load_checkpoint
+
+    ck = load_checkpoint(None)
+    stats = batch.resolve_style(batch.StyleRequest("old"), ck)
+    before = torch.get_num_threads()
+    used = []
+    run_group = batch._run_group
+    monkeypatch.setattr(batch, "_run_group", lambda *a: used.append(torch.get_num_threads()) or run_group(*a))
+    out = {}
+    try:
+        for n in (1, 3):
+            torch.set_num_threads(n)
+            jobs = [batch.Job(str(f), str(work / f"t{n}" / f.name)) for f in sorted((work / "in").rglob("*.bvh"))]
+            results = batch.run_jobs(jobs, ck, stats, 1.0, 1, progress=False)
+            assert [r.status for r in results] == ["done"] * len(jobs)
+            assert used[-1] == n and torch.get_num_threads() == n  # used, and left as it was found
+            out[n] = [Path(j.output).read_bytes() for j in jobs]
+    finally:
+        torch.set_num_threads(before)
+    assert out[1] == out[3]
