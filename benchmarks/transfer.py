@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -73,15 +74,21 @@ def env_for(src: Path | None) -> dict:
     return env
 
 
-def timed(cmd: list[str], env: dict, repeat: int, ok=(0,)) -> float:
-    """Best wall time of ``repeat`` runs; exit statuses other than ``ok`` stop the benchmark."""
+def timed(cmd: list[str], env: dict, repeat: int, ok=(0,), cpu: list | None = None) -> float:
+    """Best wall time of ``repeat`` runs; exit statuses other than ``ok`` stop the benchmark. With
+    ``cpu``, the CPU seconds (user + system) of each run, its worker processes included, are
+    appended to it: a figure that time stolen by a busy host does not inflate."""
     best = float("inf")
     for _ in range(repeat):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
         run = subprocess.run(cmd, capture_output=True, env=env, cwd=env.get("PYTHONPATH", ROOT))
         if run.returncode not in ok:
             raise SystemExit(f"{' '.join(cmd)} exited {run.returncode}: {run.stderr.decode()[-500:]}")
         best = min(best, time.perf_counter() - t0)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        if cpu is not None:
+            cpu.append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
     return best
 
 
@@ -177,6 +184,7 @@ def main() -> None:
             t_io = timed([sys.executable, "-c", IO_FLOOR, str(inp), str(floor)], env_for(None), 1)
             print(f"    read + write with msxfer.bvh only: {t_io:6.2f} s  {frames / t_io:8.0f} frames/s")
             times: dict = {}  # (label, jobs) -> seconds of each round
+            cpus: dict = {}  # (label, jobs) -> CPU seconds of each round
             for _ in range(args.folder_repeat):  # rounds interleave the trees, so a busy spell slows both
                 for label, src in trees:
                     for jobs in (1, 2):
@@ -184,14 +192,15 @@ def main() -> None:
                         times.setdefault((label, jobs), []).append(timed(
                             [sys.executable, "-m", "msxfer", "transfer", str(inp), "--style", "old", "-o", str(out),
                              "--force", "--jobs", str(jobs)] + ck_args, env_for(src), 1,
-                            ok=(0, 1)))  # 1: three Xia clips are too short for the model, and say so
+                            ok=(0, 1),  # 1: three Xia clips are too short for the model, and say so
+                            cpu=cpus.setdefault((label, jobs), [])))
             for label, _ in trees:
                 t = {jobs: float(np.median(times[label, jobs])) for jobs in (1, 2)}
                 for jobs in (1, 2):
                     spread = times[label, jobs]
                     print(f"    {label:>7} --jobs {jobs}: {t[jobs]:6.2f} s  {frames / t[jobs]:8.0f} content frames/s"
                           + (f"  (median of {len(spread)}: {min(spread):.2f}-{max(spread):.2f} s)" if len(spread) > 1
-                             else ""))
+                             else "") + f"; CPU {np.median(cpus[label, jobs]):.2f} s")
                 same = same_bytes(tmp / f"out_{label}_{len(files)}_1", tmp / f"out_{label}_{len(files)}_2")
                 print(f"    {label:>7} scaling 1 -> 2 jobs: {t[1] / t[2]:.2f}x ({100 * t[1] / (2 * t[2]):.0f}% of linear); "
                       f"same bytes with 1 and 2 jobs: {same}")
