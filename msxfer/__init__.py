@@ -33,8 +33,13 @@ __all__ = sorted(_WHERE) + ["__version__"]
 
 def __getattr__(name: str):
     module = _WHERE.get(name)
-    if module is None:
-        raise AttributeError(f"module 'msxfer' has no attribute {name!r}")
+    if module is None:  # a submodule, as ``import msxfer; msxfer.rig`` found it when all were imported
+        try:
+            return importlib.import_module(f".{name}", __name__)
+        except ModuleNotFoundError as e:
+            if e.name != f"{__name__}.{name}":
+                raise
+            raise AttributeError(f"module 'msxfer' has no attribute {name!r}") from None
     value = getattr(importlib.import_module(f".{module}", __name__), name)
     globals()[name] = value  # looked up once
     return value

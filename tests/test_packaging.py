@@ -112,6 +112,7 @@ def test_importing_the_package_does_not_import_torch_and_keeps_the_function():
     whatever is imported before it."""
     code = ("import sys, msxfer, msxfer.cli, msxfer.batch, msxfer.rig; assert 'torch' not in sys.modules, 'torch'; "
             "import msxfer.pipeline; assert callable(msxfer.transfer) and msxfer.transfer is msxfer.pipeline.transfer; "
-            "assert set(msxfer.__all__) <= set(dir(msxfer)); [getattr(msxfer, n) for n in msxfer.__all__]")
+            "assert set(msxfer.__all__) <= set(dir(msxfer)); [getattr(msxfer, n) for n in msxfer.__all__]; "
+            "assert msxfer.rig.find_roles and not hasattr(msxfer, 'no_such_name')")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
