@@ -275,10 +275,11 @@ def run_jobs(jobs: list[Job], ck, stats, strength: float, workers: int = 1,
     them), used instead of starting new ones, and left for the caller to close. Jobs go in
     ``groups``, the unit of work, which this process and the workers take in turn as each finishes
     one: this process works too rather than wait, from the start, while the workers are still
-    importing torch. With workers, every process computes with one thread (throughput comes from
-    processes; several threads per process only contend); alone, this process keeps torch's own
-    thread count (its cores: about 14% faster on two). A group's result is the same whoever
-    computes it and with any thread count (measured: the same bytes with 1, 2, 4 and 8 threads)."""
+    importing torch. Every process computes with one thread: throughput comes from processes, and
+    several threads per process contend with whatever else the machine runs (measured: alone, two
+    threads are 14% faster on two idle cores, and up to 35% slower when the host takes the second).
+    A group's result is the same whoever computes it and with any thread count (measured: the same
+    bytes with 1, 2, 4 and 8 threads)."""
     import torch
     from tqdm import tqdm
 
@@ -286,8 +287,7 @@ def run_jobs(jobs: list[Job], ck, stats, strength: float, workers: int = 1,
     bar = tqdm(total=len(jobs), unit="file", file=sys.stderr, disable=not progress or len(jobs) < 2)
     threads = torch.get_num_threads()
     extra = started.n if started is not None else extra_workers(jobs, workers)
-    if extra:
-        torch.set_num_threads(1)
+    torch.set_num_threads(1)
     _WORKER.update(ck=ck, style=stats, strength=strength, foot_lock=foot_lock, joint_map=joint_map)
     try:
         if extra == 0:

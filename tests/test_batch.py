@@ -338,27 +338,34 @@ def test_a_worker_loads_the_checkpoint_its_task_names(monkeypatch):
 
 
 def test_the_thread_count_does_not_change_a_byte(work, monkeypatch):
-    """Alone, a process styles with torch's own thread count (its cores); workers use one thread
-    each. A file's bytes are the same with any count, so ``--jobs`` never changes an output."""
+    """Batches compute with one thread whatever the caller's count (and leave it as they found it);
+    a caller of ``msxfer.transfer`` may use any count: the bytes are the same, so the API, the
+    command line and any ``--jobs`` agree."""
     import torch
 
+    from msxfer import write_bvh
     from msxfer.checkpoint import load_checkpoint
+    from msxfer.pipeline import transfer
 
     ck = load_checkpoint(None)
     stats = batch.resolve_style(batch.StyleRequest("old"), ck)
+    files = sorted((work / "in").rglob("*.bvh"))
     before = torch.get_num_threads()
     used = []
     run_group = batch._run_group
     monkeypatch.setattr(batch, "_run_group", lambda *a: used.append(torch.get_num_threads()) or run_group(*a))
-    out = {}
     try:
+        torch.set_num_threads(3)
+        jobs = [batch.Job(str(f), str(work / "batch" / f.name)) for f in files]
+        assert [r.status for r in batch.run_jobs(jobs, ck, stats, 1.0, 1, progress=False)] == ["done"] * len(jobs)
+        assert set(used) == {1} and torch.get_num_threads() == 3
         for n in (1, 3):
             torch.set_num_threads(n)
-            jobs = [batch.Job(str(f), str(work / f"t{n}" / f.name)) for f in sorted((work / "in").rglob("*.bvh"))]
-            results = batch.run_jobs(jobs, ck, stats, 1.0, 1, progress=False)
-            assert [r.status for r in results] == ["done"] * len(jobs)
-            assert used[-1] == n and torch.get_num_threads() == n  # used, and left as it was found
-            out[n] = [Path(j.output).read_bytes() for j in jobs]
+            (work / f"api{n}").mkdir()
+            for f in files:
+                write_bvh(work / f"api{n}" / f.name, transfer(read_bvh(f), stats, ck, 1.0, f.name))
     finally:
         torch.set_num_threads(before)
-    assert out[1] == out[3]
+    for f in files:
+        assert (work / "batch" / f.name).read_bytes() == (work / "api1" / f.name).read_bytes() \
+            == (work / "api3" / f.name).read_bytes(), f.name
