@@ -42,6 +42,11 @@ def human(info: dict) -> str:
     return "\n".join([head, f"  roles: {roles}",
                       f"  unmapped: {', '.join(unmapped[:12]) + more if unmapped else 'none'}",
                       f"  up {info['up']}, height {info['height']:g} "
-                      f"({info['units']}), frames read in the {info['reference']}",
+                      f"({info['units']}), frames read in {_pose(info['reference'])}",
                       f"  held at training values: {', '.join(info['held']) or 'none'}",
                       f"  {'can' if info['can_style'] else 'cannot'} style: {info['reason']}"])
+
+
+def _pose(reference: str) -> str:
+    """``"rest pose"`` -> ``"the rest pose"``, ``"frame 12"`` -> ``"frame 12"``."""
+    return reference if reference.startswith("frame ") else f"the {reference}"
