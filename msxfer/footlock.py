@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import rotations as rot
-from .legik import knee_hinge, solve_legs, turn_feet, two_bone_ik  # noqa: F401 (two_bone_ik: its home was here)
+from .legik import knee_hinge, leg_reach, solve_legs, turn_feet, two_bone_ik  # noqa: F401 (two_bone_ik: its home was here)
 from .motion import Motion, Skeleton, chain_kinematics, chain_kinematics_many, skeleton_height
 
 ANKLE_WORDS = ("foot", "ankle")
@@ -98,13 +98,15 @@ def _ancestors(parents: np.ndarray, j: int):
         p = int(parents[p])
 
 
-def lock_weights(contact: np.ndarray, pos: np.ndarray, frame_time: float, blend: float
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def lock_weights(contact: np.ndarray, pos: np.ndarray, frame_time: float, blend: float,
+                 reach: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """IK weight ``(T,)`` in [0, 1] and goal ``(T, 3)`` of a foot with contact frames ``contact (T,)``.
 
     Each contiguous contact segment's goal is the mean of ``pos (T, 3)`` over it, at weight 1;
     frames within ``blend`` seconds before and after it (and not in another segment) ramp from 0 to
     1 (smoothstep). Where ramps overlap the goals are averaged by weight. Weight 0 elsewhere.
+    ``reach``: ``(d (T, 3), radius (T,))``: a segment's goal is shortened (``reachable_share``) so
+    that ``d + goal`` stays within ``radius`` on each of its frames where ``d`` is.
     """
     contact = np.asarray(contact, dtype=bool)
     t = len(contact)
@@ -120,8 +122,12 @@ def lock_weights(contact: np.ndarray, pos: np.ndarray, frame_time: float, blend:
         w = x * x * (3.0 - 2.0 * x)
         w[:s - lo][contact[lo:s]] = 0.0  # a ramp never reaches into another segment
         w[e - lo:][contact[e:hi]] = 0.0
+        mean = pos[s:e].mean(axis=0)
+        if reach is not None:
+            share = reachable_share(reach[0][lo:hi][w > 0], mean, reach[1][lo:hi][w > 0])
+            mean = mean if share >= 1.0 else share * mean
         total[lo:hi] += w
-        goal_sum[lo:hi] += w[:, None] * pos[s:e].mean(axis=0)
+        goal_sum[lo:hi] += w[:, None] * mean
     goal = goal_sum / np.where(total > 0, total, 1.0)[:, None]
     return np.minimum(total, 1.0), goal
 
@@ -137,7 +143,11 @@ def lock_feet(output: Motion, content: Motion, blend: float = 0.1, typical: np.n
     toe (the ankle's child named "toe", if any) is. Per contact segment, the output's ankle follows
     the content's ankle, shifted by the mean of (output - content) over the segment: the output keeps
     its own foot placement, and its foot moves during the contact only as the content's did, so the
-    sliding the transfer added goes and an output equal to the content is left as it is. ``blend``
+    sliding the transfer added goes and an output equal to the content is left as it is. Where that
+    placement is out of the leg's reach from the hip on some frame of the segment (a planted leg is
+    nearly straight), the segment's shift is shortened toward the content's placement until every
+    goal is in reach (``reachable_share``): the foot lands nearer the content's spot rather than
+    slide. ``blend``
     seconds before and after, the ankle eases from its own path to that goal (``lock_weights``).
     Each knee turns about its hinge (``knee_hinge``): that of ``typical (J, 4)``, a typical local
     rotation per joint (a model's training mean, say) when given, else of this clip's knee. Only the
@@ -186,8 +196,11 @@ def lock_feet(output: Motion, content: Motion, blend: float = 0.1, typical: np.n
                 continue
             feet = [leg.ankle] if leg.toe is None else [leg.ankle, leg.toe]
             contact = contact_mask(content_pos[:, feet], content.fps, scale, up=up).any(axis=1)
+            # the ankle's goals kept within what the IK can reach from the hip (less a hair)
+            reach = (world_pos[:, leg.hip], (1.0 - 1e-6) * leg_reach(
+                world_pos[:, leg.hip], world_pos[:, leg.knee], world_pos[:, leg.ankle], world_rot[:, leg.hip], hinge))
             target, f = _follow(contact, world_pos[:, leg.ankle], content_pos[:, leg.ankle], output.frame_time,
-                                blend, scale)
+                                blend, scale, reach)
             entry = dict(hip=names[leg.hip], knee=names[leg.knee], ankle=names[leg.ankle],
                          toe=None if leg.toe is None else names[leg.toe], contact_frames=int(contact.sum()),
                          segments=int(np.sum(np.diff(np.concatenate([[0], contact.astype(np.int8)])) == 1)),
@@ -299,14 +312,32 @@ def _leg_pose(world_rot, world_pos, posed: Motion, leg: Leg, f: np.ndarray) -> t
     return r_knee, r_ankle, p_ankle, p_toe
 
 
+def reachable_share(d: np.ndarray, m: np.ndarray, radius: np.ndarray) -> float:
+    """The largest ``x`` in [0, 1] with ``|d_t + x m| <= radius_t`` on every frame whose ``d_t (N, 3)``
+    is itself within ``radius_t (N,)`` (frames out of reach whatever ``x`` is do not count)."""
+    mm = float(m @ m)
+    dd = np.sum(d * d, axis=-1)
+    ok = dd <= radius * radius
+    if mm == 0.0 or not ok.any():
+        return 1.0
+    dm = d[ok] @ m
+    # |d + x m|^2 <= r^2 holds at x = 0 and up to the larger root of the quadratic
+    root = (-dm + np.sqrt(np.maximum(dm * dm - mm * (dd[ok] - radius[ok] ** 2), 0.0))) / mm
+    return float(min(1.0, max(0.0, root.min())))
+
+
 def _follow(contact: np.ndarray, out: np.ndarray, content: np.ndarray, frame_time: float, blend: float,
-            scale: float) -> tuple[np.ndarray, np.ndarray]:
+            scale: float, reach: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Where a joint at ``out (T, 3)`` should be: during each contact segment, ``content (T, 3)``
     shifted by the segment's mean ``out - content``, eased in and out (``lock_weights``); elsewhere
-    where it is. Returns those targets and the frames that need moving. A joint already within
-    ``SETTLED`` heights of its target (an output equal to the content up to float error) is left as
-    it is: near a straight knee, solving for such a step would bend the knee by its square root."""
-    shift, offset = lock_weights(contact, out - content, frame_time, blend)
+    where it is. With ``reach`` (``(hip (T, 3), radius (T,))``), a segment's shift is shortened toward
+    the content's own placement as far as its goals need to be within the leg's reach: a foot that
+    cannot stay where the output put it without stretching the leg would slide. Returns the targets
+    and the frames that need moving. A joint already within ``SETTLED`` heights of its target (an
+    output equal to the content up to float error) is left as it is: near a straight knee, solving
+    for such a step would bend the knee by its square root."""
+    limit = None if reach is None else (content - reach[0], reach[1])
+    shift, offset = lock_weights(contact, out - content, frame_time, blend, limit)
     target = out + shift[:, None] * (content + offset - out)
     moved = (shift > 0) & (rot.norm(target - out) > SETTLED * scale)
     return target, np.flatnonzero(moved)

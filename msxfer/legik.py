@@ -47,14 +47,7 @@ def solve_legs(ph: np.ndarray, pk: np.ndarray, pa: np.ndarray, above: np.ndarray
     """``two_bone_ik`` on rows: world positions ``(N, 3)`` of hips, knees and ankles, world rotations
     ``(N, 4)`` of the hips' parents, hips, knees and ankles, targets ``(N, 3)`` and hinges ``(3,)`` or
     ``(N, 3)`` (a row per leg and frame, legs mixed freely)."""
-    h = rot.rotate(hip_world, np.broadcast_to(hinge, ph.shape))  # the hinge in the world, per frame
-    k, sh = pk - ph, pa - pk
-    s_par = np.sum(sh * h, axis=-1, keepdims=True) * h
-    s_perp = sh - s_par
-    # |k + R(h, t) sh|^2 = |k|^2 + |sh|^2 + 2 (a + b cos t + c sin t)
-    a = np.sum(k * s_par, axis=-1)
-    b = np.sum(k * s_perp, axis=-1)
-    c = np.sum(k * rot.cross(h, s_perp), axis=-1)
+    h, k, sh, s_perp, a, b, c = _knee_terms(ph, pk, pa, hip_world, hinge)
     r = np.hypot(b, c)
     d = rot.norm(target - ph)
     want = (0.5 * (d * d - np.sum(k * k, axis=-1) - np.sum(sh * sh, axis=-1)) - a) / np.maximum(r, _TINY)
@@ -72,6 +65,28 @@ def solve_legs(ph: np.ndarray, pk: np.ndarray, pa: np.ndarray, above: np.ndarray
              rot.multiply(rot.conjugate(hip_new), knee_new),
              rot.multiply(rot.conjugate(knee_new), ankle_world))
     return tuple(rot.normalize(q) for q in local), unreachable
+
+
+def _knee_terms(ph, pk, pa, hip_world, hinge):
+    """The hinge in the world ``h``, thigh ``k`` and shin ``sh`` (and its part across the hinge), and
+    ``a, b, c`` with ``|k + R(h, t) sh|^2 = |k|^2 + |sh|^2 + 2 (a + b cos t + c sin t)``: the
+    hip-ankle distance as the knee turns by ``t`` about its hinge."""
+    h = rot.rotate(hip_world, np.broadcast_to(hinge, ph.shape))  # the hinge in the world, per frame
+    k, sh = pk - ph, pa - pk
+    s_par = np.sum(sh * h, axis=-1, keepdims=True) * h
+    s_perp = sh - s_par
+    a = np.sum(k * s_par, axis=-1)
+    b = np.sum(k * s_perp, axis=-1)
+    c = np.sum(k * rot.cross(h, s_perp), axis=-1)
+    return h, k, sh, s_perp, a, b, c
+
+
+def leg_reach(ph: np.ndarray, pk: np.ndarray, pa: np.ndarray, hip_world: np.ndarray, hinge: np.ndarray
+              ) -> np.ndarray:
+    """``(N,)`` the farthest the ankle can be from the hip (at ``ph (N, 3)``) with the knee turning
+    about its hinge only: what ``solve_legs`` can reach (rows as there)."""
+    _, k, sh, _, a, b, c = _knee_terms(ph, pk, pa, hip_world, hinge)
+    return np.sqrt(np.maximum(np.sum(k * k, axis=-1) + np.sum(sh * sh, axis=-1) + 2.0 * (a + np.hypot(b, c)), 0.0))
 
 
 def turn_feet(pa: np.ndarray, pt: np.ndarray, goal: np.ndarray, knee_world: np.ndarray, ankle_world: np.ndarray,

@@ -554,3 +554,33 @@ def test_forward_kinematics_of_two_motions_side_by_side_is_that_of_each(block, m
     (none, pos_c), (rot_o, pos_o) = MO.chain_kinematics_many([content, output], [6, 10], [False, True])
     assert none is None and np.array_equal(pos_c.data, alone[0][1].data)
     assert np.array_equal(rot_o.data, alone[1][0].data) and np.array_equal(pos_o.data, alone[1][1].data)
+
+
+def test_the_reachable_share_of_a_placement_shift():
+    r = np.array([1.0, 1.0])
+    d = np.array([[0.0, -0.6, 0.0], [0.0, -0.8, 0.0]])
+    assert FL.reachable_share(d, np.array([0.0, 0.0, 0.1]), r) == 1.0  # within reach already
+    assert FL.reachable_share(d, np.zeros(3), r) == 1.0  # no shift
+    x = FL.reachable_share(d, np.array([0.0, 0.0, 1.0]), r)  # |(0, -0.8, x)| = 1 -> x = 0.6
+    assert x == pytest.approx(0.6)
+    # a frame out of reach whatever the shift is does not count
+    assert FL.reachable_share(np.vstack([d, [[0.0, -1.5, 0.0]]]), np.array([0.0, 0.0, 1.0]),
+                              np.ones(3)) == pytest.approx(0.6)
+
+
+def test_a_placement_the_leg_cannot_reach_moves_toward_the_contents_and_the_foot_stays(xia_dir):
+    """An output whose foot lands farther than its leg reaches from the hip (the leg swung forward
+    on a real walk, whose planted legs are nearly straight): the lock shortens that contact's shift
+    toward the content's own placement, so that the IK reaches every goal and the planted foot
+    moves as the content's does, instead of the leg stretching after a goal and the foot sliding."""
+    content = read_bvh(xia_dir / "angry_01_000.bvh")
+    sk = content.skeleton
+    output = content.copy()
+    k = sk.index("LeftUpLeg")
+    output.rotations[:, k] = rot.multiply(output.rotations[:, k], rot.from_axis_angle(X, 0.35))
+    result, info = FL.lock_feet(output, content)
+    assert info["legs"]["left"]["unreachable_frames"] == 0 and info["legs"]["left"]["changed_frames"] > 0
+    ankle, scale = [sk.index("LeftFoot")], skeleton_height(sk)
+    pc, pr = world_positions(content), world_positions(result)
+    slide_content, slide_result, _ = M.foot_sliding(pc, pr, ankle, content.fps, scale)
+    assert slide_result < 1.05 * slide_content, (slide_content, slide_result)  # was 1.7x
