@@ -290,13 +290,14 @@ def run_jobs(jobs: list[Job], ck, stats, strength: float, workers: int = 1,
     torch.set_num_threads(1)
     _WORKER.update(ck=ck, style=stats, strength=strength, foot_lock=foot_lock, joint_map=joint_map)
     try:
+        setup = (ck.path, stats, strength, foot_lock, joint_map)  # what each worker's task carries
         if extra == 0:
             done = [_run_group(g) for g in _counted(parts, bar)]
         elif started is not None:
-            done = _run_shared(parts, started, (ck.path, stats, strength, foot_lock, joint_map), bar)
+            done = _run_shared(parts, started, setup, bar)
         else:
             with Workers(extra, ck.path) as own:
-                done = _run_shared(parts, own, (ck.path, stats, strength, foot_lock, joint_map), bar)
+                done = _run_shared(parts, own, setup, bar)
         return [r for rs in done for r in rs]
     finally:
         torch.set_num_threads(threads)

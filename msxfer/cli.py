@@ -330,9 +330,7 @@ def _print_styles(ck, as_json: bool) -> None:
 @friendly
 def styles(checkpoint, as_json):
     """List the named styles of a checkpoint."""
-    from .checkpoint import load_checkpoint
-
-    _print_styles(load_checkpoint(checkpoint), as_json)
+    _print_styles(_load(checkpoint), as_json)
 
 
 @main.command()
