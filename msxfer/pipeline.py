@@ -1,11 +1,11 @@
 """The inference pipeline: a pure function Motion x style -> Motion.
 
 The network runs at the checkpoint's frame rate; what it changes is measured there as a per-joint
-rotation ``delta = q_out * q_rec^-1`` (``q_rec`` being the flow's own decoding of the unchanged
-latent), interpolated to the content's own frame times and applied to the content's own
-rotations. So the content keeps its frame count, frame rate, detail at 120 fps, root path,
-heading and bone lengths, and strength 0 (or the clip's own style) returns it exactly. Last, the
-feet are held to the content's during its foot contacts (``msxfer.footlock``).
+rotation ``delta = q_out * q_in^-1`` (``q_in`` being the features the flow encoded, which its
+lossless inverse gives back to within 1e-6), interpolated to the content's own frame times and
+applied to the content's own rotations. So the content keeps its frame count, frame rate, detail
+at 120 fps, root path, heading and bone lengths, and strength 0 (or the clip's own style) returns
+it (to 1e-6). Last, the feet are held to the content's during its foot contacts (``msxfer.footlock``).
 
 A file on another humanoid skeleton is mapped onto the checkpoint's in ``prepare`` and the model's
 change mapped back onto its own joints in ``finish`` (``msxfer.rig``): everything between sees the
@@ -225,23 +225,33 @@ def transfer(content: Motion, style: StyleStats, ck: Checkpoint, strength: float
 
 
 def stylize(items: list[Prepared], style: StyleStats, ck: Checkpoint, strength: float = 1.0
-            ) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The flow's part, batched: per clip the decoded features ``(C, T)`` of the styled latent and
-    of the unchanged one (``q_rec``: the flow's own decoding, which the change is measured from)."""
+            ) -> list[np.ndarray]:
+    """The flow's part, batched: per clip the decoded raw features ``(C, T)`` of the styled latent.
+
+    The change is measured from the features the flow encoded (``_change``), not from a decoding of
+    the unchanged latent: the flow is invertible, so that decoding gives them back to within 1e-6
+    (float32 rounding), and skipping it saves a third of the flow's cost. At strength 0 the styled
+    latent is the content's own, so its decoding is those features: they are returned without
+    running the flow, and the output is the content."""
     if not np.isfinite(strength):
         raise TransferError(f"strength must be a number, got {strength}")
+    if strength == 0:
+        return [encoded_features(p, ck) for p in items]
     z_cs = encode_many(ck, [(p.x, p.r) for p in items])
     mask = style_channel_mask(ck)
     zs = [adain(z_c[None], *target_stats(z_c[None], style, ck), strength, channels=mask)[0] for z_c in z_cs]
-    frames = [p.x.shape[-1] for p in items]
-    decoded = decode_many(ck, [(z, p.r, n) for z, p, n in zip(zs + z_cs, items + items, frames + frames)])
-    return list(zip(decoded[:len(items)], decoded[len(items):]))
+    return decode_many(ck, [(z, p.r, p.x.shape[-1]) for z, p in zip(zs, items)])
 
 
-def finish(item: Prepared, decoded: tuple[np.ndarray, np.ndarray], ck: Checkpoint, foot_lock: bool = True) -> Motion:
-    """The content with the change between the two decodings applied at its own frames, its
-    heading kept, and its feet locked during its contacts; mapped back onto the file's own
-    skeleton when ``prepare`` mapped it."""
+def encoded_features(item: Prepared, ck: Checkpoint) -> np.ndarray:
+    """The raw features ``(C, T)`` the flow encodes for ``item``: held channels at their training values."""
+    return ck.x_norm.inverse(item.x.double().numpy())
+
+
+def finish(item: Prepared, decoded: np.ndarray, ck: Checkpoint, foot_lock: bool = True) -> Motion:
+    """The content with the change from its encoded features to the decoded styled ones applied at
+    its own frames, its heading kept, and its feet locked during its contacts; mapped back onto the
+    file's own skeleton when ``prepare`` mapped it."""
     delta = _change(item, decoded, ck)
     del decoded  # freed here unless the caller keeps it (the decodings of a 10-minute take: 65 MB)
     out = _finish_on_checkpoint(item, delta, ck, foot_lock and item.rig is None)
@@ -253,13 +263,14 @@ def finish(item: Prepared, decoded: tuple[np.ndarray, np.ndarray], ck: Checkpoin
     return out
 
 
-def _change(item: Prepared, decoded: tuple[np.ndarray, np.ndarray], ck: Checkpoint) -> np.ndarray:
-    """The model's change ``delta = q_out * q_rec^-1 (T', J, 4)`` at its own frame rate, identity on
-    the held joints and on the trajectory joint's ancestors."""
+def _change(item: Prepared, decoded: np.ndarray, ck: Checkpoint) -> np.ndarray:
+    """The model's change ``delta = q_out * q_in^-1 (T', J, 4)`` at its own frame rate, from the
+    features the flow encoded (held channels at their training values, as the flow saw them) to the
+    decoded styled ones; identity on the held joints and on the trajectory joint's ancestors."""
     parents = item.content.skeleton.parents
-    q_out = _decoded_rotations(decoded[0], parents, ck.tj, item.heading)
-    q_rec = _decoded_rotations(decoded[1], parents, ck.tj, item.heading)
-    delta = rot.multiply(q_out, rot.conjugate(q_rec))
+    q_out = _decoded_rotations(decoded, parents, ck.tj, item.heading)
+    q_in = _decoded_rotations(encoded_features(item, ck), parents, ck.tj, item.heading)
+    delta = rot.multiply(q_out, rot.conjugate(q_in))
     delta[:, item.held] = np.array([1.0, 0.0, 0.0, 0.0])  # held joints keep the content's own motion
     # the trajectory joint's ancestors carry placement, not style: they stay the content's
     delta[:, feat.ancestors_of(parents, ck.tj)] = np.array([1.0, 0.0, 0.0, 0.0])

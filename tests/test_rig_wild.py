@@ -93,10 +93,12 @@ def test_strength_zero_and_own_style_are_the_identity_on_a_mapped_file(setup, wi
     ck, _ = setup
     content = _cut(read_bvh(wild_dir / "mixamo_gangnam_style.bvh"))
     own = style_from_motions([(content, "own")], ck)
-    for strength, style in ((0.0, style_from_bank("old", ck)), (1.0, own)):
+    # strength 0 runs no flow and returns the content to rounding; the clip's own style goes through
+    # AdaIN and the flow's float32 round trip (about 1e-6 per quaternion component)
+    for strength, style, tol in ((0.0, style_from_bank("old", ck), 1e-12), (1.0, own, 1e-5)):
         out = transfer(content, style, ck, strength, "m")
         assert np.abs(out.rotations - content.rotations * np.sign(
-            np.sum(out.rotations * content.rotations, axis=-1, keepdims=True))).max() < 1e-6
+            np.sum(out.rotations * content.rotations, axis=-1, keepdims=True))).max() < tol
 
 
 def test_bandai_namco_clips_are_styled_and_lend_their_style(setup, bandai_dir, xia_dir):
