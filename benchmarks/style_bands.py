@@ -178,7 +178,6 @@ def map_target(smap, mean, std, weights):
 
 def run_rule(rule, ck, clips, split, read, pick, styles, strength):
     prepared = [latent(ck, c.motion, c.name) for c in clips]
-    rec = TR.decode_many(ck, [(z, p.r, p.x.shape[-1]) for p, z in prepared])
     outs, rows = [], []
     if rule == "plain":  # the paper's AdaIN: the style clip's own whole-clip statistics, no offsets
         ck = replace(ck, style_map=None)
@@ -207,11 +206,11 @@ def run_rule(rule, ck, clips, split, read, pick, styles, strength):
                                    channels=TR.style_channel_mask(ck))[0])
             dec = TR.decode_many(ck, [(zz, p.r, p.x.shape[-1]) for zz in zs])
             for s, d in zip(styles, dec):
-                outs.append(TR.finish(p, (d, rec[i]), ck, FOOT_LOCK))
+                outs.append(TR.finish(p, d, ck, FOOT_LOCK))
                 rows.append((c, s))
         return outs, rows
     if rule == "residual":
-        return run_residual(ck, clips, split, read, pick, styles, strength, prepared, rec)
+        return run_residual(ck, clips, split, read, pick, styles, strength, prepared)
     plain = rule.startswith("plain-")
     K = int(rule.split("-")[-1])
     sig = SIGMAS[K]
@@ -234,7 +233,7 @@ def run_rule(rule, ck, clips, split, read, pick, styles, strength):
             zs.append(torch.as_tensor(zz, dtype=dtype))
         dec = TR.decode_many(ck, [(zz, p.r, p.x.shape[-1]) for zz in zs])
         for s, d in zip(styles, dec):
-            outs.append(TR.finish(p, (d, rec[i]), ck, FOOT_LOCK))
+            outs.append(TR.finish(p, d, ck, FOOT_LOCK))
             rows.append((c, s))
     return outs, rows
 
@@ -285,7 +284,7 @@ def additive(f, s_idx, c_idx, n_s, n_c):
     return coef[0], coef[1:1 + n_s], coef[1 + n_s:]
 
 
-def run_residual(ck, clips, split, read, pick, styles, strength, prepared, rec):
+def run_residual(ck, clips, split, read, pick, styles, strength, prepared):
     """f_target = f_c - p(f_c) @ A + (f_s - mu - q(f_s) @ B): the content's estimated style part out,
     the style clip's whole residual after its action's mean (any style, seen or not) in."""
     from msxfer.style_offsets import split_vector, stat_vector
@@ -309,7 +308,7 @@ def run_residual(ck, clips, split, read, pick, styles, strength, prepared, rec):
                                strength)[0])
         dec = TR.decode_many(ck, [(zz, p.r, p.x.shape[-1]) for zz in zs])
         for s, d in zip(styles, dec):
-            outs.append(TR.finish(p, (d, rec[i]), ck, FOOT_LOCK))
+            outs.append(TR.finish(p, d, ck, FOOT_LOCK))
             rows.append((c, s))
     return outs, rows
 

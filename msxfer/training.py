@@ -22,7 +22,7 @@ from .data import TRAIN, ClipDataset
 from .model import FlowConfig, MPFN
 from .model.adain import style_stats
 from .model.critic import Critic, critic_accuracy, train_critic
-from .model.losses import SEPARATIONS, LossWeights, mpfn_losses
+from .model.losses import SEPARATIONS, LossWeights, motion_stat_vector, mpfn_losses
 from .fileio import atomic_path
 from .style_offsets import fit_action_offsets, fit_style_map, pool_by_file, stat_vector
 
@@ -132,6 +132,8 @@ class Trainer:
         if cfg.weights.separation not in SEPARATIONS:
             raise TrainError(f"separation {cfg.weights.separation!r}: expected one of {', '.join(SEPARATIONS)}")
         self.offsets: torch.Tensor | None = None  # (styles, actions + 1, 2C'), refitted every offset_every steps
+        # (styles, actions + 1, 4C): style offsets of the input's motion statistics, fitted once
+        self.motion_offsets = self._motion_offsets() if cfg.weights.motion else None
 
     # -- state ------------------------------------------------------------------------------
     def resume(self) -> None:
@@ -167,7 +169,19 @@ class Trainer:
         if self.offsets is not None:
             # the change of style as it shows in the anchor's action (label -1: the last slot, additive)
             b["delta"] = self.offsets[b["style_sty"], b["content"]] - self.offsets[b["style"], b["content"]]
+        if self.motion_offsets is not None:
+            mo = self.motion_offsets
+            b["delta_motion"] = mo[b["style_sty"], b["content"]] - mo[b["style"], b["content"]]
         return b
+
+    def _motion_offsets(self) -> torch.Tensor:
+        """Per-action style offsets of the training clips' motion statistics (``motion_stat_vector``)."""
+        train = self.ds.split == TRAIN
+        f = torch.cat([motion_stat_vector(self.x[torch.from_numpy(np.flatnonzero(train))[i:i + 256]])
+                       for i in range(0, int(train.sum()), 256)]).double().numpy()
+        O = fit_action_offsets(f, self.ds.style[train], self.ds.content[train], len(self.ds.style_names),
+                               len(self.ds.content_names))
+        return torch.as_tensor(O, dtype=torch.float32, device=self.device)
 
     def refit_offsets(self) -> None:
         """Style offsets of the current latent, by least squares over all training clips."""

@@ -15,7 +15,7 @@ import torch
 import synthetic
 from msxfer import training
 from msxfer.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from msxfer.data import ClipDataset, preprocess
+from msxfer.data import TRAIN, ClipDataset, preprocess
 from msxfer.model import MPFN
 from msxfer.model.losses import LossWeights, mpfn_losses
 from msxfer.training import TrainConfig, Trainer, TrainError, run_training
@@ -319,3 +319,35 @@ def test_strength_mix_trains_intermediate_strengths(dataset, tmp_path):
     assert zero["style"].item() < 1e-3 and zero["content"].item() < 1e-3
     with pytest.raises(TrainError, match="strength mix"):
         Trainer(ClipDataset.load(dataset), tmp_path / "bad", _cfg(strength_mix=1.5), TINY, progress=False)
+
+
+def test_motion_style_loss_aims_at_the_inputs_offsets(dataset, tmp_path):
+    """``--w-motion``: the decoded output's pose and velocity statistics against the content's moved
+    by style offsets fitted on the training clips' input features; logged, with a gradient."""
+    from msxfer.model.losses import motion_stat_vector, motion_style_loss
+    from msxfer.style_offsets import fit_action_offsets
+
+    ds = ClipDataset.load(dataset)
+    trainer = Trainer(ds, tmp_path, _cfg(batch=16, weights=LossWeights(motion=1.0)), TINY, progress=False)
+    train = ds.split == TRAIN
+    f = motion_stat_vector(trainer.x[torch.from_numpy(np.flatnonzero(train))]).double().numpy()
+    want = fit_action_offsets(f, ds.style[train], ds.content[train], len(ds.style_names), len(ds.content_names))
+    assert trainer.motion_offsets.shape == (len(ds.style_names), len(ds.content_names) + 1, 4 * trainer.x.shape[1])
+    assert np.allclose(trainer.motion_offsets.numpy(), want, atol=1e-5)
+    trainer.initialise()
+    b = trainer.batch()
+    assert torch.equal(b["delta_motion"], trainer.motion_offsets[b["style_sty"], b["content"]]
+                       - trainer.motion_offsets[b["style"], b["content"]])
+    x = b["x"]
+    assert motion_style_loss(x, x, torch.zeros_like(b["delta_motion"])).item() < 1e-6  # the content is its own target
+    assert motion_style_loss(x, x, b["delta_motion"]).item() > 1e-3  # another style's offsets move the target
+    assert motion_style_loss(x, x, b["delta_motion"], torch.zeros(16)).item() < 1e-6  # strength 0: the content's
+    terms = mpfn_losses(trainer.model, b, trainer.mean, trainer.std, trainer.cfg.weights)
+    params = [p for p in trainer.model.parameters() if p.requires_grad]
+    grads = torch.autograd.grad(terms["motion"], params, allow_unused=True)
+    assert sum(float(g.abs().sum()) for g in grads if g is not None) > 1e-6
+    run_training(dataset, tmp_path / "run", _cfg(2, weights=LossWeights(motion=1.0)), TINY, progress=False)
+    assert "motion" in json.loads((tmp_path / "run" / "log.jsonl").read_text().splitlines()[-1])
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["train"]["weights"]["motion"] == 1.0
+    no = Trainer(ds, tmp_path / "no", _cfg(), TINY, progress=False)
+    assert no.motion_offsets is None and "delta_motion" not in no.batch()

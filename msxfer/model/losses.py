@@ -40,6 +40,9 @@ class LossWeights:
     critic_style: float = 0.0  # output judged by the frozen critic: reads as the target style
     critic_content: float = 0.0  # ... and still as the content's kind of motion
     keep: float = 0.0  # L1 between decoded output and content features (stay the same motion)
+    # the decoded output's own statistics in motion space (``motion_stats``: pose and velocity, per
+    # feature channel) against the content's moved by style offsets fitted on the input features
+    motion: float = 0.0
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -106,8 +109,39 @@ def mpfn_losses(model, batch: dict[str, Tensor], mean: Tensor, std: Tensor, w: L
         terms["keep"] = (y - batch["x"]).abs().mean()
         total = total + w.critic_style * terms["critic_style"] + w.critic_content * terms["critic_content"] \
             + w.keep * terms["keep"]
+    if "delta_motion" in batch:
+        terms["motion"] = motion_style_loss(project_valid(y_raw, mean, std), batch["x"], batch["delta_motion"], a)
+        total = total + w.motion * terms["motion"]
     terms["total"] = total
     return terms
+
+
+def motion_stats(x: Tensor) -> tuple[tuple[Tensor, Tensor], tuple[Tensor, Tensor]]:
+    """Motion-space statistics of normalised features ``x (B, C, T)``: per channel mean and std over
+    time of the pose and of its frame-to-frame velocity, each ``((B, C, 1), (B, C, 1))``."""
+    return style_stats(x), style_stats(x[..., 1:] - x[..., :-1])
+
+
+def motion_stat_vector(x: Tensor) -> Tensor:
+    """``(B, 4C)``: concat(pose mean, pose log std, velocity mean, velocity log std) of ``x (B, C, T)``,
+    the vector the motion-space style offsets are fitted on (``style_offsets.fit_action_offsets``)."""
+    (m, s), (mv, sv) = motion_stats(x)
+    return torch.cat([m, s.log(), mv, sv.log()], dim=1)[..., 0]
+
+
+def motion_style_loss(y: Tensor, x: Tensor, delta: Tensor, strength: Tensor | None = None) -> Tensor:
+    """The decoded output ``y (B, C, T)``'s motion statistics against the content ``x``'s moved by
+    ``delta (B, 4C)`` (``motion_stat_vector`` space), blended toward the content's at ``strength``:
+    RMS over channels of the mean and std differences, pose and velocity, averaged over the batch."""
+    n = x.shape[1]
+    k = None if strength is None else strength.reshape(-1, 1, 1)
+    loss = x.new_zeros(())
+    for (mu_y, sd_y), (mu_c, sd_c), d in zip(motion_stats(y), motion_stats(x), (delta[:, :2 * n], delta[:, 2 * n:])):
+        mu_t, sd_t = shifted_stats(mu_c, sd_c, d)
+        if k is not None:
+            mu_t, sd_t = k * mu_t + (1 - k) * mu_c, k * sd_t + (1 - k) * sd_c
+        loss = loss + ((mu_y - mu_t).pow(2).mean(dim=(1, 2)).sqrt() + (sd_y - sd_t).pow(2).mean(dim=(1, 2)).sqrt()).mean()
+    return loss
 
 
 def _recon(model, z_c: Tensor, batch: dict[str, Tensor], mean: Tensor, std: Tensor) -> Tensor:
