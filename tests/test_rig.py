@@ -80,7 +80,7 @@ def test_joint_map_overrides_and_checks(tmp_path, wild_dir):
 FIXTURES = {  # name: (reexpress options, transfer tolerance in body heights: max, median)
     "mixamo names, Z up (root turned), cm": (dict(names="mixamo", up="Z", scale=7.0), 5e-4, 1e-6),
     "Biped names, A-pose rest, inches": (dict(names="biped", axes="apose", scale=2.54), 5e-4, 1e-6),
-    "extra spine joint, root above the hips, XYZ": (dict(insert_spine=True, root_above=True, order="XYZ"), 0.05, 0.01),
+    "extra spine joint, root above the hips, XYZ": (dict(insert_spine=True, root_above=True, order="XYZ"), 0.08, 0.01),
     "every joint's axes turned (rest pose lies)": (dict(axes="random"), 0.5, 0.08),
 }
 
@@ -101,7 +101,8 @@ def test_transfer_on_a_reexpressed_clip_matches_the_original(walk, ck, case):
     same way), so the joints with roles agree to float error (asserted below 1e-6); the finger
     joints, which the file keeps as they are, differ by the model's small change the checkpoint
     path gives them (measured 1.1e-4 body heights). An extra spine joint changes what the
-    three checkpoint spine joints read (the chain is interpolated: measured 0.02 max, 0.007 median).
+    three checkpoint spine joints read (the chain is interpolated: measured 0.055 max, 0.007 median
+    with the shipped checkpoint, whose style is stronger than its predecessor's, which gave 0.02).
     A rest pose with every bone turned gives no twist reference: the first frame stands in for it,
     and twist about the bones is guessed (measured 0.33 max, 0.05 median)."""
     opts, tol_max, tol_median = FIXTURES[case]
