@@ -177,8 +177,8 @@ class Trainer:
     def _motion_offsets(self) -> torch.Tensor:
         """Per-action style offsets of the training clips' motion statistics (``motion_stat_vector``)."""
         train = self.ds.split == TRAIN
-        f = torch.cat([motion_stat_vector(self.x[torch.from_numpy(np.flatnonzero(train))[i:i + 256]])
-                       for i in range(0, int(train.sum()), 256)]).double().numpy()
+        x = self.x[torch.from_numpy(train)]
+        f = torch.cat([motion_stat_vector(x[i:i + 256]) for i in range(0, len(x), 256)]).double().numpy()
         O = fit_action_offsets(f, self.ds.style[train], self.ds.content[train], len(self.ds.style_names),
                                len(self.ds.content_names))
         return torch.as_tensor(O, dtype=torch.float32, device=self.device)

@@ -94,7 +94,7 @@ def mpfn_losses(model, batch: dict[str, Tensor], mean: Tensor, std: Tensor, w: L
     mu_y, sd_y = style_stats(z_y)
     terms = {
         "content": (z_y - p).pow(2).mean(dim=(1, 2)).sqrt().mean(),
-        "style": ((mu_y - mu_s).pow(2).mean(dim=(1, 2)).sqrt() + (sd_y - sd_s).pow(2).mean(dim=(1, 2)).sqrt()).mean(),
+        "style": _stat_gap(mu_y, sd_y, mu_s, sd_s),
         "triplet": separation_loss(*(style_feature(z if mask is None else z[:, mask]) for z in (z_c, z_p, z_s)),
                                    batch.get("style"), batch.get("style_sty"), w),
         "recon": _recon(model, z_c, batch, mean, std) if w.recon else z_c.new_zeros(()),
@@ -140,8 +140,13 @@ def motion_style_loss(y: Tensor, x: Tensor, delta: Tensor, strength: Tensor | No
         mu_t, sd_t = shifted_stats(mu_c, sd_c, d)
         if k is not None:
             mu_t, sd_t = k * mu_t + (1 - k) * mu_c, k * sd_t + (1 - k) * sd_c
-        loss = loss + ((mu_y - mu_t).pow(2).mean(dim=(1, 2)).sqrt() + (sd_y - sd_t).pow(2).mean(dim=(1, 2)).sqrt()).mean()
+        loss = loss + _stat_gap(mu_y, sd_y, mu_t, sd_t)
     return loss
+
+
+def _stat_gap(mu: Tensor, sd: Tensor, mu_t: Tensor, sd_t: Tensor) -> Tensor:
+    """RMS over channels of the mean and std differences ``(B, C, 1)`` to a target, summed, batch mean."""
+    return ((mu - mu_t).pow(2).mean(dim=(1, 2)).sqrt() + (sd - sd_t).pow(2).mean(dim=(1, 2)).sqrt()).mean()
 
 
 def _recon(model, z_c: Tensor, batch: dict[str, Tensor], mean: Tensor, std: Tensor) -> Tensor:
