@@ -1,12 +1,14 @@
-"""The evaluation's judge on foreign-skeleton versions of the Xia test split, beside the native one.
+"""The evaluation's panel on foreign-skeleton versions of the Xia test split, beside the native one.
 
 Every test content x every target style at strength 1 (style clips chosen as ``evaluate`` does,
 another content of that style). Native: the clips as they are. Foreign: each content re-expressed
 with Mixamo names, A-pose arms and centimetres, each style clip with 3ds Max Biped names in inches
 and a Z-up world (``msxfer.rig.reexpress``); the output is read back onto the checkpoint's skeleton
-(``Rig.onto``) for the judge, which reads that skeleton only.
+(``Rig.onto``) for the judges, which read that skeleton only. Every judge of ``evaluate``'s panel
+(trained on the training files, or reused from its cache) scores both; the worst is the figure.
 
-    python benchmarks/rig_foreign.py [--every K]     (K: every K-th content, default 1)
+    python benchmarks/rig_foreign.py [--every K] [--checkpoint CKPT] [--split test]
+    (K: every K-th content, default 1)
 """
 from __future__ import annotations
 
@@ -20,7 +22,8 @@ from msxfer.checkpoint import load_checkpoint
 from msxfer.evaluation.dataset import load_split
 from msxfer.evaluation.run import _read_all
 from msxfer.evaluation.transfers import choose_style_clips
-from msxfer.judge import judge_path, load_or_train
+from msxfer.evaluation.panel import build_panel
+from msxfer.judge import JudgeConfig, judge_path
 from msxfer.rig import checkpoint_rig
 from msxfer.rig.reexpress import reexpress
 from msxfer.pipeline import style_from_motions, transfer
@@ -30,10 +33,11 @@ CONTENT_AS = dict(names="mixamo", axes="apose", scale=7.0)
 STYLE_AS = dict(names="biped", up="Z", scale=2.54)
 
 
-def run(every: int = 1) -> dict:
-    split = load_split(XIA)
-    ck = load_checkpoint(None)
-    judge, _ = load_or_train(judge_path(ck.path, split.train), split.train, lambda: _read_all(split, print), log=print)
+def run(every: int = 1, checkpoint: str | None = None, which: str = "test") -> dict:
+    split = load_split(XIA, split=which)
+    ck = load_checkpoint(checkpoint)
+    members = build_panel(split, judge_path(ck.path, split.train), JudgeConfig(), lambda: _read_all(split, print),
+                          print)
     clips = split.test
     pick = choose_style_clips(clips)
     styles = sorted({c.style for c in clips})
@@ -56,13 +60,16 @@ def run(every: int = 1) -> dict:
                 seconds[kind] += time.perf_counter() - t0
                 outs[kind].append(out if kind == "native" else rig.onto(out))
             rows.append((clip.style, s, clip.content))
-    result = {}
+    result = {"transfers": len(rows), "judges": [m.name for m in members]}
     for kind in ("native", "foreign"):
-        pred_s, pred_c = judge.predict(outs[kind])
-        result[kind] = dict(style=float(np.mean([p == r[1] for p, r in zip(pred_s, rows)])),
-                            content=float(np.mean([p == r[2] for p, r in zip(pred_c, rows)])),
+        per = {}
+        for m in members:
+            pred_s, pred_c = m.judge.predict(outs[kind])
+            per[m.name] = dict(style=float(np.mean([p == r[1] for p, r in zip(pred_s, rows)])),
+                               content=float(np.mean([p == r[2] for p, r in zip(pred_c, rows)])))
+        result[kind] = dict(judges=per, style=min(v["style"] for v in per.values()),
+                            content=min(v["content"] for v in per.values()),
                             seconds_per_transfer=seconds[kind] / len(rows))
-    result["transfers"] = len(rows)
     return result
 
 
@@ -70,10 +77,16 @@ if __name__ == "__main__":
     import torch
 
     torch.set_num_threads(1)  # two threads beside other jobs were measured many times slower
-    k = int(sys.argv[sys.argv.index("--every") + 1]) if "--every" in sys.argv else 1
-    r = run(k)
-    print(f"{r['transfers']} transfers at strength 1 (msxfer/judge.py)")
+    def arg(name, default):
+        return sys.argv[sys.argv.index(name) + 1] if name in sys.argv else default
+
+    r = run(int(arg("--every", 1)), arg("--checkpoint", None), arg("--split", "test"))
+    print(f"{r['transfers']} transfers at strength 1, style / content kept per judge of the panel")
     for kind in ("native", "foreign"):
         x = r[kind]
-        print(f"{kind:8s} style {100 * x['style']:.1f}%  content {100 * x['content']:.1f}%  "
+        cells = " | ".join(f"{n} {100 * v['style']:.1f}% / {100 * v['content']:.1f}%" for n, v in x["judges"].items())
+        print(f"{kind:8s} worst {100 * x['style']:.1f}% / {100 * x['content']:.1f}% | {cells} | "
               f"{x['seconds_per_transfer']:.3f} s per transfer")
+    gaps = [max(abs(r["native"]["judges"][n][k] - r["foreign"]["judges"][n][k]) for k in ("style", "content"))
+            for n in r["judges"]]
+    print(f"largest native - foreign difference of any judge: {100 * max(gaps):.1f} points")

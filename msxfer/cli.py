@@ -107,11 +107,11 @@ def preprocess(data_dirs, output, fps, window, stride, holdout_style, holdout_co
 PRESETS = {
     # The paper's configuration (eq. 4-9 with its weights), kept reproducible.
     "paper": dict(w_content=3.0, w_style=3.0, w_triplet=0.1, w_recon=4.0, w_quat=1.0, w_critic_style=0.0,
-                  w_critic_content=0.0, w_keep=0.0, w_motion=0.0, style_channels=0, style_target="clip", separation="paper", silhouette_target=1.0),
+                  w_critic_content=0.0, w_keep=0.0, w_motion=0.0, w_rhythm=0.0, style_channels=0, style_target="clip", separation="paper", silhouette_target=1.0),
     # The paper's losses plus losses on the decoded output (a frozen critic), with AdaIN moving only
     # the style offsets of the statistics (msxfer.style_offsets); see docs/results.md.
     "msxfer": dict(w_content=3.0, w_style=3.0, w_triplet=0.1, w_recon=0.0, w_quat=1.0, w_critic_style=1.0,
-                   w_critic_content=1.0, w_keep=1.0, w_motion=0.0, style_channels=0, style_target="offset", separation="paper", silhouette_target=1.0),
+                   w_critic_content=1.0, w_keep=1.0, w_motion=0.0, w_rhythm=0.0, style_channels=0, style_target="offset", separation="paper", silhouette_target=1.0),
 }
 
 
@@ -143,6 +143,8 @@ PRESETS = {
 @click.option("--w-keep", type=float, help="L1 between decoded output and content features.")
 @click.option("--w-motion", type=float, help="The decoded output's pose and velocity statistics against the "
               "content's moved by style offsets fitted on the input features.")
+@click.option("--w-rhythm", type=float, help="The decoded output's log energy in frequency bands of the window "
+              "(rhythm, bounce) against the content's moved by style offsets fitted on the input features.")
 @click.option("--style-channels", type=int, help="Latent channels that carry style (AdaIN there only); 0 = all.")
 @click.option("--style-target", type=click.Choice(["clip", "offset"]),
               help="AdaIN target: the style clip's statistics (paper), or the content's with only their style part "
@@ -155,12 +157,15 @@ PRESETS = {
 @click.option("--strength-mix", default=0.0, show_default=True, type=float,
               help="Share of each batch transferred at a random strength in [0, 1] (the rest at 1), so that "
                    "strengths below 1 are trained too.")
+@click.option("--hold-roleless", is_flag=True,
+              help="The joints with no role (fingers) read at their training mean, in training and in every "
+                   "transfer, so that files on other skeletons (which cannot give them) are read as native ones.")
 @click.option("--save-every", default=250, show_default=True)
 @click.option("--resume", is_flag=True, help="Continue the run in the run directory exactly.")
 @click.option("--json", "as_json", is_flag=True)
 @friendly
 def train(dataset, run_dir, preset, steps, batch, lr, seed, device, flow_steps, width, heads, layers, coupling,
-          temporal, strength_mix, save_every, resume, as_json, **loss_options):
+          temporal, strength_mix, hold_roleless, save_every, resume, as_json, **loss_options):
     """Train M-PFN on a preprocessed dataset (torchrun for several processes)."""
     from .model.losses import LossWeights
     from .training import TrainConfig, run_training
@@ -169,11 +174,11 @@ def train(dataset, run_dir, preset, steps, batch, lr, seed, device, flow_steps, 
     opts.update({k: v for k, v in loss_options.items() if v is not None})
     weights = LossWeights(opts["w_content"], opts["w_style"], opts["w_triplet"], opts["w_recon"], opts["w_quat"],
                           critic_style=opts["w_critic_style"], critic_content=opts["w_critic_content"],
-                          keep=opts["w_keep"], motion=opts["w_motion"], separation=opts["separation"],
+                          keep=opts["w_keep"], motion=opts["w_motion"], rhythm=opts["w_rhythm"], separation=opts["separation"],
                           silhouette_target=opts["silhouette_target"])
     cfg = TrainConfig(steps=steps, batch=batch, lr=lr, seed=seed, device=device, save_every=save_every,
                       weights=weights, style_channels=opts["style_channels"], style_target=opts["style_target"],
-                      strength_mix=strength_mix)
+                      strength_mix=strength_mix, hold_roleless=hold_roleless)
     overrides = dict(steps=flow_steps, width=width, heads=heads, layers=layers, coupling=coupling,
                      temporal=temporal, ff=2 * width)
     result = run_training(dataset, run_dir, cfg, overrides, resume=resume)

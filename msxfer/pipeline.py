@@ -26,7 +26,7 @@ from .checkpoint import Checkpoint
 from .footlock import lock_feet
 from .model import adain, style_stats
 from .motion import Motion, Skeleton
-from .rig import Rig, body_joints, checkpoint_rig, lock_feet_by_role
+from .rig import Rig, body_joints, checkpoint_rig, lock_feet_by_role, roleless_joints
 
 CHUNK = 256  # model frames per chunk for long clips; results equal one pass (local attention)
 BLOCK = 4096  # content frames the change is applied to at a time (memory, not results)
@@ -146,12 +146,23 @@ def hold_unseen(xn: np.ndarray, ck: Checkpoint) -> tuple[np.ndarray, np.ndarray]
     peak = np.abs(xn).max(axis=1, initial=0.0)
     off = (const & (peak > HOLD_TOL)).reshape(-1, 4).any(axis=1)
     far = (peak > OOD_SIGMA).reshape(-1, 4).any(axis=1)
-    if not (off.any() or far.any()):
+    roleless = _roleless(ck)
+    if not (off.any() or far.any() or roleless.any()):
         return xn, np.zeros(0, dtype=np.int64)
-    hold = (const & np.repeat(off, 4)) | np.repeat(far, 4)
+    hold = (const & np.repeat(off, 4)) | np.repeat(far | roleless, 4)
     xn = xn.copy()
     xn[hold] = 0.0
-    return xn, np.flatnonzero((off & const.reshape(-1, 4).all(axis=1)) | far)
+    return xn, np.flatnonzero((off & const.reshape(-1, 4).all(axis=1)) | far | roleless)
+
+
+def _roleless(ck: Checkpoint) -> np.ndarray:
+    """``(J,)`` bool: the joints with no role (fingers), held for every clip when the checkpoint was
+    trained with them held (``train --hold-roleless``): a file on another skeleton cannot give
+    them, so the model must not read them in a file that can."""
+    out = np.zeros(ck.skeleton.n_joints, dtype=bool)
+    if ck.extra.get("hold_roleless"):
+        out[roleless_joints(ck.skeleton)] = True
+    return out
 
 
 def _even(ck: Checkpoint, t: torch.Tensor) -> torch.Tensor:

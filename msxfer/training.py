@@ -22,7 +22,7 @@ from .data import TRAIN, ClipDataset
 from .model import FlowConfig, MPFN
 from .model.adain import style_stats
 from .model.critic import Critic, critic_accuracy, train_critic
-from .model.losses import SEPARATIONS, LossWeights, motion_stat_vector, mpfn_losses
+from .model.losses import SEPARATIONS, LossWeights, band_energy, motion_stat_vector, mpfn_losses
 from .fileio import atomic_path
 from .style_offsets import fit_action_offsets, fit_style_map, pool_by_file, stat_vector
 
@@ -47,6 +47,9 @@ class TrainConfig:
     style_target: str = "clip"  # AdaIN target in training: the style clip's statistics, or "offset"
     offset_every: int = 100  # steps between refits of the style offsets (style_target "offset")
     strength_mix: float = 0.0  # share of each batch transferred at a random strength in [0, 1] (the rest at 1)
+    # the joints with no role (fingers) read at their training mean by the model, in training and in
+    # every transfer (``pipeline.hold_unseen``): no file on another skeleton can give them
+    hold_roleless: bool = False
     weights: LossWeights = field(default_factory=LossWeights)
 
     @property
@@ -117,6 +120,8 @@ class Trainer:
         self.model_overrides = model_overrides or {}
         self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
         self.sampler = TripletSampler(ds, self.rng)
+        if cfg.hold_roleless:
+            hold_roleless(ds)
         x = ds.x_norm.transform(ds.x).astype(np.float32)
         r = ds.r_norm.transform(ds.r).astype(np.float32)
         self.x, self.r = torch.from_numpy(x), torch.from_numpy(r)
@@ -133,7 +138,9 @@ class Trainer:
             raise TrainError(f"separation {cfg.weights.separation!r}: expected one of {', '.join(SEPARATIONS)}")
         self.offsets: torch.Tensor | None = None  # (styles, actions + 1, 2C'), refitted every offset_every steps
         # (styles, actions + 1, 4C): style offsets of the input's motion statistics, fitted once
-        self.motion_offsets = self._motion_offsets() if cfg.weights.motion else None
+        self.motion_offsets = self._motion_offsets(motion_stat_vector) if cfg.weights.motion else None
+        # (styles, actions + 1, C * bands): the same for the input's band energies (``band_energy``)
+        self.rhythm_offsets = self._motion_offsets(band_energy) if cfg.weights.rhythm else None
 
     # -- state ------------------------------------------------------------------------------
     def resume(self) -> None:
@@ -172,13 +179,17 @@ class Trainer:
         if self.motion_offsets is not None:
             mo = self.motion_offsets
             b["delta_motion"] = mo[b["style_sty"], b["content"]] - mo[b["style"], b["content"]]
+        if self.rhythm_offsets is not None:
+            ro = self.rhythm_offsets
+            b["delta_rhythm"] = ro[b["style_sty"], b["content"]] - ro[b["style"], b["content"]]
         return b
 
-    def _motion_offsets(self) -> torch.Tensor:
-        """Per-action style offsets of the training clips' motion statistics (``motion_stat_vector``)."""
+    def _motion_offsets(self, vector) -> torch.Tensor:
+        """Per-action style offsets of the training clips' ``vector`` (``motion_stat_vector``,
+        ``band_energy``) of their input features."""
         train = self.ds.split == TRAIN
         x = self.x[torch.from_numpy(train)]
-        f = torch.cat([motion_stat_vector(x[i:i + 256]) for i in range(0, len(x), 256)]).double().numpy()
+        f = torch.cat([vector(x[i:i + 256]) for i in range(0, len(x), 256)]).double().numpy()
         O = fit_action_offsets(f, self.ds.style[train], self.ds.content[train], len(self.ds.style_names),
                                len(self.ds.content_names))
         return torch.as_tensor(O, dtype=torch.float32, device=self.device)
@@ -304,6 +315,17 @@ def style_mask(cfg: FlowConfig, style_channels: int, device=None) -> torch.Tenso
     return mask
 
 
+def hold_roleless(ds: ClipDataset) -> None:
+    """Set the dataset's channels of the joints that have no role (``rig.roleless_joints``) to the
+    training mean, in place: the model then never reads them (their normalised value is 0)."""
+    from .rig import roleless_joints
+
+    joints = roleless_joints(ds.skeleton)
+    if len(joints):
+        ch = (4 * joints[:, None] + np.arange(4)).ravel()
+        ds.x[:, ch] = np.asarray(ds.x_norm.mean)[ch][None, :, None]
+
+
 def make_checkpoint(model: MPFN, ds: ClipDataset, train_config: dict, step: int,
                     style_channels: int = 0, offsets: bool = False) -> Checkpoint:
     """A Checkpoint with a style bank: per style, the mean over its training clips of the latent
@@ -321,7 +343,8 @@ def make_checkpoint(model: MPFN, ds: ClipDataset, train_config: dict, step: int,
                       int(ds.meta["window"]), int(ds.meta["tj"]), list(ds.style_names), bank,
                       train_config, step, ds.meta.get("fingerprint", ""),
                       {"holdout_styles": ds.meta.get("holdout_styles", []),
-                       "holdout_contents": ds.meta.get("holdout_contents", []), "style_channels": int(style_channels)},
+                       "holdout_contents": ds.meta.get("holdout_contents", []), "style_channels": int(style_channels),
+                       "hold_roleless": bool(train_config.get("hold_roleless", False))},
                       style_map=style_map)
 
 

@@ -264,3 +264,34 @@ def test_a_take_that_starts_mid_stride_is_read_in_its_first_frame_that_stands(ba
     never = np.broadcast_to(splayed[:1], m.rotations.shape).copy()
     with pytest.raises(RigError, match="legs do not point the same way"):
         checkpoint_rig(m.copy(rotations=never), ck)
+
+
+def test_joints_without_a_role_are_held_when_the_checkpoint_was_trained_so(walk, ck):
+    """``train --hold-roleless``: the fingers (no role, so no file on another skeleton can give them)
+    are read at their training mean in training and in every transfer; the file keeps its own."""
+    import copy
+    from types import SimpleNamespace
+
+    from msxfer.rig import roleless_joints
+    from msxfer.training import hold_roleless
+
+    fingers = roleless_joints(ck.skeleton)
+    assert {ck.skeleton.names[j] for j in fingers} == {"LeftFingerBase", "LeftHandIndex1", "LThumb",
+                                                       "RightFingerBase", "RightHandIndex1", "RThumb"}
+    ch = (4 * fingers[:, None] + np.arange(4)).ravel()
+    ds = SimpleNamespace(skeleton=ck.skeleton, x_norm=ck.x_norm, x=np.random.default_rng(0).normal(size=(3, 124, 8)))
+    before = ds.x.copy()
+    hold_roleless(ds)
+    assert np.allclose(ck.x_norm.transform(ds.x)[:, ch], 0.0)
+    others = np.setdiff1d(np.arange(124), ch)
+    assert np.array_equal(ds.x[:, others], before[:, others])
+    assert prepare(walk, ck, "walk").held.size == 0  # a checkpoint trained without it: as before
+    held_ck = copy.copy(ck)
+    held_ck.extra = dict(ck.extra, hold_roleless=True)
+    native = prepare(walk, held_ck, "walk")
+    assert set(native.held.tolist()) == set(fingers.tolist())
+    assert not native.x[ch].any()
+    mapped = prepare(reexpress(walk, names="biped", up="Z", scale=2.54), held_ck, "biped")
+    assert np.array_equal(mapped.x[ch].numpy(), native.x[ch].numpy())  # what the model reads there no longer differs
+    out = transfer(walk, style_from_bank("old", held_ck), held_ck)
+    assert np.abs(np.abs(np.sum(out.rotations[:, fingers] * walk.rotations[:, fingers], -1)) - 1).max() < 1e-9

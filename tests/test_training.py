@@ -351,3 +351,51 @@ def test_motion_style_loss_aims_at_the_inputs_offsets(dataset, tmp_path):
     assert json.loads((tmp_path / "run" / "config.json").read_text())["train"]["weights"]["motion"] == 1.0
     no = Trainer(ds, tmp_path / "no", _cfg(), TINY, progress=False)
     assert no.motion_offsets is None and "delta_motion" not in no.batch()
+
+
+def test_rhythm_loss_aims_at_the_inputs_band_offsets(dataset, tmp_path):
+    """``--w-rhythm``: the decoded output's log band energies against the content's moved by style
+    offsets fitted on the training clips' input features; a pure tone lands in its own band."""
+    from msxfer.model.losses import BANDS, band_energy, rhythm_loss
+    from msxfer.style_offsets import fit_action_offsets
+
+    t = torch.arange(32, dtype=torch.float64)
+    tone = torch.stack([torch.cos(2 * np.pi * k * t / 32) for k in (1, 5, 12)])[None]  # bins 1, 5, 12
+    e = band_energy(tone).reshape(3, len(BANDS))
+    assert e.argmax(dim=1).tolist() == [0, 3, 5]  # (1, 2), (4, 6) and (9, 17)
+    assert torch.allclose(band_energy(tone + 3.0).reshape(3, len(BANDS)), e)  # the mean (posture) does not enter
+    ds = ClipDataset.load(dataset)
+    trainer = Trainer(ds, tmp_path, _cfg(batch=16, weights=LossWeights(rhythm=1.0)), TINY, progress=False)
+    train = ds.split == TRAIN
+    f = band_energy(trainer.x[torch.from_numpy(np.flatnonzero(train))]).double().numpy()
+    want = fit_action_offsets(f, ds.style[train], ds.content[train], len(ds.style_names), len(ds.content_names))
+    assert trainer.rhythm_offsets.shape == (len(ds.style_names), len(ds.content_names) + 1,
+                                            len(BANDS) * trainer.x.shape[1])
+    assert np.allclose(trainer.rhythm_offsets.numpy(), want, atol=1e-5)
+    assert trainer.motion_offsets is None
+    trainer.initialise()
+    b = trainer.batch()
+    assert torch.equal(b["delta_rhythm"], trainer.rhythm_offsets[b["style_sty"], b["content"]]
+                       - trainer.rhythm_offsets[b["style"], b["content"]])
+    x = b["x"]
+    assert rhythm_loss(x, x, torch.zeros_like(b["delta_rhythm"])).item() < 1e-6
+    assert rhythm_loss(x, x, b["delta_rhythm"]).item() > 1e-3
+    assert rhythm_loss(x, x, b["delta_rhythm"], torch.zeros(16)).item() < 1e-6
+    terms = mpfn_losses(trainer.model, b, trainer.mean, trainer.std, trainer.cfg.weights)
+    params = [p for p in trainer.model.parameters() if p.requires_grad]
+    grads = torch.autograd.grad(terms["rhythm"], params, allow_unused=True)
+    assert sum(float(g.abs().sum()) for g in grads if g is not None) > 1e-6
+    run_training(dataset, tmp_path / "run", _cfg(2, weights=LossWeights(rhythm=1.0)), TINY, progress=False)
+    assert "rhythm" in json.loads((tmp_path / "run" / "log.jsonl").read_text().splitlines()[-1])
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["train"]["weights"]["rhythm"] == 1.0
+    no = Trainer(ds, tmp_path / "no", _cfg(), TINY, progress=False)
+    assert no.rhythm_offsets is None and "delta_rhythm" not in no.batch()
+
+
+def test_hold_roleless_is_recorded_in_the_checkpoint(dataset, tmp_path):
+    """``--hold-roleless`` travels with the checkpoint, so transfers hold what training held."""
+    run_training(dataset, tmp_path / "held", _cfg(2, hold_roleless=True), TINY, progress=False)
+    assert load_checkpoint(tmp_path / "held" / "model.pt").extra["hold_roleless"] is True
+    assert json.loads((tmp_path / "held" / "config.json").read_text())["train"]["hold_roleless"] is True
+    run_training(dataset, tmp_path / "plain", _cfg(2), TINY, progress=False)
+    assert load_checkpoint(tmp_path / "plain" / "model.pt").extra["hold_roleless"] is False

@@ -43,6 +43,9 @@ class LossWeights:
     # the decoded output's own statistics in motion space (``motion_stats``: pose and velocity, per
     # feature channel) against the content's moved by style offsets fitted on the input features
     motion: float = 0.0
+    # the decoded output's log energy per channel in frequency bands of the window (``band_energy``:
+    # rhythm, bounce, jerkiness) against the content's moved by style offsets fitted the same way
+    rhythm: float = 0.0
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -112,6 +115,9 @@ def mpfn_losses(model, batch: dict[str, Tensor], mean: Tensor, std: Tensor, w: L
     if "delta_motion" in batch:
         terms["motion"] = motion_style_loss(project_valid(y_raw, mean, std), batch["x"], batch["delta_motion"], a)
         total = total + w.motion * terms["motion"]
+    if "delta_rhythm" in batch:
+        terms["rhythm"] = rhythm_loss(project_valid(y_raw, mean, std), batch["x"], batch["delta_rhythm"], a)
+        total = total + w.rhythm * terms["rhythm"]
     terms["total"] = total
     return terms
 
@@ -142,6 +148,28 @@ def motion_style_loss(y: Tensor, x: Tensor, delta: Tensor, strength: Tensor | No
             mu_t, sd_t = k * mu_t + (1 - k) * mu_c, k * sd_t + (1 - k) * sd_c
         loss = loss + _stat_gap(mu_y, sd_y, mu_t, sd_t)
     return loss
+
+
+# rfft bins of a window: at 30 fps and 32 frames 0.94 Hz apart, so about 1, 2, 3, 4-5, 5.6-7.5 and
+# 8.4-15 Hz; bin 0 (the mean) is left out, so posture does not enter the rhythm
+BANDS = ((1, 2), (2, 3), (3, 4), (4, 6), (6, 9), (9, 17))
+BAND_FLOOR = 1e-3  # added to each band's mean energy before the log: channels that never move stay finite
+
+
+def band_energy(x: Tensor) -> Tensor:
+    """``(B, C * bands)``: log mean power of normalised features ``x (B, C, T)`` in each of ``BANDS``
+    (bins past the window's own last one are left out), channel-major."""
+    spec = torch.fft.rfft(x - x.mean(dim=-1, keepdim=True), dim=-1).abs().pow(2) / x.shape[-1]
+    n = spec.shape[-1]
+    bands = [spec[..., lo:min(hi, n)].mean(dim=-1) for lo, hi in BANDS if lo < n]
+    return torch.stack(bands, dim=-1).add(BAND_FLOOR).log().flatten(1)
+
+
+def rhythm_loss(y: Tensor, x: Tensor, delta: Tensor, strength: Tensor | None = None) -> Tensor:
+    """RMS over channels and bands of the decoded output ``y (B, C, T)``'s ``band_energy`` against
+    the content ``x``'s moved by ``delta (B, C * bands)`` (times ``strength``), averaged over the batch."""
+    k = 1.0 if strength is None else strength.reshape(-1, 1)
+    return (band_energy(y) - band_energy(x) - k * delta).pow(2).mean(dim=1).sqrt().mean()
 
 
 def _stat_gap(mu: Tensor, sd: Tensor, mu_t: Tensor, sd_t: Tensor) -> Tensor:

@@ -35,6 +35,13 @@ def body_joints(skeleton) -> set[int]:
     return roles.mapped()
 
 
+def roleless_joints(skeleton) -> np.ndarray:
+    """The joints of a checkpoint's skeleton that have no role (fingers, face), ``(n,)``; none for a
+    skeleton with no roles at all."""
+    body = body_joints(skeleton)
+    return np.array([j for j in range(len(skeleton.names)) if body and j not in body], dtype=np.int64)
+
+
 def lock_feet_by_role(output, content, rig: Rig, in_place: bool = False):
     """``footlock.lock_feet`` with the legs found by role and the file's own up axis and size."""
     from ..footlock import Leg, lock_feet
