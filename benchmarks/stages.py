@@ -1,0 +1,76 @@
+"""Where a folder transfer's time goes: CPU seconds per stage over the Xia folder, in one process.
+
+    python benchmarks/stages.py [--style old] [--limit N]
+
+Reads, prepares, styles (the flow, in the CLI's groups), finishes and writes every file as
+``msxfer transfer FOLDER --style old -o OUT --jobs 1`` does, timing each stage with
+``time.process_time`` (CPU time, which time stolen by the host does not inflate); start-up (``import
+torch``, the checkpoint) is not in it. Outputs go to a temporary folder that is removed.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from msxfer import pipeline as P  # noqa: E402
+from msxfer.batch import Job, groups  # noqa: E402
+from msxfer.bvh import read_bvh  # noqa: E402
+from msxfer.bvh.writer import write_bvh  # noqa: E402
+from msxfer.checkpoint import load_checkpoint  # noqa: E402
+from msxfer.footlock import lock_feet  # noqa: E402
+
+XIA = Path(__file__).resolve().parents[2] / "shared" / "data" / "xia"
+
+
+def measure(style_name: str = "old", limit: int | None = None) -> tuple[dict[str, float], int, int]:
+    """CPU seconds per stage, files styled, content frames."""
+    torch.set_num_threads(1)
+    ck = load_checkpoint(None)
+    style = P.style_from_bank(style_name, ck)
+    files = sorted(XIA.rglob("*.bvh"))[:limit]
+    spent = dict(read=0.0, prepare=0.0, flow=0.0, change=0.0, apply=0.0, foot_lock=0.0, write=0.0)
+
+    def timed(stage, fn, *args, **kw):
+        t = time.process_time()
+        out = fn(*args, **kw)
+        spent[stage] += time.process_time() - t
+        return out
+
+    done = frames = 0
+    with tempfile.TemporaryDirectory() as tmp:
+        for group in groups([Job(str(f), str(Path(tmp) / f"{k}.bvh")) for k, f in enumerate(files)]):
+            items = []
+            for job in group:
+                motion = timed("read", read_bvh, job.input)
+                try:
+                    items.append((job, timed("prepare", P.prepare, motion, ck, job.input)))
+                except P.TransferError:
+                    continue  # too short: the CLI reports it and goes on
+            decoded = timed("flow", P.stylize, [p for _, p in items], style, ck, 1.0)
+            for (job, item), dec in zip(items, decoded):
+                delta = timed("change", P._change, item, dec, ck)
+                out = timed("apply", P._finish_on_checkpoint, item, delta, ck, False)
+                out, _ = timed("foot_lock", lock_feet, out, item.content, typical=ck.x_norm.mean.reshape(-1, 4),
+                               in_place=True)
+                timed("write", write_bvh, job.output, out)
+                done += 1
+                frames += out.n_frames
+    return spent, done, frames
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--style", default="old")
+    ap.add_argument("--limit", type=int, default=None)
+    a = ap.parse_args()
+    spent, done, frames = measure(a.style, a.limit)
+    total = sum(spent.values())
+    print(f"{done} files, {frames} frames: {total:.2f} CPU s ({1e3 * total / max(done, 1):.1f} ms per file)")
+    for stage, s in spent.items():
+        print(f"  {stage:10s} {s:6.2f} s  {100 * s / total:5.1f}%  {1e3 * s / max(done, 1):5.2f} ms per file")
