@@ -321,75 +321,63 @@ def test_strength_mix_trains_intermediate_strengths(dataset, tmp_path):
         Trainer(ClipDataset.load(dataset), tmp_path / "bad", _cfg(strength_mix=1.5), TINY, progress=False)
 
 
+def _check_offset_term(dataset, tmp_path, term: str, vector, loss, per_channel: int) -> None:
+    """A motion-space term ``term`` (``--w-motion``, ``--w-rhythm``): its style offsets equal an
+    independent per-action fit of ``vector`` on the training clips' input features
+    (``per_channel`` values per feature channel), the batch's deltas index them, ``loss`` is 0 for the content's own target and
+    at strength 0 and positive for another style's, and the term has a gradient, is logged and is
+    recorded in ``config.json``; a run without its weight has none of it."""
+    from msxfer.style_offsets import fit_action_offsets
+
+    ds = ClipDataset.load(dataset)
+    weights = LossWeights(**{term: 1.0})
+    trainer = Trainer(ds, tmp_path, _cfg(batch=16, weights=weights), TINY, progress=False)
+    offsets = getattr(trainer, f"{term}_offsets")
+    train = ds.split == TRAIN
+    f = vector(trainer.x[torch.from_numpy(np.flatnonzero(train))]).double().numpy()
+    want = fit_action_offsets(f, ds.style[train], ds.content[train], len(ds.style_names), len(ds.content_names))
+    assert offsets.shape == (len(ds.style_names), len(ds.content_names) + 1, per_channel * trainer.x.shape[1])
+    assert np.allclose(offsets.numpy(), want, atol=1e-5)
+    trainer.initialise()
+    b = trainer.batch()
+    delta = b[f"delta_{term}"]
+    assert torch.equal(delta, offsets[b["style_sty"], b["content"]] - offsets[b["style"], b["content"]])
+    x = b["x"]
+    assert loss(x, x, torch.zeros_like(delta)).item() < 1e-6  # the content is its own target
+    assert loss(x, x, delta).item() > 1e-3  # another style's offsets move the target
+    assert loss(x, x, delta, torch.zeros(16)).item() < 1e-6  # strength 0: the content's
+    terms = mpfn_losses(trainer.model, b, trainer.mean, trainer.std, trainer.cfg.weights)
+    params = [p for p in trainer.model.parameters() if p.requires_grad]
+    grads = torch.autograd.grad(terms[term], params, allow_unused=True)
+    assert sum(float(g.abs().sum()) for g in grads if g is not None) > 1e-6
+    run_training(dataset, tmp_path / "run", _cfg(2, weights=weights), TINY, progress=False)
+    assert term in json.loads((tmp_path / "run" / "log.jsonl").read_text().splitlines()[-1])
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["train"]["weights"][term] == 1.0
+    no = Trainer(ds, tmp_path / "no", _cfg(), TINY, progress=False)
+    assert getattr(no, f"{term}_offsets") is None and f"delta_{term}" not in no.batch()
+
+
 def test_motion_style_loss_aims_at_the_inputs_offsets(dataset, tmp_path):
     """``--w-motion``: the decoded output's pose and velocity statistics against the content's moved
     by style offsets fitted on the training clips' input features; logged, with a gradient."""
     from msxfer.model.losses import motion_stat_vector, motion_style_loss
-    from msxfer.style_offsets import fit_action_offsets
 
-    ds = ClipDataset.load(dataset)
-    trainer = Trainer(ds, tmp_path, _cfg(batch=16, weights=LossWeights(motion=1.0)), TINY, progress=False)
-    train = ds.split == TRAIN
-    f = motion_stat_vector(trainer.x[torch.from_numpy(np.flatnonzero(train))]).double().numpy()
-    want = fit_action_offsets(f, ds.style[train], ds.content[train], len(ds.style_names), len(ds.content_names))
-    assert trainer.motion_offsets.shape == (len(ds.style_names), len(ds.content_names) + 1, 4 * trainer.x.shape[1])
-    assert np.allclose(trainer.motion_offsets.numpy(), want, atol=1e-5)
-    trainer.initialise()
-    b = trainer.batch()
-    assert torch.equal(b["delta_motion"], trainer.motion_offsets[b["style_sty"], b["content"]]
-                       - trainer.motion_offsets[b["style"], b["content"]])
-    x = b["x"]
-    assert motion_style_loss(x, x, torch.zeros_like(b["delta_motion"])).item() < 1e-6  # the content is its own target
-    assert motion_style_loss(x, x, b["delta_motion"]).item() > 1e-3  # another style's offsets move the target
-    assert motion_style_loss(x, x, b["delta_motion"], torch.zeros(16)).item() < 1e-6  # strength 0: the content's
-    terms = mpfn_losses(trainer.model, b, trainer.mean, trainer.std, trainer.cfg.weights)
-    params = [p for p in trainer.model.parameters() if p.requires_grad]
-    grads = torch.autograd.grad(terms["motion"], params, allow_unused=True)
-    assert sum(float(g.abs().sum()) for g in grads if g is not None) > 1e-6
-    run_training(dataset, tmp_path / "run", _cfg(2, weights=LossWeights(motion=1.0)), TINY, progress=False)
-    assert "motion" in json.loads((tmp_path / "run" / "log.jsonl").read_text().splitlines()[-1])
-    assert json.loads((tmp_path / "run" / "config.json").read_text())["train"]["weights"]["motion"] == 1.0
-    no = Trainer(ds, tmp_path / "no", _cfg(), TINY, progress=False)
-    assert no.motion_offsets is None and "delta_motion" not in no.batch()
+    _check_offset_term(dataset, tmp_path, "motion", motion_stat_vector, motion_style_loss, 4)
 
 
 def test_rhythm_loss_aims_at_the_inputs_band_offsets(dataset, tmp_path):
     """``--w-rhythm``: the decoded output's log band energies against the content's moved by style
     offsets fitted on the training clips' input features; a pure tone lands in its own band."""
     from msxfer.model.losses import BANDS, band_energy, rhythm_loss
-    from msxfer.style_offsets import fit_action_offsets
 
     t = torch.arange(32, dtype=torch.float64)
     tone = torch.stack([torch.cos(2 * np.pi * k * t / 32) for k in (1, 5, 12)])[None]  # bins 1, 5, 12
     e = band_energy(tone).reshape(3, len(BANDS))
     assert e.argmax(dim=1).tolist() == [0, 3, 5]  # (1, 2), (4, 6) and (9, 17)
     assert torch.allclose(band_energy(tone + 3.0).reshape(3, len(BANDS)), e)  # the mean (posture) does not enter
-    ds = ClipDataset.load(dataset)
-    trainer = Trainer(ds, tmp_path, _cfg(batch=16, weights=LossWeights(rhythm=1.0)), TINY, progress=False)
-    train = ds.split == TRAIN
-    f = band_energy(trainer.x[torch.from_numpy(np.flatnonzero(train))]).double().numpy()
-    want = fit_action_offsets(f, ds.style[train], ds.content[train], len(ds.style_names), len(ds.content_names))
-    assert trainer.rhythm_offsets.shape == (len(ds.style_names), len(ds.content_names) + 1,
-                                            len(BANDS) * trainer.x.shape[1])
-    assert np.allclose(trainer.rhythm_offsets.numpy(), want, atol=1e-5)
-    assert trainer.motion_offsets is None
-    trainer.initialise()
-    b = trainer.batch()
-    assert torch.equal(b["delta_rhythm"], trainer.rhythm_offsets[b["style_sty"], b["content"]]
-                       - trainer.rhythm_offsets[b["style"], b["content"]])
-    x = b["x"]
-    assert rhythm_loss(x, x, torch.zeros_like(b["delta_rhythm"])).item() < 1e-6
-    assert rhythm_loss(x, x, b["delta_rhythm"]).item() > 1e-3
-    assert rhythm_loss(x, x, b["delta_rhythm"], torch.zeros(16)).item() < 1e-6
-    terms = mpfn_losses(trainer.model, b, trainer.mean, trainer.std, trainer.cfg.weights)
-    params = [p for p in trainer.model.parameters() if p.requires_grad]
-    grads = torch.autograd.grad(terms["rhythm"], params, allow_unused=True)
-    assert sum(float(g.abs().sum()) for g in grads if g is not None) > 1e-6
-    run_training(dataset, tmp_path / "run", _cfg(2, weights=LossWeights(rhythm=1.0)), TINY, progress=False)
-    assert "rhythm" in json.loads((tmp_path / "run" / "log.jsonl").read_text().splitlines()[-1])
-    assert json.loads((tmp_path / "run" / "config.json").read_text())["train"]["weights"]["rhythm"] == 1.0
-    no = Trainer(ds, tmp_path / "no", _cfg(), TINY, progress=False)
-    assert no.rhythm_offsets is None and "delta_rhythm" not in no.batch()
+    _check_offset_term(dataset, tmp_path, "rhythm", band_energy, rhythm_loss, len(BANDS))
+    assert Trainer(ClipDataset.load(dataset), tmp_path / "r", _cfg(weights=LossWeights(rhythm=1.0)), TINY,
+                   progress=False).motion_offsets is None  # one term without the other
 
 
 def test_hold_roleless_is_recorded_in_the_checkpoint(dataset, tmp_path):
