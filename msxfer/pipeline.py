@@ -141,7 +141,8 @@ def hold_unseen(xn: np.ndarray, ck: Checkpoint) -> tuple[np.ndarray, np.ndarray]
     Held: the channels that never moved in training wherever a joint's clip leaves that value (a
     keyframed hand, a head on another rig), and every channel of a joint that goes further than
     ``OOD_SIGMA`` from the training data (a hand turned about an axis the captured hands never
-    use). A clip within the training data (its own skeleton) is not touched."""
+    use). A clip within the training data (its own skeleton) is not touched, unless the checkpoint
+    was trained with the joints that have no role held (``_roleless``): those are held for every clip."""
     const = ck.x_norm.std == 1.0  # Normaliser.fit floors a constant channel's std to exactly 1
     peak = np.abs(xn).max(axis=1, initial=0.0)
     off = (const & (peak > HOLD_TOL)).reshape(-1, 4).any(axis=1)
