@@ -65,8 +65,9 @@ def main() -> None:
         for label in ("old", "xia_clip"):
             x = r[label]
             cells.append(f"{label}: refused ({x['error'][:90]})" if x["status"] != "done" else
-                         f"{label}: tilt {x['tilt_median']:.1f}/{x['tilt_max']:.1f} move {x['move_median']:.3f}/"
-                         f"{x['move_max']:.3f} sink {x['sink']:.3f} change {x['change']:.3f}")
+                         f"{label}: tilt {x['tilt_median']:.1f}/{x['tilt_max']:.1f} lean {x['lean_max']:.1f} "
+                         f"leg {x['leg_max']:.1f} move {x['move_median']:.3f}/{x['move_max']:.3f} sink {x['sink']:.3f} "
+                         f"change {x['change']:.3f}")
         print(f"{r['file']:40s} {'native' if r['native'] else 'mapped'} roles {r['roles']} up {r['up']} "
               f"{r['units']} | " + " | ".join(cells))
 

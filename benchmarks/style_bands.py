@@ -41,6 +41,8 @@ from msxfer.evaluation.transfers import choose_style_clips  # noqa: E402
 from msxfer.judge import JudgeConfig, judge_path  # noqa: E402
 from msxfer.model.adain import style_stats  # noqa: E402
 from msxfer.style_offsets import fit_style_map  # noqa: E402
+from msxfer.rig import rest_roles  # noqa: E402
+from msxfer.rig.plausible import plausibility, problems  # noqa: E402
 
 TR = importlib.import_module("msxfer.pipeline")
 FOOT_LOCK = "--no-foot-lock" not in sys.argv
@@ -206,7 +208,7 @@ def run_rule(rule, ck, clips, split, read, pick, styles, strength):
                                    channels=TR.style_channel_mask(ck))[0])
             dec = TR.decode_many(ck, [(zz, p.r, p.x.shape[-1]) for zz in zs])
             for s, d in zip(styles, dec):
-                outs.append(TR.finish(p, d, ck, FOOT_LOCK))
+                outs.append(TR.finish(p, d, ck, FOOT_LOCK, check=False))
                 rows.append((c, s))
         return outs, rows
     if rule == "residual":
@@ -233,7 +235,7 @@ def run_rule(rule, ck, clips, split, read, pick, styles, strength):
             zs.append(torch.as_tensor(zz, dtype=dtype))
         dec = TR.decode_many(ck, [(zz, p.r, p.x.shape[-1]) for zz in zs])
         for s, d in zip(styles, dec):
-            outs.append(TR.finish(p, d, ck, FOOT_LOCK))
+            outs.append(TR.finish(p, d, ck, FOOT_LOCK, check=False))
             rows.append((c, s))
     return outs, rows
 
@@ -308,19 +310,27 @@ def run_residual(ck, clips, split, read, pick, styles, strength, prepared):
                                strength)[0])
         dec = TR.decode_many(ck, [(zz, p.r, p.x.shape[-1]) for zz in zs])
         for s, d in zip(styles, dec):
-            outs.append(TR.finish(p, d, ck, FOOT_LOCK))
+            outs.append(TR.finish(p, d, ck, FOOT_LOCK, check=False))
             rows.append((c, s))
     return outs, rows
+
+
+def refused_as_implausible(content, out) -> bool:
+    """Whether ``transfer`` would refuse ``out`` (``msxfer.rig.plausible``): a miss for every judge."""
+    roles, axes = rest_roles(content.skeleton)
+    return bool(problems(plausibility(content, out, roles, axes)))
 
 
 def score(rule, members, outs, rows, styles, secs):
     cells = []
     worst_s, worst_c = 1.0, 1.0
     per_style_worst = {s: 1.0 for s in styles}
+    refused = [refused_as_implausible(c.motion, o) for o, (c, _) in zip(outs, rows)]
     for m in members:
         ps, pc = m.judge.predict(outs)
-        hit = np.array([p == s for p, (c, s) in zip(ps, rows)])
-        known = [(p, c.content) for p, (c, s) in zip(pc or [], rows) if c.content in m.judge.content_names]
+        hit = np.array([p == s and not r for p, (c, s), r in zip(ps, rows, refused)])
+        known = [(None if r else p, c.content) for p, (c, s), r in zip(pc or [], rows, refused)
+                 if c.content in m.judge.content_names]
         kept = np.mean([a == b for a, b in known]) if known else float("nan")
         own = np.mean([p == c.style for p, (c, s) in zip(ps, rows) if s != c.style])
         cells.append(f"{m.name} {hit.mean():.1%}/{kept:.1%} (own {own:.0%})")
@@ -328,7 +338,7 @@ def score(rule, members, outs, rows, styles, secs):
         for s in styles:
             per_style_worst[s] = min(per_style_worst[s], hit[[t == s for _, t in rows]].mean())
     print(f"{rule:18s} worst {worst_s:.1%} / {worst_c:.1%} | " + " | ".join(cells)
-          + f" | {secs:.0f} s", flush=True)
+          + f" | refused {np.mean(refused):.1%} | {secs:.0f} s", flush=True)
     print("   per style (worst): " + " ".join(f"{s} {v:.0%}" for s, v in per_style_worst.items()), flush=True)
     if BY_ACTION:
         for action in sorted({c.content for c, _ in rows}):

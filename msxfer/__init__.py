@@ -24,7 +24,7 @@ _WHERE = {
     "Checkpoint": "checkpoint", "CheckpointError": "checkpoint", "load_checkpoint": "checkpoint",
     "lock_feet": "footlock",
     "Motion": "motion", "Skeleton": "motion", "world_positions": "motion",
-    "StyleStats": "pipeline", "TransferError": "pipeline", "style_from_bank": "pipeline",
+    "ImplausibleError": "pipeline", "StyleStats": "pipeline", "TransferError": "pipeline", "style_from_bank": "pipeline",
     "style_from_motions": "pipeline", "transfer": "pipeline",
 }
 

@@ -26,7 +26,8 @@ from .checkpoint import Checkpoint
 from .footlock import lock_feet
 from .model import adain, style_stats
 from .motion import Motion, Skeleton
-from .rig import Rig, body_joints, checkpoint_rig, lock_feet_by_role, roleless_joints
+from .rig import Rig, body_joints, checkpoint_rig, lock_feet_by_role, roleless_joints, rest_roles
+from .rig.plausible import plausibility, problems
 
 CHUNK = 256  # model frames per chunk for long clips; results equal one pass (local attention)
 BLOCK = 4096  # content frames the change is applied to at a time (memory, not results)
@@ -34,6 +35,10 @@ BLOCK = 4096  # content frames the change is applied to at a time (memory, not r
 
 class TransferError(ValueError):
     """A transfer that cannot be done; the message names the file."""
+
+
+class ImplausibleError(TransferError):
+    """A styled output that breaks the body (``rig.plausible``): refused, not written."""
 
 
 class FootLockWarning(UserWarning):
@@ -222,7 +227,8 @@ def target_stats(z_c: torch.Tensor, style: StyleStats, ck: Checkpoint) -> tuple[
 
 
 def transfer(content: Motion, style: StyleStats, ck: Checkpoint, strength: float = 1.0,
-             name: str = "content", foot_lock: bool = True, joint_map: dict[str, str] | None = None) -> Motion:
+             name: str = "content", foot_lock: bool = True, joint_map: dict[str, str] | None = None,
+             check: bool = True) -> Motion:
     """``content`` with the style ``style`` at ``strength`` (0 = unchanged, 1 = full style).
 
     ``foot_lock``: during the content's foot contacts, the output's feet move as the content's do
@@ -231,9 +237,10 @@ def transfer(content: Motion, style: StyleStats, ck: Checkpoint, strength: float
 
     The three stages, ``prepare`` -> ``stylize`` -> ``finish``, can also be run on many clips at
     once: ``stylize`` batches the flow, and a clip's result does not depend on its batch.
-    ``joint_map``: role -> joint name, overriding the roles ``msxfer.rig`` finds."""
+    ``joint_map``: role -> joint name, overriding the roles ``msxfer.rig`` finds. ``check``: refuse
+    (``ImplausibleError``) an output whose body is not plausible (``finish``)."""
     item = prepare(content, ck, name, joint_map)
-    return finish(item, stylize([item], style, ck, strength)[0], ck, foot_lock)
+    return finish(item, stylize([item], style, ck, strength)[0], ck, foot_lock, check)
 
 
 def stylize(items: list[Prepared], style: StyleStats, ck: Checkpoint, strength: float = 1.0
@@ -260,19 +267,39 @@ def encoded_features(item: Prepared, ck: Checkpoint) -> np.ndarray:
     return ck.x_norm.inverse(item.x.double().numpy())
 
 
-def finish(item: Prepared, decoded: np.ndarray, ck: Checkpoint, foot_lock: bool = True) -> Motion:
+def finish(item: Prepared, decoded: np.ndarray, ck: Checkpoint, foot_lock: bool = True, check: bool = True) -> Motion:
     """The content with the change from its encoded features to the decoded styled ones applied at
     its own frames, its heading kept, and its feet locked during its contacts; mapped back onto the
-    file's own skeleton when ``prepare`` mapped it."""
+    file's own skeleton when ``prepare`` mapped it.
+
+    ``check``: an output whose body is not plausible against the content (``rig.plausible.LIMITS``:
+    the torso tipped over, a joint thrown far, the body pushed into the floor) raises
+    ``ImplausibleError`` instead of being returned, whatever the checkpoint or strength. Off only
+    for measuring the model itself."""
     delta = _change(item, decoded, ck)
     del decoded  # freed here unless the caller keeps it (the decodings of a 10-minute take: 65 MB)
     out = _finish_on_checkpoint(item, delta, ck, foot_lock and item.rig is None)
-    if item.rig is None:
-        return out
-    out = item.rig.back(item.original, item.content, out)
-    if foot_lock:
-        out, _ = lock_feet_by_role(out, item.original, item.rig, in_place=True)
+    if item.rig is not None:
+        out = item.rig.back(item.original, item.content, out)
+        if foot_lock:
+            out, _ = lock_feet_by_role(out, item.original, item.rig, in_place=True)
+    if check:
+        refuse_implausible(item, out)
     return out
+
+
+def refuse_implausible(item: Prepared, out: Motion) -> None:
+    """Raise ``ImplausibleError`` naming the file and what is wrong when ``out`` (on the file's own
+    skeleton) is not a plausible styling of the file (``rig.plausible``)."""
+    if item.rig is None:
+        content, found = item.content, rest_roles(item.content.skeleton)
+        roles, axes = found if found is not None else (None, None)
+    else:
+        content, roles, axes = item.original, item.rig.roles, item.rig.axes
+    wrong = problems(plausibility(content, out, roles, axes))
+    if wrong:
+        raise ImplausibleError(f"{item.name}: the styled body is not plausible, nothing was written: "
+                               f"{'; '.join(wrong)}. Try a lower --strength or another style clip")
 
 
 def _change(item: Prepared, decoded: np.ndarray, ck: Checkpoint) -> np.ndarray:

@@ -1,5 +1,9 @@
 """Every humanoid file in ../shared/data/wild styled with --style old and with a Xia clip as the
-style: invariants kept, body plausible (msxfer.rig.plausible), change visible; non-humanoids refused."""
+style: invariants kept, body plausible (msxfer.rig.plausible), change visible; non-humanoids refused.
+
+With ``MSXFER_CHECKPOINT`` naming another checkpoint, each output is either styled within the
+transfer's own plausibility limits or refused in one clear error; the shipped default must style
+every file, and within the tighter bounds below."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -9,10 +13,10 @@ import pytest
 
 from msxfer import rotations as rot
 from msxfer.bvh import read_bvh, write_bvh
-from msxfer.checkpoint import load_checkpoint
+from msxfer.checkpoint import DEFAULT_CHECKPOINT, load_checkpoint
 from msxfer.rig import RigError, checkpoint_rig, find_axes, find_roles
-from msxfer.rig.plausible import plausibility
-from msxfer.pipeline import TransferError, min_frames, style_from_bank, style_from_motions, transfer
+from msxfer.rig.plausible import plausibility, problems
+from msxfer.pipeline import ImplausibleError, TransferError, min_frames, style_from_bank, style_from_motions, transfer
 
 WILD = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "wild"  # as conftest.SHARED
 NOT_HUMANOID = ("ganimator_crab_dance.bvh", "ganimator_elephant_idle1.bvh", "fairmotion_sinusoidal.bvh",
@@ -46,6 +50,21 @@ def _cut(m):
                                                      translations=m.translations[:MAX_FRAMES])
 
 
+def _shipped(ck) -> bool:
+    return Path(ck.path).resolve() == DEFAULT_CHECKPOINT.resolve()
+
+
+def _styled_or_refused(content, style, ck, name):
+    """The transfer at strength 1, or None where a checkpoint other than the shipped default
+    refuses it as implausible (in one line naming the file)."""
+    try:
+        return transfer(content, style, ck, 1.0, name)
+    except ImplausibleError as e:
+        assert not _shipped(ck), str(e)  # the shipped default styles every humanoid file
+        assert str(e).startswith(f"{name}: the styled body is not plausible, nothing was written: ")
+        return None
+
+
 def _facing(m, rig) -> np.ndarray:
     """``(T, 4)`` the heading the transfer keeps: of the hips, about the file's up axis."""
     return rot.heading(m.rotations[:, 0]) if rig is None else rig.facing(m)
@@ -66,16 +85,24 @@ def test_wild_humanoid_is_styled_plausibly(setup, tmp_path, file):
         with pytest.raises(TransferError, match=r"of 25 body joints move where .* nothing was written"):
             transfer(content, styles["old"], ck, 1.0, file)
         return
+    shipped = _shipped(ck)
+    out = None
     for label, style in styles.items():
-        out = transfer(content, style, ck, 1.0, file)
+        out = _styled_or_refused(content, style, ck, file)
+        if out is None:
+            continue
         assert out.n_frames == content.n_frames and out.skeleton == content.skeleton
         assert np.array_equal(out.translations, content.translations)  # root path and bone lengths
         assert np.all(np.isfinite(out.rotations)) and np.allclose(np.linalg.norm(out.rotations, axis=-1), 1.0)
         assert np.abs(_facing(out, rig) - _facing(content, rig)).max() < 1e-6, label
         f = plausibility(content, out, roles, axes)
-        assert f["tilt_max"] < TILT and f["move_max"] < MOVE and f["sink"] < SINK, (label, f)
+        assert not problems(f), (label, f)
+        if shipped:
+            assert f["tilt_max"] < TILT and f["move_max"] < MOVE and f["sink"] < SINK, (label, f)
         if label == "old":
             assert f["change"] > CHANGE, f
+    if out is None:
+        return
     path = tmp_path / "out.bvh"
     write_bvh(path, out)
     text, original = path.read_text(), (WILD / file).read_text(encoding="utf-8-sig")
@@ -111,10 +138,14 @@ def test_bandai_namco_clips_are_styled_and_lend_their_style(setup, bandai_dir, x
     for name in ("dataset-1_walk_giant_001.bvh", "dataset-1_walk-back_feminine_001.bvh"):
         clip = read_bvh(bandai_dir / name)
         rig = checkpoint_rig(clip, ck, None, name)
-        out = transfer(clip, styles["old"], ck, 1.0, name)
-        assert np.array_equal(out.translations, clip.translations)
-        f = plausibility(clip, out, rig.roles, rig.axes)
-        assert f["tilt_max"] < TILT and f["move_max"] < MOVE and f["sink"] < SINK and f["change"] > CHANGE, f
-        styled = transfer(walk, style_from_motions([(clip, name)], ck), ck, 1.0, "walk")
-        g = plausibility(walk, styled, xia_roles, find_axes(xia_roles))
-        assert g["tilt_max"] < TILT and g["move_max"] < MOVE and g["change"] > CHANGE, g
+        out = _styled_or_refused(clip, styles["old"], ck, name)
+        if out is not None:
+            assert np.array_equal(out.translations, clip.translations)
+            f = plausibility(clip, out, rig.roles, rig.axes)
+            assert not problems(f) and f["change"] > CHANGE, f
+            assert not _shipped(ck) or (f["tilt_max"] < TILT and f["move_max"] < MOVE and f["sink"] < SINK), f
+        styled = _styled_or_refused(walk, style_from_motions([(clip, name)], ck), ck, "walk")
+        if styled is not None:
+            g = plausibility(walk, styled, xia_roles, find_axes(xia_roles))
+            assert not problems(g) and g["change"] > CHANGE, g
+            assert not _shipped(ck) or (g["tilt_max"] < TILT and g["move_max"] < MOVE), g

@@ -12,7 +12,7 @@ from .fmt import num, pct, table as _table  # noqa: F401 (pct, num: also here)
 
 TSV_COLUMNS = ("model", "content", "content_style", "content_label", "target", "style_clip", "strength", "frames_ok",
                "bvh_roundtrip", "bone_error", "quat_error", "slide_content", "slide_output", "contact_share",
-               "style_dist_content", "style_dist_output", "judge_style", "style_hit", "judge_content", "content_hit")
+               "style_dist_content", "style_dist_output", "judge_style", "style_hit", "judge_content", "content_hit", "refused")
 
 
 def write(out: Path, result: dict, rows: list[dict]) -> None:
@@ -70,6 +70,8 @@ def summary_rows(result: dict) -> list[tuple[str, str]]:
     for p in t["per_strength"]:
         out.append((f"strength {p['strength']:g}: conv-net judge's style accuracy / content kept",
                     f"{pct(p['style_accuracy'])} / {pct(p['content_kept'])}"))
+        out.append((f"strength {p['strength']:g}: refused as implausible (no file written; a miss for every judge)",
+                    pct(p.get("refused"))))
     top = max(t["per_strength"], key=lambda p: p["strength"], default=None)
     if top is not None:
         lock = "on" if t.get("foot_lock", True) else "off"
@@ -154,9 +156,9 @@ def _transfer_md(t: dict) -> list[str]:
              f"- quaternion-norm error (max): {num(t['quat_norm_error_max'])}",
              f"- copy-the-content baseline: style accuracy {pct(t['baseline']['style_accuracy'])}, "
              f"content kept {pct(t['baseline']['content_kept'])}", ""]
-    head = ["strength", "style acc.", "style acc. (other styles)", "content kept", "style dist. output -> target",
-            "content -> target", "foot slide output", "content"]
-    rows = [[f"{p['strength']:g}", pct(p["style_accuracy"]), pct(p["style_accuracy_other_styles"]),
+    head = ["strength", "refused", "style acc.", "style acc. (other styles)", "content kept",
+            "style dist. output -> target", "content -> target", "foot slide output", "content"]
+    rows = [[f"{p['strength']:g}", pct(p.get("refused")), pct(p["style_accuracy"]), pct(p["style_accuracy_other_styles"]),
              pct(p["content_kept"]), num(p["style_dist_output"]), num(p["style_dist_content"]),
              num(p["foot_slide_output"]), num(p["foot_slide_content"])] for p in t["per_strength"]]
     lines += _table(head, rows)

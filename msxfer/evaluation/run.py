@@ -267,7 +267,8 @@ def summarise(rows: list[dict], clips: list[Clip], judge: Judge, strengths: tupl
         sel = [r for r in rows if r["strength"] == a]
         other = [r for r in sel if r["target"] != r["content_style"]]
         out["per_strength"].append(dict(
-            strength=a, style_accuracy=frac([r["style_hit"] for r in sel]),
+            strength=a, refused=frac([r.get("refused", False) for r in sel]),
+            style_accuracy=frac([r["style_hit"] for r in sel]),
             style_accuracy_other_styles=frac([r["style_hit"] for r in other]),
             content_kept=frac([r["content_hit"] for r in sel]),
             style_dist_output=float(np.mean([r["style_dist_output"] for r in sel])),
@@ -287,10 +288,11 @@ def _figures(out: Path, split: Split, stats: list, ck: Checkpoint, rows: list[di
     curves = []
     for k, (i, j) in enumerate(_curve_pairs(split.test, rows, config)):
         c, s = split.test[i], split.test[j]
-        outm = transfers.transfer(c.motion, stats[j], ck, max(config.strengths), name=c.name,
-                                  foot_lock=config.foot_lock)
+        outm, refused = transfers.transfer_or_refusal(c.motion, stats[j], ck, max(config.strengths), c.name,
+                                                      config.foot_lock)
         name = f"curves_{k + 1}.png"
-        title = f"{c.name} ({c.style} {c.content}) -> style of {s.name} ({s.style}), strength {max(config.strengths):g}"
+        title = (f"{c.name} ({c.style} {c.content}) -> style of {s.name} ({s.style}), strength {max(config.strengths):g}"
+                 + (" (refused as implausible: not written by transfer)" if refused else ""))
         labels = plots.curves_png(c.motion, outm, title, out / name)
         sheet = f"sheet_{k + 1}.png"  # what an animator would look at: content, output, style
         render([c.motion, outm, s.motion], ["content", f"output ({s.style})", f"style clip ({s.style})"],

@@ -12,7 +12,7 @@ from ..bvh import format_bvh, parse_bvh
 from ..checkpoint import Checkpoint
 from ..judge import Judge, skeleton_height
 from ..motion import Motion, world_positions
-from ..pipeline import StyleStats, style_from_motions, transfer
+from ..pipeline import ImplausibleError, StyleStats, style_from_motions, transfer
 from . import metrics as M
 from .dataset import Clip
 
@@ -64,7 +64,9 @@ def transfer_matrix(clips: list[Clip], stats: list[StyleStats], ck: Checkpoint, 
                     foot_lock: bool = True, desc: str = "transfer matrix") -> list[dict]:
     """One row per (content, target style, strength) with every per-transfer metric and every
     judge's verdict. ``judges``: ``panel.Member`` list; the first one's verdict also fills the
-    rows' ``judge_style`` / ``style_hit`` / ``judge_content`` / ``content_hit``."""
+    rows' ``judge_style`` / ``style_hit`` / ``judge_content`` / ``content_hit``. A transfer that
+    ``transfer`` refuses (``ImplausibleError``: the user gets no file) is ``refused`` and a miss for
+    every judge, for style and for content; its other figures are of the output it refused."""
     pick = choose_style_clips(clips, seed)
     styles = sorted({c.style for c in clips})
     scale = skeleton_height(clips[0].motion.skeleton)
@@ -80,8 +82,9 @@ def transfer_matrix(clips: list[Clip], stats: list[StyleStats], ck: Checkpoint, 
         for s in styles:
             j = pick[(i, s)]
             for a in strengths:
-                out = transfer(clip.motion, stats[j], ck, a, name=clip.name, foot_lock=foot_lock)
+                out, refused = transfer_or_refusal(clip.motion, stats[j], ck, a, clip.name, foot_lock)
                 row = _row(content, out, clips[j], target_vector(stats[i], stats[j], ck), a, ck, feet, scale)
+                row["refused"] = refused
                 if a == top:
                     row["bvh_roundtrip"] = bvh_roundtrip_ok(out, clip.motion)
                 outs.append(out)
@@ -92,6 +95,16 @@ def transfer_matrix(clips: list[Clip], stats: list[StyleStats], ck: Checkpoint, 
         rows += mine
     bar.close()
     return rows
+
+
+def transfer_or_refusal(motion: Motion, style: StyleStats, ck: Checkpoint, strength: float, name: str,
+                        foot_lock: bool) -> tuple[Motion, bool]:
+    """The output ``transfer`` gives, and False; or, where it refuses the output as implausible,
+    the output it refused (``check=False``) and True."""
+    try:
+        return transfer(motion, style, ck, strength, name=name, foot_lock=foot_lock), False
+    except ImplausibleError:
+        return transfer(motion, style, ck, strength, name=name, foot_lock=foot_lock, check=False), True
 
 
 def _row(content: _Content, out: Motion, style_clip: Clip, f_target: np.ndarray, strength: float,
@@ -116,9 +129,10 @@ def judge_rows(member, outs: list[Motion], rows: list[dict], first: bool) -> Non
     styles, contents = judge.predict(outs)
     for k, row in enumerate(rows):
         known = contents is not None and row["content_label"] in judge.content_names
+        kept = not row.get("refused", False)  # a refused transfer wrote nothing: a miss for every judge
         verdict = dict(style=styles[k], content=contents[k] if contents is not None else None,
-                       style_hit=styles[k] == row["target"],
-                       content_hit=(contents[k] == row["content_label"]) if known else None)
+                       style_hit=kept and styles[k] == row["target"],
+                       content_hit=(kept and contents[k] == row["content_label"]) if known else None)
         row.setdefault("panel", {})[member.name] = verdict
         if first:
             row.update(judge_style=verdict["style"], style_hit=verdict["style_hit"],
@@ -157,14 +171,15 @@ def content_consistency(clips: list[Clip], stats: list[StyleStats], ck: Checkpoi
     the sum over joints of the L2 distance between output and content averaged over frames.
 
     Reference: Kim et al., "MoST: Motion Style Transformer between Diverse Action Contents",
-    CVPR 2024, ``evaluation_CC.py`` (60 fps, the first 200 frames, 21 joints, file units).
+    CVPR 2024, ``evaluation_CC.py`` (60 fps, the first 200 frames, 21 joints, file units). A
+    distance of the model's outputs: those ``transfer`` would refuse as implausible are measured too.
     """
     joints, joint_label = M.joint_subset(clips[0].motion.skeleton.names)
     ref = [M.cc_positions(c.motion, fps, joints, max_frames) for c in clips]
     pairs = [(a, b) for a in range(len(clips)) for b in range(len(clips)) if clips[a].style == clips[b].style]
     same, diff = [], []
     for a, b in tqdm(pairs, desc="content consistency", unit="pair", disable=not progress, file=sys.stderr):
-        out = transfer(clips[a].motion, stats[b], ck, strength, name=clips[a].name, foot_lock=foot_lock)
+        out = transfer(clips[a].motion, stats[b], ck, strength, name=clips[a].name, foot_lock=foot_lock, check=False)
         d = M.cc_distance(ref[a], M.cc_positions(out, fps, joints, max_frames))
         (same if clips[a].content == clips[b].content else diff).append(d)
     mean = lambda v: float(np.mean(v)) if v else None  # noqa: E731

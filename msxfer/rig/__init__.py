@@ -13,7 +13,7 @@ from .retarget import Rig, fit_rig, is_native
 from .roles import ROLES, RigError, Roles, find_roles, load_joint_map
 
 __all__ = ["Axes", "Rig", "RigError", "Roles", "ROLES", "checkpoint_rig", "find_axes", "find_roles", "fit_rig",
-           "is_native", "load_joint_map", "lock_feet_by_role", "body_joints", "stand_up", "describe_files"]
+           "is_native", "load_joint_map", "lock_feet_by_role", "body_joints", "rest_roles", "stand_up", "describe_files"]
 
 
 def checkpoint_rig(motion, ck, joint_map: dict[str, str] | None = None, name: str = "file") -> Rig | None:
@@ -22,6 +22,14 @@ def checkpoint_rig(motion, ck, joint_map: dict[str, str] | None = None, name: st
     if joint_map is None and is_native(motion, ck.skeleton):
         return None
     return fit_rig(motion, ck.skeleton, ck.x_norm.mean.reshape(-1, 4), joint_map, name)
+
+
+def rest_roles(skeleton):
+    """``(Roles, Axes)`` of a skeleton read from its rest pose (cached per skeleton), or None when
+    its roles cannot be found."""
+    from .retarget import _rest_roles, skeleton_key
+
+    return _rest_roles(*skeleton_key(skeleton))
 
 
 def body_joints(skeleton) -> set[int]:
