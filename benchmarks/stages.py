@@ -2,7 +2,7 @@
 
     python benchmarks/stages.py [--style old] [--limit N]
 
-Reads, prepares, styles (the flow, in the CLI's groups), finishes and writes every file as
+Reads, prepares, styles (the flow, in the CLI's groups), finishes, checks and writes every file as
 ``msxfer transfer FOLDER --style old -o OUT --jobs 1`` does, timing each stage with
 ``time.process_time`` (CPU time, which time stolen by the host does not inflate); start-up (``import
 torch``, the checkpoint) is not in it. Outputs go to a temporary folder that is removed.
@@ -28,13 +28,13 @@ from msxfer.footlock import lock_feet  # noqa: E402
 XIA = Path(__file__).resolve().parents[2] / "shared" / "data" / "xia"
 
 
-def measure(style_name: str = "old", limit: int | None = None) -> tuple[dict[str, float], int, int]:
-    """CPU seconds per stage, files styled, content frames."""
+def measure(style_name: str = "old", limit: int | None = None) -> tuple[dict[str, float], int, int, int]:
+    """CPU seconds per stage, files styled, content frames, files refused as implausible."""
     torch.set_num_threads(1)
     ck = load_checkpoint(None)
     style = P.style_from_bank(style_name, ck)
     files = sorted(XIA.rglob("*.bvh"))[:limit]
-    spent = dict(read=0.0, prepare=0.0, flow=0.0, change=0.0, apply=0.0, foot_lock=0.0, write=0.0)
+    spent = dict(read=0.0, prepare=0.0, flow=0.0, change=0.0, apply=0.0, foot_lock=0.0, check=0.0, write=0.0)
 
     def timed(stage, fn, *args, **kw):
         t = time.process_time()
@@ -42,7 +42,7 @@ def measure(style_name: str = "old", limit: int | None = None) -> tuple[dict[str
         spent[stage] += time.process_time() - t
         return out
 
-    done = frames = 0
+    done = frames = refused = 0
     with tempfile.TemporaryDirectory() as tmp:
         for group in groups([Job(str(f), str(Path(tmp) / f"{k}.bvh")) for k, f in enumerate(files)]):
             items = []
@@ -58,10 +58,15 @@ def measure(style_name: str = "old", limit: int | None = None) -> tuple[dict[str
                 out = timed("apply", P._finish_on_checkpoint, item, delta, ck, False)
                 out, _ = timed("foot_lock", lock_feet, out, item.content, typical=ck.x_norm.mean.reshape(-1, 4),
                                in_place=True)
+                try:
+                    timed("check", P.refuse_implausible, item, out)  # the plausibility gate
+                except P.ImplausibleError:
+                    refused += 1
+                    continue  # the CLI reports it and writes nothing
                 timed("write", write_bvh, job.output, out)
                 done += 1
                 frames += out.n_frames
-    return spent, done, frames
+    return spent, done, frames, refused
 
 
 if __name__ == "__main__":
@@ -69,8 +74,9 @@ if __name__ == "__main__":
     ap.add_argument("--style", default="old")
     ap.add_argument("--limit", type=int, default=None)
     a = ap.parse_args()
-    spent, done, frames = measure(a.style, a.limit)
+    spent, done, frames, refused = measure(a.style, a.limit)
     total = sum(spent.values())
-    print(f"{done} files, {frames} frames: {total:.2f} CPU s ({1e3 * total / max(done, 1):.1f} ms per file)")
+    print(f"{done} files, {frames} frames ({refused} refused as implausible): {total:.2f} CPU s "
+          f"({1e3 * total / max(done, 1):.1f} ms per file)")
     for stage, s in spent.items():
         print(f"  {stage:10s} {s:6.2f} s  {100 * s / total:5.1f}%  {1e3 * s / max(done, 1):5.2f} ms per file")

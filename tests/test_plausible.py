@@ -60,7 +60,7 @@ def test_transfer_refuses_an_implausible_output_and_names_the_file(walk):
     roles, axes = rest_roles(walk.skeleton)
     assert problems(plausibility(walk, transfer(walk, old, ck, 1.0), roles, axes)) == []
     with pytest.raises(ImplausibleError, match=r"^walk\.bvh: the styled body is not plausible, nothing was written: "
-                                               r"the torso leans \d+ degrees further"):
+                                               r"the torso leans [\d.]+ degrees further"):
         transfer(walk, old, ck, 3.0, "walk.bvh")
     raw = transfer(walk, old, ck, 3.0, "walk.bvh", check=False)  # the model's own output, for measuring
     assert plausibility(walk, raw, roles, axes)["lean_max"] > LIMITS["lean_max"]

@@ -34,11 +34,11 @@ from .axes import Axes
 from .roles import Roles
 
 LIMITS = dict(lean_max=65.0, leg_max=60.0, sink=0.07)  # degrees, degrees, body heights
-_WHAT = dict(lean_max="the torso leans {v:.0f} degrees further from upright than the content's (at most {lim:g})",
-             leg_max="a leg lifts {v:.0f} degrees further from straight down than the content's (at most {lim:g})",
-             sink="a joint sinks {v:.2f} body heights below the content's floor (at most {lim:g})",
-             tilt_max="the torso turns {v:.0f} degrees from the content's (at most {lim:g})",
-             move_max="a joint moves {v:.2f} body heights from where the content has it (at most {lim:g})")
+_WHAT = dict(lean_max="the torso leans {v:.1f} degrees further from upright than the content's (at most {lim:g})",
+             leg_max="a leg lifts {v:.1f} degrees further from straight down than the content's (at most {lim:g})",
+             sink="a joint sinks {v:.3f} body heights below the content's floor (at most {lim:g})",
+             tilt_max="the torso turns {v:.1f} degrees from the content's (at most {lim:g})",
+             move_max="a joint moves {v:.3f} body heights from where the content has it (at most {lim:g})")
 
 
 def plausibility(content: Motion, output: Motion, roles: Roles | None, axes: Axes | None) -> dict[str, float]:
