@@ -5,7 +5,8 @@ another content of that style). Native: the clips as they are. Foreign: each con
 with Mixamo names, A-pose arms and centimetres, each style clip with 3ds Max Biped names in inches
 and a Z-up world (``msxfer.rig.reexpress``); the output is read back onto the checkpoint's skeleton
 (``Rig.onto``) for the judges, which read that skeleton only. Every judge of ``evaluate``'s panel
-(trained on the training files, or reused from its cache) scores both; the worst is the figure.
+(trained on the training files, or reused from its cache) scores both; the worst is the figure. A
+transfer refused as implausible is a miss for every judge, as in ``evaluate``.
 
     python benchmarks/rig_foreign.py [--every K] [--checkpoint CKPT] [--split test]
     (K: every K-th content, default 1)
@@ -21,12 +22,12 @@ import numpy as np
 from msxfer.checkpoint import load_checkpoint
 from msxfer.evaluation.dataset import load_split
 from msxfer.evaluation.run import _read_all
-from msxfer.evaluation.transfers import choose_style_clips
+from msxfer.evaluation.transfers import choose_style_clips, transfer_or_refusal
 from msxfer.evaluation.panel import build_panel
 from msxfer.judge import JudgeConfig, judge_path
 from msxfer.rig import checkpoint_rig
 from msxfer.rig.reexpress import reexpress
-from msxfer.pipeline import style_from_motions, transfer
+from msxfer.pipeline import style_from_motions
 
 XIA = Path(__file__).resolve().parents[2] / "shared" / "data" / "xia"
 CONTENT_AS = dict(names="mixamo", axes="apose", scale=7.0)
@@ -43,6 +44,7 @@ def run(every: int = 1, checkpoint: str | None = None, which: str = "test") -> d
     styles = sorted({c.style for c in clips})
     stats = {"native": {}, "foreign": {}}
     outs = {"native": [], "foreign": []}
+    refused = {"native": [], "foreign": []}  # refused as implausible: a miss for every judge
     rows, seconds = [], {"native": 0.0, "foreign": 0.0}
     for i, clip in enumerate(clips[::every]):
         i *= every
@@ -56,18 +58,20 @@ def run(every: int = 1, checkpoint: str | None = None, which: str = "test") -> d
                     m = clips[j].motion if kind == "native" else reexpress(clips[j].motion, **STYLE_AS)
                     stats[kind][j] = style_from_motions([(m, clips[j].name)], ck)
                 t0 = time.perf_counter()
-                out = transfer(content, stats[kind][j], ck, 1.0, clip.name)
+                out, no = transfer_or_refusal(content, stats[kind][j], ck, 1.0, clip.name, True)
                 seconds[kind] += time.perf_counter() - t0
+                refused[kind].append(no)
                 outs[kind].append(out if kind == "native" else rig.onto(out))
             rows.append((clip.style, s, clip.content))
-    result = {"transfers": len(rows), "judges": [m.name for m in members]}
+    result = {"transfers": len(rows), "judges": [m.name for m in members],
+              "refused_by_one_only": int(sum(a != b for a, b in zip(refused["native"], refused["foreign"])))}
     for kind in ("native", "foreign"):
         per = {}
         for m in members:
             pred_s, pred_c = m.judge.predict(outs[kind])
-            per[m.name] = dict(style=float(np.mean([p == r[1] for p, r in zip(pred_s, rows)])),
-                               content=float(np.mean([p == r[2] for p, r in zip(pred_c, rows)])))
-        result[kind] = dict(judges=per, style=min(v["style"] for v in per.values()),
+            per[m.name] = dict(style=float(np.mean([p == r[1] and not no for p, r, no in zip(pred_s, rows, refused[kind])])),
+                               content=float(np.mean([p == r[2] and not no for p, r, no in zip(pred_c, rows, refused[kind])])))
+        result[kind] = dict(judges=per, style=min(v["style"] for v in per.values()), refused=int(sum(refused[kind])),
                             content=min(v["content"] for v in per.values()),
                             seconds_per_transfer=seconds[kind] / len(rows))
     return result
@@ -86,7 +90,8 @@ if __name__ == "__main__":
         x = r[kind]
         cells = " | ".join(f"{n} {100 * v['style']:.1f}% / {100 * v['content']:.1f}%" for n, v in x["judges"].items())
         print(f"{kind:8s} worst {100 * x['style']:.1f}% / {100 * x['content']:.1f}% | {cells} | "
-              f"{x['seconds_per_transfer']:.3f} s per transfer")
+              f"refused {x['refused']} | {x['seconds_per_transfer']:.3f} s per transfer")
+    print(f"transfers refused as implausible in one version and not the other: {r['refused_by_one_only']}")
     gaps = [max(abs(r["native"]["judges"][n][k] - r["foreign"]["judges"][n][k]) for k in ("style", "content"))
             for n in r["judges"]]
     print(f"largest native - foreign difference of any judge: {100 * max(gaps):.1f} points")
