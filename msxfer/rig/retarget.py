@@ -14,12 +14,13 @@ joint keeps its local rotation. Translations (root path, bone lengths) are never
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from .. import rotations as rot
-from ..motion import Motion, Skeleton, _levels, forward_kinematics
+from ..motion import Motion, Skeleton, _levels, chain_kinematics, forward_kinematics
+from . import planar as pq
 from .axes import Axes, find_axes, rest_positions, world_axes
 from .frames import bone_frames, reference_pose
 from .roles import CHAINS, SIDES, RigError, Roles, find_roles
@@ -32,7 +33,8 @@ class Rig:
     """How one file skeleton maps onto a checkpoint's. ``u (4,)`` turns file axes into the
     checkpoint's; ``scale`` file units -> checkpoint units; ``frames_f``/``frames_c``: per chain
     joint its bone frame in joint coordinates (file) and world rest coordinates (checkpoint);
-    ``fill (Jc, 4)``: local rotations for checkpoint joints the file lacks."""
+    ``fill (Jc, 4)``: local rotations for checkpoint joints the file lacks. ``_pose``: the last
+    clip's world rotations (``_file_world``), which the fit, ``onto`` and ``back`` all read."""
 
     roles: Roles
     ck_roles: Roles
@@ -47,6 +49,7 @@ class Rig:
     up: np.ndarray  # (3,) the file's world up axis (``axes.world_axes``)
     ck_skeleton: Skeleton
     untwist: tuple[int, ...] = ()  # checkpoint joints given the training data's twist (``untwist_forearms``)
+    _pose: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
 
     @property
     def skeleton(self) -> Skeleton:
@@ -60,44 +63,45 @@ class Rig:
         if self.untwist:
             where = {int(c): k for k, c in enumerate(cols)}
             for j in self.untwist:
-                parent = target[where[int(ck_sk.parents[j])]]
-                target[where[j]] = self._with_training_twist(parent, target[where[j]], j)
+                parent = pq.interleaved(target[:, where[int(ck_sk.parents[j])]])
+                twisted = self._with_training_twist(parent, pq.interleaved(target[:, where[j]]), j)
+                target[:, where[j]] = pq.planar(twisted)
         rotations = _locals(ck_sk, cols, target, self.fill, motion.n_frames)
         trans = np.tile(ck_sk.offsets, (motion.n_frames, 1, 1))
         # the file's origin is its floor, as the training data's is
         u = np.broadcast_to(self.u, (motion.n_frames, 4))
-        trans[:, 0] = self.scale * rot.rotate(u, forward_kinematics(motion, [hips])[1][:, hips])
+        trans[:, 0] = self.scale * rot.rotate(u, _positions(motion, hips))
         return Motion(ck_sk, rotations, trans, motion.frame_time)
 
     def targets(self, rotations: np.ndarray, chains: tuple[str, ...] | None = None
                 ) -> tuple[np.ndarray, np.ndarray]:
         """The checkpoint joints ``cols (n,)`` that have a role and the world rotations
-        ``(n, T, 4)`` (joint-major) ``onto`` gives them before ``untwist``, from the file's local
-        ``rotations (T, J, 4)``; of ``chains`` only when given."""
+        ``(4, n, T)`` (planar, ``msxfer.rig.planar``) ``onto`` gives them before ``untwist``, from
+        the file's local ``rotations (T, J, 4)``; of ``chains`` only when given."""
         cols, posed = self.posed(rotations, chains)
-        return cols, rot.multiply(posed, rot.conjugate(np.stack([self.frames_c[c] for c in cols]))[:, None])
+        return cols, pq.multiply(posed, pq.conjugate(_constants(self.frames_c, cols)))
 
     def posed(self, rotations: np.ndarray, chains: tuple[str, ...] | None = None
               ) -> tuple[np.ndarray, np.ndarray]:
         """``targets`` before the checkpoint's rest bone frames: per joint ``cols (n,)``, ``u`` times
-        the file's posed bone frame ``(n, T, 4)`` (what the fit computes once while it turns
-        ``frames_c``).
+        the file's posed bone frame, planar ``(4, n, T)`` (what the fit computes once while it
+        turns ``frames_c``).
 
         Every product covers all the joints at once (one call per step, not per joint: on clips of a
-        few hundred frames the calls cost more than the arithmetic), on joint-major arrays (picking
-        joints copies whole blocks); each element's arithmetic is the one-joint-at-a-time
-        product's, so the bits are the same."""
+        few hundred frames the calls cost more than the arithmetic), on planar arrays (picking
+        joints copies whole blocks, and each component is a contiguous plane); each element's
+        arithmetic is the one-joint-at-a-time product's, so the bits are the same."""
         pairs = self._pairs(chains)
         joints = sorted(self.frames_f) if chains is None else sorted(self._read(pairs))
-        g_f = world_by_joint(rotations, self.skeleton.parents, self._needed(joints))
-        bones = rot.multiply(g_f[joints], np.stack([self.frames_f[j] for j in joints])[:, None])  # posed frames
-        values = dict(zip(joints, bones))
+        g_f = self._file_world(rotations)
+        bones = pq.multiply(pq.pick(g_f, joints), _constants(self.frames_f, joints))  # posed frames
+        values = {j: bones[:, k] for k, j in enumerate(joints)}
         cols, frames = [], []
         for chain, kind in pairs:
             c_joints, f_joints = self.ck_roles.chains[chain], self.roles.chains[chain]
             cols += c_joints
             frames += _along(f_joints, values, _base(self.roles, chain, values), len(c_joints), kind)
-        return np.array(cols, dtype=np.int64), rot.multiply(self.u, np.stack(frames))
+        return np.array(cols, dtype=np.int64), pq.multiply(self.u[:, None, None], np.stack(frames, axis=1))
 
     def _pairs(self, chains: tuple[str, ...] | None = None) -> list[tuple[str, str]]:
         """(chain, kind) of the chains (of ``chains`` when given) both skeletons have."""
@@ -131,6 +135,23 @@ class Rig:
         swing = rot.multiply(local, rot.conjugate(twist_about(local, axis)))
         return rot.multiply(parent, rot.multiply(swing, twist_about(self.fill[j], axis)))
 
+    def _file_world(self, rotations: np.ndarray, keep: bool = True) -> np.ndarray:
+        """World rotations ``(4, J, T)`` (planar) of the file's chain joints and their ancestors
+        (``_needed``; the other joints unset) for its local ``rotations (T, J, 4)``; not to be
+        written to.
+
+        A transfer reads them three times, all of one clip: the fit (when it reads every frame),
+        ``onto`` and ``back``. So the last ones are kept (``keep``) with a copy of the rotations
+        they are of, and given again only for rotations equal to those: a clip changed in between
+        is computed afresh."""
+        if self._pose is not None and self._pose[0].shape == rotations.shape and np.array_equal(self._pose[0], rotations):
+            return self._pose[1]
+        world = world_by_joint(rotations, self.skeleton.parents, self._needed())
+        world.flags.writeable = False
+        if keep:
+            self._pose = (rotations.copy(), world)
+        return world
+
     def _needed(self, joints=None) -> np.ndarray:
         """``(J,)`` bool: ``joints`` (default: the chain joints) and their ancestors (not the
         fingers and face)."""
@@ -140,31 +161,51 @@ class Rig:
         """``content`` with the change from ``ck_in`` to ``ck_out`` (both on the checkpoint's skeleton,
         frame by frame) applied to its own joints.
 
-        Joint-major throughout, and only the joints that are read: the checkpoint's chain joints
-        and the joints they hang from, the file's chain joints and their ancestors."""
+        Planar throughout, and only the joints that are read: the checkpoint's chain joints and
+        the joints they hang from, the file's chain joints and their ancestors (``_file_world``,
+        as ``onto`` left them for this clip; this is its last reader, so they are let go)."""
         pairs = self._pairs()
-        read_c = {c for chain, _ in pairs for c in self.ck_roles.chains[chain]}
-        read_c |= {int(self.ck_skeleton.parents[self.ck_roles.chains[chain][0]]) for chain, _ in pairs} - {-1}
-        need_c = _ancestry(self.ck_skeleton.parents, read_c)
-        js = np.flatnonzero(need_c)
-        parents_c = self.ck_skeleton.parents
-        d_c = rot.multiply(world_by_joint(ck_out.rotations, parents_c, need_c)[js],
-                           rot.conjugate(world_by_joint(ck_in.rotations, parents_c, need_c)[js]))  # world change
-        d_c = np.concatenate([d_c[..., :1], d_c[..., 1:] @ rot.to_matrix(self.u)], axis=-1)  # u^-1 d u: file axes
-        deltas = self._file_deltas(dict(zip(js.tolist(), d_c)), pairs)  # (T, 4) world change per file chain joint
+        d_c = self._world_change(ck_in, ck_out, pairs)
+        deltas = self._file_deltas(d_c, pairs)  # (4, T) world change per file chain joint
         sk = self.skeleton
-        need = self._needed()  # joints below no chain joint keep their local rotation: nothing to do
-        world = world_by_joint(content.rotations, sk.parents, need)
+        # joints below no chain joint keep their local rotation: nothing to do
+        world = self._file_world(content.rotations, keep=False)
+        self._pose = None
         chain = np.array(sorted(deltas), dtype=np.int64)
         # chains are unbroken paths from the hips, so the other joints a chain needs are the hips'
         # ancestors (a root above them), whose world rotation does not change
-        new = rot.multiply(np.stack([deltas[j] for j in chain]), world[chain])
-        world[chain] = new
+        new = pq.multiply(np.stack([deltas[j] for j in chain], axis=1), pq.pick(world, chain))
         parents = sk.parents[chain]
-        local = rot.multiply(rot.conjugate(world[np.maximum(parents, 0)]), new)
+        above = pq.pick(world, np.maximum(parents, 0))  # the parents' world rotations, changed where they are chain joints
+        moved = np.flatnonzero(np.isin(parents, chain))
+        above[:, moved] = new[:, np.searchsorted(chain, parents[moved])]
+        local = pq.multiply(pq.conjugate(above), new)
         out = content.rotations.copy()
-        out[:, chain] = rot.normalize(np.where((parents < 0)[:, None, None], new, local)).transpose(1, 0, 2)
+        out[:, chain] = pq.normalize(np.where((parents < 0)[:, None], new, local)).transpose(2, 1, 0)
         return content.copy(rotations=out)
+
+    def _world_change(self, ck_in: Motion, ck_out: Motion, pairs: list[tuple[str, str]]) -> dict[int, np.ndarray]:
+        """The model's change of world rotation ``G_out G_in^-1``, planar ``(4, T)``, in the file's
+        axes, per checkpoint joint that ``_file_deltas`` reads for ``pairs``: the chain joints and
+        the joints they hang from (the forward kinematics of both clips in one pass)."""
+        sk = self.ck_skeleton
+        read = {c for chain, _ in pairs for c in self.ck_roles.chains[chain]}
+        read |= {int(sk.parents[self.ck_roles.chains[chain][0]]) for chain, _ in pairs} - {-1}
+        need = _ancestry(sk.parents, read)
+        js, t = np.flatnonzero(need), ck_out.n_frames
+        world = pq.pick(world_by_joint(np.concatenate([ck_out.rotations, ck_in.rotations]), sk.parents, need), js)
+        d_c = self._in_file_axes(pq.multiply(world[..., :t], pq.conjugate(world[..., t:])))
+        return {j: d_c[:, k] for k, j in enumerate(js.tolist())}
+
+    def _in_file_axes(self, d: np.ndarray) -> np.ndarray:
+        """``u^-1 d u`` of planar world changes ``d (4, n, T)``: the checkpoint's axes turned into
+        the file's. The vector part's product with ``u``'s matrix is the interleaved layout's
+        (``@`` on ``(n, T, 3)``), whose bits a planar product would not repeat."""
+        v = pq.interleaved(d[1:]) @ rot.to_matrix(self.u)
+        out = np.empty_like(d)
+        out[0] = d[0]
+        out[1:] = np.moveaxis(v, -1, 0)
+        return out
 
     def facing(self, motion: Motion) -> np.ndarray:
         """The file's heading ``(T, 4)``: the twist about its up axis of its hips' orientation, read
@@ -179,8 +220,9 @@ class Rig:
         return rot.normalize(twist * np.where(twist[:, :1] < 0, -1.0, 1.0))
 
     def _file_deltas(self, d_c: dict[int, np.ndarray], pairs: list[tuple[str, str]]) -> dict[int, np.ndarray]:
-        """World change ``(T, 4)`` per file chain joint, from the checkpoint's ``d_c`` (joint ->
-        ``(T, 4)``, its chain joints and the joints they hang from) along ``pairs`` (``_pairs``)."""
+        """World change, planar ``(4, T)``, per file chain joint, from the checkpoint's ``d_c``
+        (joint -> ``(4, T)``, its chain joints and the joints they hang from) along ``pairs``
+        (``_pairs``)."""
         out: dict[int, np.ndarray] = {}
         for chain, kind in pairs:
             c_joints, f_joints = self.ck_roles.chains[chain], self.roles.chains[chain]
@@ -191,18 +233,32 @@ class Rig:
 
 
 def world_by_joint(rotations: np.ndarray, parents: np.ndarray, need: np.ndarray | None = None) -> np.ndarray:
-    """World rotations ``(J, T, 4)``, joint-major, of local ``rotations (T, J, 4)`` (parents before
-    children); with ``need (J,)`` bool, of those joints only (the others are left unset). One
-    product per depth (the same bits as one per joint)."""
-    local = np.ascontiguousarray(rotations.transpose(1, 0, 2))
+    """World rotations ``(4, J, T)``, planar (``msxfer.rig.planar``), of local ``rotations (T, J, 4)``
+    (parents before children); with ``need (J,)`` bool, of those joints only (the others are left
+    unset). One product per depth (the same bits as one per joint)."""
+    local = np.ascontiguousarray(rotations.transpose(2, 1, 0))  # one pass: picking joints then copies rows
     world = np.empty_like(local)
     for level in _levels(tuple(int(p) for p in parents)):
         js = level if need is None else level[need[level]]
         if not len(js):
             continue
         ps = parents[js]
-        world[js] = local[js] if ps[0] < 0 else rot.multiply(world[ps], local[js])  # the roots first
+        world[:, js] = pq.pick(local, js) if ps[0] < 0 else pq.multiply(pq.pick(world, ps), pq.pick(local, js))  # the roots first
     return world
+
+
+def _positions(motion: Motion, j: int) -> np.ndarray:
+    """World positions ``(T, 3)`` of joint ``j``: a root's are its translations, as
+    ``chain_kinematics`` gives them."""
+    if motion.skeleton.parents[j] < 0:
+        return motion.translations[:, j]
+    return chain_kinematics(motion, [j], rotations=False)[1][:, j]
+
+
+def _constants(values: dict[int, np.ndarray], joints) -> np.ndarray:
+    """``(4, n, 1)``: the quaternions ``values[j] (4,)`` of ``joints``, planar, one per joint for
+    every frame."""
+    return np.stack([values[j] for j in joints], axis=1)[:, :, None]
 
 
 def _ancestry(parents: np.ndarray, joints) -> np.ndarray:
@@ -223,7 +279,8 @@ def _base(roles: Roles, chain: str, values: dict[int, np.ndarray]) -> np.ndarray
 
 def _along(src: tuple[int, ...], values: dict[int, np.ndarray], base: np.ndarray | None, m: int,
            kind: str) -> list[np.ndarray]:
-    """``m`` rotations ``(T, 4)`` spread along a chain of ``n = len(src)`` joints with ``values``.
+    """``m`` rotations, planar ``(4, T)``, spread along a chain of ``n = len(src)`` joints with
+    ``values`` (planar too).
 
     A limb segment gives its first joint's value to all ``m``. A bend chain is read at the tops
     of ``m`` equal parts: the k-th at ``(k + 1) n / m`` joints from its base, slerped between the
@@ -241,31 +298,32 @@ def _along(src: tuple[int, ...], values: dict[int, np.ndarray], base: np.ndarray
         if w >= 1.0 or lo_value is None:
             out.append(values[src[hi - 1]])
         else:
-            out.append(rot.slerp(lo_value, values[src[hi - 1]], np.full(lo_value.shape[:-1], w)))
+            out.append(pq.slerp(lo_value, values[src[hi - 1]], w))
     return out
 
 
 def _locals(sk: Skeleton, cols: np.ndarray, target: np.ndarray, fill: np.ndarray, t: int) -> np.ndarray:
     """Local rotations ``(T, J, 4)`` giving the joints ``cols (n,)`` the world rotations ``target
-    (n, T, 4)`` and the others the local rotations ``fill (J, 4)``.
+    (4, n, T)`` (planar) and the others the local rotations ``fill (J, 4)``.
 
     The world rotations of the filled joints come one depth at a time (a child of a filled joint
     needs its parent's); then every given joint's local rotation is one product."""
     given = np.zeros(sk.n_joints, dtype=bool)
     given[cols] = True
-    world = np.empty((sk.n_joints, t, 4))
-    world[cols] = target
+    fill = pq.planar(fill)[:, :, None]  # (4, J, 1)
+    world = np.empty((4, sk.n_joints, t))
+    world[:, cols] = target
     for level in _levels(tuple(int(p) for p in sk.parents)):
         rest = level[~given[level]]
         if len(rest):
             ps = sk.parents[rest]
-            world[rest] = fill[rest][:, None] if ps[0] < 0 else rot.multiply(world[ps], fill[rest][:, None])
+            world[:, rest] = fill[:, rest] if ps[0] < 0 else pq.multiply(pq.pick(world, ps), pq.pick(fill, rest))
     local = np.empty_like(world)
-    local[~given] = fill[~given][:, None]
+    local[:, ~given] = fill[:, ~given]
     ps = sk.parents[cols]
-    inner = rot.multiply(rot.conjugate(world[np.maximum(ps, 0)]), target)
-    local[cols] = np.where((ps < 0)[:, None, None], target, inner)
-    return np.ascontiguousarray(rot.normalize(local).transpose(1, 0, 2))
+    inner = pq.multiply(pq.conjugate(pq.pick(world, np.maximum(ps, 0))), target)
+    local[:, cols] = np.where((ps < 0)[:, None], target, inner)
+    return np.ascontiguousarray(pq.normalize(local).transpose(2, 1, 0))
 
 
 def is_native(motion: Motion, ck_sk: Skeleton, degrees: float = 1.0) -> bool:
@@ -414,8 +472,10 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
               ck_skeleton)
     step = max(1, motion.n_frames // 256)  # a few hundred frames tell how the elbows bend and twist
     arms = rig.posed(motion.rotations[::step], ARMS)
-    align_hinges(rig, arms)
-    untwist_forearms(rig, arms)
+    local = forearm_locals(rig, arms)
+    if align_hinges(rig, local):  # the arms' checkpoint frames turned: the forearms read anew
+        local = forearm_locals(rig, arms)
+    untwist_forearms(rig, local)
     return rig
 
 
@@ -432,8 +492,8 @@ def forearm_locals(rig: Rig, arms: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
     at = {int(c): k for k, c in enumerate(cols)}
     fore = [rig.ck_roles.joints[f"{s}_forearm"] for s in SIDES]
     joints = [int(rig.ck_skeleton.parents[j]) for j in fore] + fore
-    t = rot.multiply(posed[[at[j] for j in joints]], rot.conjugate(np.stack([rig.frames_c[j] for j in joints]))[:, None])
-    return rot.normalize(rot.multiply(rot.conjugate(t[:2]), t[2:]))
+    t = pq.multiply(pq.pick(posed, [at[j] for j in joints]), pq.conjugate(_constants(rig.frames_c, joints)))
+    return pq.interleaved(pq.normalize(pq.multiply(pq.conjugate(t[:, :2]), t[:, 2:])))
 
 
 TWIST_SLACK = np.radians(10.0)  # a forearm twisting this far from the training data's is given its twist
@@ -446,13 +506,12 @@ def twist_about(q: np.ndarray, axis: np.ndarray) -> np.ndarray:
     return t * np.where(t[..., :1] < 0, -1.0, 1.0)
 
 
-def untwist_forearms(rig: Rig, arms: tuple[np.ndarray, np.ndarray]) -> None:
+def untwist_forearms(rig: Rig, local: np.ndarray) -> None:
     """Forearms whose twist about their own bone (the palm turning) leaves the training data's by
     more than ``TWIST_SLACK`` are given the training mean's twist for the model; the file keeps its
     own (``back`` applies world changes), so the elbow is styled instead of held. The training data's
     forearms hardly twist; another rig's rest pose may turn the palm another way (Bandai-Namco).
-    ``arms``: ``Rig.posed`` of the ``ARMS`` chains on the clip's frames (or some of them)."""
-    local = forearm_locals(rig, arms)
+    ``local``: ``forearm_locals`` on the clip's frames (or some of them)."""
     out = []
     for k, side in enumerate(SIDES):
         j = rig.ck_roles.joints[f"{side}_forearm"]
@@ -467,7 +526,7 @@ HINGE_SLACK = np.radians(20.0)  # elbows and knees whose hinge is this close to 
 MIN_BEND = np.radians(30.0)  # a limb that bends less than this does not tell its hinge well enough
 
 
-def align_hinges(rig: Rig, arms: tuple[np.ndarray, np.ndarray]) -> None:
+def align_hinges(rig: Rig, local: np.ndarray) -> bool:
     """Turn each arm's upper arm and forearm about the arm's rest axis so that the elbow's hinge, as
     the clip bends it, lies where the training data's does.
 
@@ -475,11 +534,11 @@ def align_hinges(rig: Rig, arms: tuple[np.ndarray, np.ndarray]) -> None:
     arms, read with the same convention as the training skeleton's, bend their elbows about an axis
     30 degrees away, which the network has never seen (measured: 33 sd). Bone directions do not
     change (the turn is about the bone), only which way the joint's rotation reads as a hinge.
-    ``arms``: as for ``untwist_forearms``."""
+    ``local``: as for ``untwist_forearms``. Returns whether any arm was turned."""
     from ..footlock import knee_hinge
 
-    local = forearm_locals(rig, arms)
     sk = rig.ck_skeleton
+    turned = False
     for k, side in enumerate(SIDES):
         for upper, lower in (("upper_arm", "forearm"),):  # knees: measured within 9 degrees on every wild file
             u, low = rig.ck_roles.joints[f"{side}_{upper}"], rig.ck_roles.joints[f"{side}_{lower}"]
@@ -493,4 +552,6 @@ def align_hinges(rig: Rig, arms: tuple[np.ndarray, np.ndarray]) -> None:
                 turn = rot.conjugate(rot.from_axis_angle(b, angle))
                 for j in (u, low):
                     rig.frames_c[j] = rot.multiply(turn, rig.frames_c[j])
+                turned = True
+    return turned
 

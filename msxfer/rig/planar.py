@@ -1,0 +1,74 @@
+"""Quaternions stored component first, ``(4, ...)``: one contiguous plane per component.
+
+The retargeting's products run on whole joints times whole clips; ``msxfer.rotations`` reads each
+component as a view with a stride of four, which numpy loops over several times slower than over
+a contiguous plane. Here every function does the arithmetic of its ``msxfer.rotations`` namesake,
+term for term and in the same order (the same bits), on planes; ``planar`` and ``interleaved``
+convert between the two layouts.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .. import rotations as rot
+
+
+def planar(q: np.ndarray) -> np.ndarray:
+    """``(4, ...)`` contiguous from quaternions ``q (..., 4)``."""
+    return np.ascontiguousarray(np.moveaxis(q, -1, 0))
+
+
+def interleaved(p: np.ndarray) -> np.ndarray:
+    """``(..., 4)`` contiguous from planar quaternions ``p (4, ...)``."""
+    return np.ascontiguousarray(np.moveaxis(p, 0, -1))
+
+
+# the Hamilton product's terms per component, in ``rotations.multiply``'s order: (i, j, sign) for
+# sign * a_i * b_j (the first term's sign is +)
+_TERMS = (((0, 0, 1), (1, 1, -1), (2, 2, -1), (3, 3, -1)), ((0, 1, 1), (1, 0, 1), (2, 3, 1), (3, 2, -1)),
+          ((0, 2, 1), (1, 3, -1), (2, 0, 1), (3, 1, 1)), ((0, 3, 1), (1, 2, 1), (2, 1, -1), (3, 0, 1)))
+
+
+def pick(p: np.ndarray, joints) -> np.ndarray:
+    """``p[:, joints]`` of a planar ``(4, J, ...)`` array, laid out plane by plane (fancy indexing
+    would put the joint axis outermost in memory, and the products on its planes run slower)."""
+    return np.take(p, joints, axis=1)
+
+
+def multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product ``a * b`` of broadcastable planar ``(4, ...)`` arrays (``rotations.multiply``:
+    each component's products summed left to right, here into its plane of the result)."""
+    out = np.empty((4,) + np.broadcast_shapes(a.shape[1:], b.shape[1:]), dtype=np.result_type(a, b))
+    term = np.empty(out.shape[1:], dtype=out.dtype)
+    for plane, ((i, j, _), *rest) in zip(out, _TERMS):
+        np.multiply(a[i], b[j], out=plane)
+        for i, j, sign in rest:
+            np.multiply(a[i], b[j], out=term)
+            (np.add if sign > 0 else np.subtract)(plane, term, out=plane)
+    return out
+
+
+def conjugate(q: np.ndarray) -> np.ndarray:
+    """Inverse of planar unit quaternions ``(4, ...)`` (``rotations.conjugate``: x * -1 is -x)."""
+    out = np.empty_like(q)
+    out[0] = q[0]
+    np.negative(q[1:], out=out[1:])
+    return out
+
+
+def normalize(q: np.ndarray) -> np.ndarray:
+    """Planar unit quaternions ``(4, ...)``; a zero quaternion becomes the identity
+    (``rotations.normalize``: its sum of squares runs over the components in order, as here)."""
+    w, x, y, z = q
+    n = np.sqrt(w * w + x * x + y * y + z * z)
+    if np.all(n > 1e-12):  # then ``np.maximum(n, 1e-12)`` is ``n`` and nothing is replaced
+        return q / n
+    ident = np.zeros_like(q)
+    ident[0] = 1.0
+    return np.where(n > 1e-12, q / np.maximum(n, 1e-12), ident)
+
+
+def slerp(q0: np.ndarray, q1: np.ndarray, t: float) -> np.ndarray:
+    """``rotations.slerp`` of planar ``(4, ...)`` arrays at one ``t`` (a chain's few rows: in
+    the other layout, by ``rotations.slerp`` itself)."""
+    return planar(rot.slerp(interleaved(q0), interleaved(q1), np.full(q0.shape[1:], t)))
