@@ -38,14 +38,25 @@ def pick(p: np.ndarray, joints) -> np.ndarray:
 def multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product ``a * b`` of broadcastable planar ``(4, ...)`` arrays (``rotations.multiply``:
     each component's products summed left to right, here into its plane of the result)."""
-    out = np.empty((4,) + np.broadcast_shapes(a.shape[1:], b.shape[1:]), dtype=np.result_type(a, b))
-    term = np.empty(out.shape[1:], dtype=out.dtype)
+    shape = a.shape[1:] if a.shape == b.shape else np.broadcast_shapes(a.shape[1:], b.shape[1:])
+    out = np.empty((4,) + shape, dtype=np.result_type(a, b))
+    term = np.empty(shape, dtype=out.dtype)
+    a, b = _planes(a, shape), _planes(b, shape)
     for plane, ((i, j, _), *rest) in zip(out, _TERMS):
         np.multiply(a[i], b[j], out=plane)
         for i, j, sign in rest:
             np.multiply(a[i], b[j], out=term)
             (np.add if sign > 0 else np.subtract)(plane, term, out=plane)
     return out
+
+
+def _planes(q: np.ndarray, shape: tuple[int, ...]) -> tuple[np.ndarray, ...]:
+    """The four planes of ``q (4, ...)`` as operands of a product of shape ``shape``: one
+    quaternion as it is, but one per joint (``(4, n, 1)``) spread over the frames, as numpy
+    multiplies whole planes faster than it repeats a value along each row."""
+    if q.shape[1:] != shape and q[0].size > 1:
+        q = np.ascontiguousarray(np.broadcast_to(q, (4,) + shape))
+    return tuple(q)
 
 
 def conjugate(q: np.ndarray) -> np.ndarray:

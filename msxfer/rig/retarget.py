@@ -26,6 +26,12 @@ from .frames import bone_frames, reference_pose
 from .roles import CHAINS, SIDES, RigError, Roles, find_roles
 
 _IDENT = np.array([1.0, 0.0, 0.0, 0.0])
+SPAN = 1024  # frames mapped at a time, so that a span's arrays stay in the cache (all per frame: the same bits)
+
+
+def _spans(t: int) -> list[slice]:
+    """``SPAN``-frame slices covering ``t`` frames (one, empty, for none)."""
+    return [slice(a, min(t, a + SPAN)) for a in range(0, t, SPAN)] or [slice(0, 0)]
 
 
 @dataclass
@@ -56,36 +62,48 @@ class Rig:
         return self.roles.skeleton
 
     def onto(self, motion: Motion) -> Motion:
-        """``motion`` (on the file's skeleton) on the checkpoint's skeleton."""
+        """``motion`` (on the file's skeleton) on the checkpoint's skeleton, ``SPAN`` frames at a time."""
         hips = self.roles.joints["hips"]
-        cols, target = self.targets(motion.rotations)
         ck_sk = self.ck_skeleton
-        if self.untwist:
-            where = {int(c): k for k, c in enumerate(cols)}
-            for j in self.untwist:
-                parent = pq.interleaved(target[:, where[int(ck_sk.parents[j])]])
-                twisted = self._with_training_twist(parent, pq.interleaved(target[:, where[j]]), j)
-                target[:, where[j]] = pq.planar(twisted)
-        rotations = _locals(ck_sk, cols, target, self.fill, motion.n_frames)
+        world = self._file_world(motion.rotations)
+        rotations = np.empty((motion.n_frames, ck_sk.n_joints, 4))
+        for span in _spans(motion.n_frames):
+            cols, target = self._targets(world[..., span])
+            self._untwist(cols, target)
+            _locals(ck_sk, cols, target, self.fill, rotations[span])
         trans = np.tile(ck_sk.offsets, (motion.n_frames, 1, 1))
         # the file's origin is its floor, as the training data's is
         u = np.broadcast_to(self.u, (motion.n_frames, 4))
         trans[:, 0] = self.scale * rot.rotate(u, _positions(motion, hips))
         return Motion(ck_sk, rotations, trans, motion.frame_time)
 
-    def targets(self, rotations: np.ndarray, chains: tuple[str, ...] | None = None
-                ) -> tuple[np.ndarray, np.ndarray]:
+    def _targets(self, world: np.ndarray, chains: tuple[str, ...] | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
         """The checkpoint joints ``cols (n,)`` that have a role and the world rotations
         ``(4, n, T)`` (planar, ``msxfer.rig.planar``) ``onto`` gives them before ``untwist``, from
-        the file's local ``rotations (T, J, 4)``; of ``chains`` only when given."""
-        cols, posed = self.posed(rotations, chains)
+        the file's world rotations ``world`` (``_file_world``, or some frames of it); of ``chains``
+        only when given."""
+        cols, posed = self._posed(world, chains)
         return cols, pq.multiply(posed, pq.conjugate(_constants(self.frames_c, cols)))
+
+    def _untwist(self, cols: np.ndarray, target: np.ndarray) -> None:
+        """``target`` (``_targets``) with the ``untwist`` joints given the training data's twist, in place."""
+        where = {int(c): k for k, c in enumerate(cols)}
+        for j in self.untwist:
+            parent = pq.interleaved(target[:, where[int(self.ck_skeleton.parents[j])]])
+            twisted = self._with_training_twist(parent, pq.interleaved(target[:, where[j]]), j)
+            target[:, where[j]] = pq.planar(twisted)
 
     def posed(self, rotations: np.ndarray, chains: tuple[str, ...] | None = None
               ) -> tuple[np.ndarray, np.ndarray]:
-        """``targets`` before the checkpoint's rest bone frames: per joint ``cols (n,)``, ``u`` times
-        the file's posed bone frame, planar ``(4, n, T)`` (what the fit computes once while it
-        turns ``frames_c``).
+        """``_targets`` before the checkpoint's rest bone frames: per joint ``cols (n,)``, ``u`` times
+        the file's posed bone frame, planar ``(4, n, T)``, from its local ``rotations (T, J, 4)``
+        (what the fit computes once while it turns ``frames_c``)."""
+        return self._posed(self._file_world(rotations), chains)
+
+    def _posed(self, world: np.ndarray, chains: tuple[str, ...] | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """``posed`` from the file's world rotations ``world (4, J, T)`` (``_file_world``).
 
         Every product covers all the joints at once (one call per step, not per joint: on clips of a
         few hundred frames the calls cost more than the arithmetic), on planar arrays (picking
@@ -93,8 +111,7 @@ class Rig:
         arithmetic is the one-joint-at-a-time product's, so the bits are the same."""
         pairs = self._pairs(chains)
         joints = sorted(self.frames_f) if chains is None else sorted(self._read(pairs))
-        g_f = self._file_world(rotations)
-        bones = pq.multiply(pq.pick(g_f, joints), _constants(self.frames_f, joints))  # posed frames
+        bones = pq.multiply(pq.pick(world, joints), _constants(self.frames_f, joints))  # posed frames
         values = {j: bones[:, k] for k, j in enumerate(joints)}
         cols, frames = [], []
         for chain, kind in pairs:
@@ -161,50 +178,57 @@ class Rig:
         """``content`` with the change from ``ck_in`` to ``ck_out`` (both on the checkpoint's skeleton,
         frame by frame) applied to its own joints.
 
-        Planar throughout, and only the joints that are read: the checkpoint's chain joints and
-        the joints they hang from, the file's chain joints and their ancestors (``_file_world``,
-        as ``onto`` left them for this clip; this is its last reader, so they are let go)."""
+        Planar throughout, ``SPAN`` frames at a time, and only the joints that are read: the
+        checkpoint's chain joints and the joints they hang from, the file's chain joints and their
+        ancestors (``_file_world``, as ``onto`` left them for this clip; this is its last reader,
+        so they are let go). Joints below no chain joint keep their local rotation."""
         pairs = self._pairs()
-        d_c = self._world_change(ck_in, ck_out, pairs)
-        deltas = self._file_deltas(d_c, pairs)  # (4, T) world change per file chain joint
-        sk = self.skeleton
-        # joints below no chain joint keep their local rotation: nothing to do
-        world = self._file_world(content.rotations, keep=False)
-        self._pose = None
-        chain = np.array(sorted(deltas), dtype=np.int64)
-        # chains are unbroken paths from the hips, so the other joints a chain needs are the hips'
-        # ancestors (a root above them), whose world rotation does not change
-        new = pq.multiply(np.stack([deltas[j] for j in chain], axis=1), pq.pick(world, chain))
-        parents = sk.parents[chain]
-        above = pq.pick(world, np.maximum(parents, 0))  # the parents' world rotations, changed where they are chain joints
-        moved = np.flatnonzero(np.isin(parents, chain))
-        above[:, moved] = new[:, np.searchsorted(chain, parents[moved])]
-        local = pq.multiply(pq.conjugate(above), new)
-        out = content.rotations.copy()
-        out[:, chain] = pq.normalize(np.where((parents < 0)[:, None], new, local)).transpose(2, 1, 0)
-        return content.copy(rotations=out)
-
-    def _world_change(self, ck_in: Motion, ck_out: Motion, pairs: list[tuple[str, str]]) -> dict[int, np.ndarray]:
-        """The model's change of world rotation ``G_out G_in^-1``, planar ``(4, T)``, in the file's
-        axes, per checkpoint joint that ``_file_deltas`` reads for ``pairs``: the chain joints and
-        the joints they hang from (the forward kinematics of both clips in one pass)."""
         sk = self.ck_skeleton
         read = {c for chain, _ in pairs for c in self.ck_roles.chains[chain]}
         read |= {int(sk.parents[self.ck_roles.chains[chain][0]]) for chain, _ in pairs} - {-1}
         need = _ancestry(sk.parents, read)
-        js, t = np.flatnonzero(need), ck_out.n_frames
-        world = pq.pick(world_by_joint(np.concatenate([ck_out.rotations, ck_in.rotations]), sk.parents, need), js)
+        world = self._file_world(content.rotations, keep=False)
+        self._pose = None
+        out = content.rotations.copy()
+        for span in _spans(content.n_frames):
+            d_c = self._world_change(ck_in.rotations[span], ck_out.rotations[span], need)
+            self._changed_locals(self._file_deltas(d_c, pairs), world[..., span], out[span])
+        return content.copy(rotations=out)
+
+    def _world_change(self, q_in: np.ndarray, q_out: np.ndarray, need: np.ndarray) -> dict[int, np.ndarray]:
+        """The model's change of world rotation ``G_out G_in^-1``, planar ``(4, T)``, in the file's
+        axes, per checkpoint joint of ``need (Jc,)`` (the joints ``_file_deltas`` reads and the
+        joints above them), from local rotations ``q_in`` and ``q_out (T, Jc, 4)`` (the forward
+        kinematics of both in one pass)."""
+        js, t = np.flatnonzero(need), len(q_out)
+        world = pq.pick(world_by_joint([q_out, q_in], self.ck_skeleton.parents, need), js)
         d_c = self._in_file_axes(pq.multiply(world[..., :t], pq.conjugate(world[..., t:])))
         return {j: d_c[:, k] for k, j in enumerate(js.tolist())}
 
+    def _changed_locals(self, deltas: dict[int, np.ndarray], world: np.ndarray, out: np.ndarray) -> None:
+        """The file's chain joints' local rotations once their world rotations ``world (4, J, T)``
+        change by ``deltas`` (joint -> planar ``(4, T)``, ``_file_deltas``), written into ``out
+        (T, J, 4)``. Chains are unbroken paths from the hips, so the other joints a chain needs are
+        the hips' ancestors (a root above them), whose world rotation does not change."""
+        sk = self.skeleton
+        chain = np.array(sorted(deltas), dtype=np.int64)
+        new = pq.multiply(np.stack([deltas[j] for j in chain], axis=1), pq.pick(world, chain))
+        parents = sk.parents[chain]
+        above = pq.pick(world, np.maximum(parents, 0))  # the parents' world rotations, changed where they are chain joints
+        in_chain = np.zeros(sk.n_joints, dtype=bool)
+        in_chain[chain] = True
+        moved = np.flatnonzero((parents >= 0) & in_chain[parents])
+        above[:, moved] = new[:, np.searchsorted(chain, parents[moved])]
+        out[:, chain] = pq.normalize(_below(above, new, parents < 0)).transpose(2, 1, 0)
+
     def _in_file_axes(self, d: np.ndarray) -> np.ndarray:
         """``u^-1 d u`` of planar world changes ``d (4, n, T)``: the checkpoint's axes turned into
-        the file's. The vector part's product with ``u``'s matrix is the interleaved layout's
-        (``@`` on ``(n, T, 3)``), whose bits a planar product would not repeat."""
-        v = pq.interleaved(d[1:]) @ rot.to_matrix(self.u)
+        the file's, the vector part times ``u``'s matrix (the product ``v @ R`` of the interleaved
+        layout, here ``R^T @ v`` on the planes: one matrix product, whose bits numpy's BLAS gives
+        alike)."""
         out = np.empty_like(d)
         out[0] = d[0]
-        out[1:] = np.moveaxis(v, -1, 0)
+        out[1:] = (rot.to_matrix(self.u).T @ d[1:].reshape(3, -1)).reshape(d[1:].shape)
         return out
 
     def facing(self, motion: Motion) -> np.ndarray:
@@ -232,11 +256,17 @@ class Rig:
         return out
 
 
-def world_by_joint(rotations: np.ndarray, parents: np.ndarray, need: np.ndarray | None = None) -> np.ndarray:
+def world_by_joint(rotations, parents: np.ndarray, need: np.ndarray | None = None) -> np.ndarray:
     """World rotations ``(4, J, T)``, planar (``msxfer.rig.planar``), of local ``rotations (T, J, 4)``
-    (parents before children); with ``need (J,)`` bool, of those joints only (the others are left
+    (parents before children), or of a list of such clips of one skeleton side by side in time (T
+    their frames together); with ``need (J,)`` bool, of those joints only (the others are left
     unset). One product per depth (the same bits as one per joint)."""
-    local = np.ascontiguousarray(rotations.transpose(2, 1, 0))  # one pass: picking joints then copies rows
+    clips = [rotations] if isinstance(rotations, np.ndarray) else list(rotations)
+    local = np.empty((4, clips[0].shape[1], sum(len(c) for c in clips)), dtype=clips[0].dtype)
+    at = 0
+    for c in clips:  # one pass each: picking joints then copies rows
+        local[..., at:at + len(c)] = c.transpose(2, 1, 0)
+        at += len(c)
     world = np.empty_like(local)
     for level in _levels(tuple(int(p) for p in parents)):
         js = level if need is None else level[need[level]]
@@ -302,28 +332,40 @@ def _along(src: tuple[int, ...], values: dict[int, np.ndarray], base: np.ndarray
     return out
 
 
-def _locals(sk: Skeleton, cols: np.ndarray, target: np.ndarray, fill: np.ndarray, t: int) -> np.ndarray:
-    """Local rotations ``(T, J, 4)`` giving the joints ``cols (n,)`` the world rotations ``target
-    (4, n, T)`` (planar) and the others the local rotations ``fill (J, 4)``.
+def _locals(sk: Skeleton, cols: np.ndarray, target: np.ndarray, fill: np.ndarray, out: np.ndarray) -> None:
+    """Local rotations giving the joints ``cols (n,)`` the world rotations ``target (4, n, T)``
+    (planar) and the others the local rotations ``fill (J, 4)``, normalised, written into ``out
+    (T, J, 4)``.
 
-    The world rotations of the filled joints come one depth at a time (a child of a filled joint
-    needs its parent's); then every given joint's local rotation is one product."""
+    The world rotations of the filled joints that a given joint hangs from come one depth at a
+    time (a child of a filled joint needs its parent's); then every given joint's local rotation is
+    one product. A filled joint's rotation is the same on every frame: normalised once."""
     given = np.zeros(sk.n_joints, dtype=bool)
     given[cols] = True
+    ps = sk.parents[cols]
+    above = _ancestry(sk.parents, ps[ps >= 0]) & ~given  # the filled joints whose world rotation is read
     fill = pq.planar(fill)[:, :, None]  # (4, J, 1)
-    world = np.empty((4, sk.n_joints, t))
+    world = np.empty((4, sk.n_joints, len(out)))
     world[:, cols] = target
     for level in _levels(tuple(int(p) for p in sk.parents)):
-        rest = level[~given[level]]
+        rest = level[above[level]]
         if len(rest):
-            ps = sk.parents[rest]
-            world[:, rest] = fill[:, rest] if ps[0] < 0 else pq.multiply(pq.pick(world, ps), pq.pick(fill, rest))
-    local = np.empty_like(world)
-    local[:, ~given] = fill[:, ~given]
-    ps = sk.parents[cols]
-    inner = pq.multiply(pq.conjugate(pq.pick(world, np.maximum(ps, 0))), target)
-    local[:, cols] = np.where((ps < 0)[:, None], target, inner)
-    return np.ascontiguousarray(pq.normalize(local).transpose(2, 1, 0))
+            pr = sk.parents[rest]
+            world[:, rest] = fill[:, rest] if pr[0] < 0 else pq.multiply(pq.pick(world, pr), pq.pick(fill, rest))
+    out[:, ~given] = pq.interleaved(pq.normalize(fill[:, ~given, 0]))
+    out[:, cols] = pq.normalize(_below(pq.pick(world, np.maximum(ps, 0)), target, ps < 0)).transpose(2, 1, 0)
+
+
+def _below(parent: np.ndarray, world: np.ndarray, roots: np.ndarray) -> np.ndarray:
+    """Local rotations ``conj(parent) * world``, planar ``(4, n, T)``, of joints with world rotations
+    ``world`` whose parents have ``parent``; for the roots (``roots (n,)`` bool, their ``parent``
+    rows not read) their world rotations."""
+    inner = np.flatnonzero(~roots)
+    if len(inner) == len(roots):
+        return pq.multiply(pq.conjugate(parent), world)
+    out = world.copy()
+    out[:, inner] = pq.multiply(pq.conjugate(pq.pick(parent, inner)), pq.pick(world, inner))
+    return out
 
 
 def is_native(motion: Motion, ck_sk: Skeleton, degrees: float = 1.0) -> bool:
@@ -452,6 +494,17 @@ def _standing_rest(names: tuple[str, ...], parents: bytes, offsets: bytes
     return (roles, axes, frames_f) if ref == "rest pose" else None
 
 
+@functools.lru_cache(maxsize=64)
+def _axes_turn(ck_frame: bytes, left: bytes, up: bytes) -> np.ndarray:
+    """``u (4,)``, turning the file's axes (world ``left`` and ``up``, ``(3,)`` as bytes) into the
+    checkpoint's (its axes' ``frame()``, ``(3, 3)``): snapped axes, so a few turns serve every
+    file (read-only)."""
+    left, up = np.frombuffer(left), np.frombuffer(up)
+    u = rot.from_matrix(np.frombuffer(ck_frame).reshape(3, 3) @ np.stack([left, up, np.cross(left, up)], axis=1).T)
+    u.flags.writeable = False
+    return u
+
+
 def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: dict[str, str] | None = None,
             name: str = "file") -> Rig:
     """The mapping of ``motion``'s skeleton onto ``ck_skeleton``; ``fill (Jc, 4)`` the local
@@ -466,7 +519,7 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
         roles = find_roles(motion.skeleton, joint_map, name)
         roles, axes, frames_f, ref = _file_frames(motion, roles, name, check_upright=not joint_map)
     up, left = world_axes(motion, roles, axes)
-    u = rot.from_matrix(ck_axes.frame() @ np.stack([left, up, np.cross(left, up)], axis=1).T)
+    u = _axes_turn(ck_axes.frame().tobytes(), np.asarray(left, float).tobytes(), np.asarray(up, float).tobytes())
     fill = rot.normalize(np.asarray(fill, dtype=float))
     rig = Rig(roles, ck_roles, axes, ck_axes, u, ck_axes.leg / axes.leg, frames_f, dict(frames_c), fill, ref, up,
               ck_skeleton)
