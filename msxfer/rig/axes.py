@@ -102,18 +102,29 @@ def _angle(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
 
 
-def world_axes(motion: Motion, roles: Roles, fallback: Axes) -> tuple[np.ndarray, np.ndarray]:
+def leg_joints(roles: Roles) -> list[int]:
+    """The joints whose world positions ``world_axes`` reads: the upper legs and feet."""
+    return [roles.joints[f"{s}_{r}"] for s in SIDES for r in ("upper_leg", "foot")]
+
+
+def axes_step(n_frames: int) -> int:
+    """``world_axes`` reads every this many frames: a few hundred frames tell where the legs point."""
+    return max(1, n_frames // 256)
+
+
+def world_axes(motion: Motion, roles: Roles, fallback: Axes, positions: np.ndarray | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
     """The up and left axes ``(3,)`` of the world a clip moves in: up opposite to where its legs
     point on average (an exporter may turn Y-up bones to Z-up in the root's rotation, so the rest
     pose does not tell); left that of the rest pose when up is, else along the hips' line on the
-    first frame; snapped to file axes."""
+    first frame; snapped to file axes. ``positions``: the world positions ``(T', J, 3)`` of the
+    ``leg_joints`` on every ``axes_step``-th frame, when the caller has them."""
     if motion.n_frames == 0:
         return fallback.up, fallback.left
     j = roles.joints
-    joints = [j[f"{s}_{r}"] for s in SIDES for r in ("upper_leg", "foot")]
-    step = max(1, motion.n_frames // 256)  # a few hundred frames tell where the legs point
-    p = forward_kinematics(motion.copy(rotations=motion.rotations[::step], translations=motion.translations[::step]),
-                           joints)[1]
+    step = axes_step(motion.n_frames)
+    p = positions if positions is not None else forward_kinematics(
+        motion.copy(rotations=motion.rotations[::step], translations=motion.translations[::step]), leg_joints(roles))[1]
     legs = [p[:, j[f"{s}_foot"]] - p[:, j[f"{s}_upper_leg"]] for s in SIDES]
     down = sum((v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)).mean(axis=0) for v in legs)
     up = _snap(-down)

@@ -21,7 +21,7 @@ import numpy as np
 from .. import rotations as rot
 from ..motion import Motion, Skeleton, _levels, chain_kinematics, forward_kinematics
 from . import planar as pq
-from .axes import Axes, find_axes, rest_positions, world_axes
+from .axes import Axes, axes_step, find_axes, leg_joints, rest_positions, world_axes
 from .frames import bone_frames, reference_pose
 from .roles import CHAINS, SIDES, RigError, Roles, find_roles
 
@@ -154,25 +154,19 @@ class Rig:
 
     def _file_world(self, rotations: np.ndarray, keep: bool = True) -> np.ndarray:
         """World rotations ``(4, J, T)`` (planar) of the file's chain joints and their ancestors
-        (``_needed``; the other joints unset) for its local ``rotations (T, J, 4)``; not to be
-        written to.
+        (not the fingers and face; the other joints unset) for its local ``rotations (T, J, 4)``;
+        not to be written to.
 
-        A transfer reads them three times, all of one clip: the fit (when it reads every frame),
-        ``onto`` and ``back``. So the last ones are kept (``keep``) with a copy of the rotations
+        A transfer reads them three times, all of one clip: the fit (when it reads every frame;
+        ``fit_rig`` leaves its own here), ``onto`` and ``back``. So the last ones are kept (``keep``) with a copy of the rotations
         they are of, and given again only for rotations equal to those: a clip changed in between
         is computed afresh."""
         if self._pose is not None and self._pose[0].shape == rotations.shape and np.array_equal(self._pose[0], rotations):
             return self._pose[1]
-        world = world_by_joint(rotations, self.skeleton.parents, self._needed())
-        world.flags.writeable = False
+        world = _chain_world(self.skeleton, self.frames_f, rotations)
         if keep:
             self._pose = (rotations.copy(), world)
         return world
-
-    def _needed(self, joints=None) -> np.ndarray:
-        """``(J,)`` bool: ``joints`` (default: the chain joints) and their ancestors (not the
-        fingers and face)."""
-        return _ancestry(self.skeleton.parents, self.frames_f if joints is None else joints)
 
     def back(self, content: Motion, ck_in: Motion, ck_out: Motion) -> Motion:
         """``content`` with the change from ``ck_in`` to ``ck_out`` (both on the checkpoint's skeleton,
@@ -275,6 +269,32 @@ def world_by_joint(rotations, parents: np.ndarray, need: np.ndarray | None = Non
         ps = parents[js]
         world[:, js] = pq.pick(local, js) if ps[0] < 0 else pq.multiply(pq.pick(world, ps), pq.pick(local, js))  # the roots first
     return world
+
+
+def _chain_world(sk: Skeleton, frames_f: dict[int, np.ndarray], rotations: np.ndarray) -> np.ndarray:
+    """``Rig._file_world`` of a file skeleton ``sk`` whose chain joints are ``frames_f``'s keys
+    (read-only)."""
+    world = world_by_joint(rotations, sk.parents, _ancestry(sk.parents, frames_f))
+    world.flags.writeable = False
+    return world
+
+
+def _world_positions(world: np.ndarray, translations: np.ndarray, parents: np.ndarray, joints) -> np.ndarray:
+    """World positions ``(T, J, 3)`` of ``joints`` and their ancestors (the others unset), from the
+    world rotations ``world (4, J, T)`` (planar) of those ancestors and the local ``translations
+    (T, J, 3)``: ``chain_kinematics``'s sums of rotated offsets, one depth at a time (the same bits)."""
+    need = _ancestry(parents, joints)
+    pos = np.empty(translations.shape)
+    for level in _levels(tuple(int(p) for p in parents)):
+        js = level[need[level]]
+        if not len(js):
+            continue
+        ps = parents[js]
+        if ps[0] < 0:  # the roots
+            pos[:, js] = translations[:, js]
+        else:
+            pos[:, js] = pos[:, ps] + rot.rotate(pq.interleaved(pq.pick(world, ps)).transpose(1, 0, 2), translations[:, js])
+    return pos
 
 
 def _positions(motion: Motion, j: int) -> np.ndarray:
@@ -518,13 +538,18 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
     else:
         roles = find_roles(motion.skeleton, joint_map, name)
         roles, axes, frames_f, ref = _file_frames(motion, roles, name, check_upright=not joint_map)
-    up, left = world_axes(motion, roles, axes)
+    # the frames ``world_axes`` reads tell how the elbows bend and twist too: their forward
+    # kinematics serves both (and ``onto``, when they are every frame)
+    frames = slice(None, None, axes_step(motion.n_frames))
+    q = motion.rotations[frames]
+    world = _chain_world(motion.skeleton, frames_f, q)
+    legs = _world_positions(world, motion.translations[frames], motion.skeleton.parents, leg_joints(roles))
+    up, left = world_axes(motion, roles, axes, legs)
     u = _axes_turn(ck_axes.frame().tobytes(), np.asarray(left, float).tobytes(), np.asarray(up, float).tobytes())
     fill = rot.normalize(np.asarray(fill, dtype=float))
     rig = Rig(roles, ck_roles, axes, ck_axes, u, ck_axes.leg / axes.leg, frames_f, dict(frames_c), fill, ref, up,
-              ck_skeleton)
-    step = max(1, motion.n_frames // 256)  # a few hundred frames tell how the elbows bend and twist
-    arms = rig.posed(motion.rotations[::step], ARMS)
+              ck_skeleton, _pose=(q.copy(), world))
+    arms = rig.posed(q, ARMS)
     local = forearm_locals(rig, arms)
     if align_hinges(rig, local):  # the arms' checkpoint frames turned: the forearms read anew
         local = forearm_locals(rig, arms)
