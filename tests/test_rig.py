@@ -295,3 +295,47 @@ def test_joints_without_a_role_are_held_when_the_checkpoint_was_trained_so(walk,
     assert np.array_equal(mapped.x[ch].numpy(), native.x[ch].numpy())  # what the model reads there no longer differs
     out = transfer(walk, style_from_bank("old", held_ck), held_ck)
     assert np.abs(np.abs(np.sum(out.rotations[:, fingers] * walk.rotations[:, fingers], -1)) - 1).max() < 1e-9
+
+
+def test_planar_quaternions_give_the_bits_of_msxfer_rotations():
+    """``msxfer.rig.planar`` repeats ``msxfer.rotations``' arithmetic term for term on (4, ...)
+    arrays: products (whole, per joint constant, one quaternion), inverses, normalising (zeros
+    too) and slerp give the same bits."""
+    from msxfer import rotations as rot
+    from msxfer.rig import planar as pq
+
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(size=(5, 70, 4)), rng.normal(size=(5, 70, 4))
+    a[0, :4] = 0.0
+    c, u = rng.normal(size=(5, 1, 4)), rng.normal(size=4)
+    p = pq.planar
+    assert np.array_equal(pq.interleaved(pq.multiply(p(a), p(b))), rot.multiply(a, b))
+    assert np.array_equal(pq.interleaved(pq.multiply(p(a), p(c))), rot.multiply(a, c))
+    assert np.array_equal(pq.interleaved(pq.multiply(u[:, None, None], p(b))), rot.multiply(u, b))
+    assert np.array_equal(pq.interleaved(pq.conjugate(p(a))), rot.conjugate(a))
+    assert np.array_equal(pq.interleaved(pq.normalize(p(a))), rot.normalize(a))
+    q0, q1 = rot.normalize(a[1]), rot.normalize(b[1])
+    assert np.array_equal(pq.interleaved(pq.slerp(p(q0), p(q1), 0.3)), rot.slerp(q0, q1, np.full(70, 0.3)))
+    assert np.array_equal(pq.interleaved(pq.pick(p(a), [3, 1])), a[[3, 1]])
+
+
+def test_a_clip_changed_between_onto_and_back_is_read_afresh(walk, ck):
+    """The file's forward kinematics that the fit and ``onto`` leave for ``back`` serve only the
+    rotations they are of: a clip changed in place in between is mapped back as with nothing kept
+    (``back`` lets them go), and a clip mapped in spans of frames is mapped as in one."""
+    from msxfer.rig import retarget
+
+    m = reexpress(walk, names="mixamo", axes="apose", scale=7.0)
+    rig = checkpoint_rig(m, ck)
+    on_ck = rig.onto(m)
+    m.rotations[5:9] = m.rotations[40:44]  # in place, after onto
+    changed = rig.back(m, on_ck, on_ck)
+    assert rig._pose is None
+    assert np.array_equal(changed.rotations, rig.back(m, on_ck, on_ck).rotations)
+    spans, retarget.SPAN = retarget.SPAN, 100
+    try:
+        short = rig.onto(m), rig.back(m, on_ck, on_ck)
+    finally:
+        retarget.SPAN = spans
+    assert np.array_equal(short[0].rotations, rig.onto(m).rotations)
+    assert np.array_equal(short[1].rotations, changed.rotations)

@@ -158,11 +158,12 @@ class Rig:
         not to be written to.
 
         A transfer reads them three times, all of one clip: the fit (when it reads every frame;
-        ``fit_rig`` leaves its own here), ``onto`` and ``back``. So the last ones are kept (``keep``) with a copy of the rotations
-        they are of, and given again only for rotations equal to those: a clip changed in between
-        is computed afresh."""
-        if self._pose is not None and self._pose[0].shape == rotations.shape and np.array_equal(self._pose[0], rotations):
-            return self._pose[1]
+        ``fit_rig`` leaves its own here), ``onto`` and ``back``. So the last ones are kept
+        (``keep``) with a copy of the rotations they are of, and given again only for rotations
+        equal to those: a clip changed in between is computed afresh."""
+        kept = self._pose
+        if kept is not None and kept[0].shape == rotations.shape and np.array_equal(kept[0], rotations):
+            return kept[1]
         world = _chain_world(self.skeleton, self.frames_f, rotations)
         if keep:
             self._pose = (rotations.copy(), world)
@@ -208,7 +209,8 @@ class Rig:
         chain = np.array(sorted(deltas), dtype=np.int64)
         new = pq.multiply(np.stack([deltas[j] for j in chain], axis=1), pq.pick(world, chain))
         parents = sk.parents[chain]
-        above = pq.pick(world, np.maximum(parents, 0))  # the parents' world rotations, changed where they are chain joints
+        # the parents' world rotations, changed where they are chain joints
+        above = pq.pick(world, np.maximum(parents, 0))
         in_chain = np.zeros(sk.n_joints, dtype=bool)
         in_chain[chain] = True
         moved = np.flatnonzero((parents >= 0) & in_chain[parents])
@@ -267,7 +269,8 @@ def world_by_joint(rotations, parents: np.ndarray, need: np.ndarray | None = Non
         if not len(js):
             continue
         ps = parents[js]
-        world[:, js] = pq.pick(local, js) if ps[0] < 0 else pq.multiply(pq.pick(world, ps), pq.pick(local, js))  # the roots first
+        # the roots first
+        world[:, js] = pq.pick(local, js) if ps[0] < 0 else pq.multiply(pq.pick(world, ps), pq.pick(local, js))
     return world
 
 
@@ -293,7 +296,8 @@ def _world_positions(world: np.ndarray, translations: np.ndarray, parents: np.nd
         if ps[0] < 0:  # the roots
             pos[:, js] = translations[:, js]
         else:
-            pos[:, js] = pos[:, ps] + rot.rotate(pq.interleaved(pq.pick(world, ps)).transpose(1, 0, 2), translations[:, js])
+            parent = pq.interleaved(pq.pick(world, ps)).transpose(1, 0, 2)
+            pos[:, js] = pos[:, ps] + rot.rotate(parent, translations[:, js])
     return pos
 
 
