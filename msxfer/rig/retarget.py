@@ -14,17 +14,24 @@ joint keeps its local rotation. Translations (root path, bone lengths) are never
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from .. import rotations as rot
-from ..motion import Motion, Skeleton, _levels, forward_kinematics
-from .axes import Axes, find_axes, rest_positions, world_axes
+from ..motion import Motion, Skeleton, _levels, chain_kinematics, forward_kinematics
+from . import planar as pq
+from .axes import Axes, axes_step, find_axes, leg_joints, rest_positions, world_axes
 from .frames import bone_frames, reference_pose
 from .roles import CHAINS, SIDES, RigError, Roles, find_roles
 
 _IDENT = np.array([1.0, 0.0, 0.0, 0.0])
+SPAN = 1024  # frames mapped at a time, so that a span's arrays stay in the cache (all per frame: the same bits)
+
+
+def _spans(t: int) -> list[slice]:
+    """``SPAN``-frame slices covering ``t`` frames (one, empty, for none)."""
+    return [slice(a, min(t, a + SPAN)) for a in range(0, t, SPAN)] or [slice(0, 0)]
 
 
 @dataclass
@@ -32,7 +39,8 @@ class Rig:
     """How one file skeleton maps onto a checkpoint's. ``u (4,)`` turns file axes into the
     checkpoint's; ``scale`` file units -> checkpoint units; ``frames_f``/``frames_c``: per chain
     joint its bone frame in joint coordinates (file) and world rest coordinates (checkpoint);
-    ``fill (Jc, 4)``: local rotations for checkpoint joints the file lacks."""
+    ``fill (Jc, 4)``: local rotations for checkpoint joints the file lacks. ``_pose``: the last
+    clip's world rotations (``_file_world``), which the fit, ``onto`` and ``back`` all read."""
 
     roles: Roles
     ck_roles: Roles
@@ -47,57 +55,70 @@ class Rig:
     up: np.ndarray  # (3,) the file's world up axis (``axes.world_axes``)
     ck_skeleton: Skeleton
     untwist: tuple[int, ...] = ()  # checkpoint joints given the training data's twist (``untwist_forearms``)
+    _pose: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
 
     @property
     def skeleton(self) -> Skeleton:
         return self.roles.skeleton
 
     def onto(self, motion: Motion) -> Motion:
-        """``motion`` (on the file's skeleton) on the checkpoint's skeleton."""
+        """``motion`` (on the file's skeleton) on the checkpoint's skeleton, ``SPAN`` frames at a time."""
         hips = self.roles.joints["hips"]
-        cols, target = self.targets(motion.rotations)
         ck_sk = self.ck_skeleton
-        if self.untwist:
-            where = {int(c): k for k, c in enumerate(cols)}
-            for j in self.untwist:
-                parent = target[where[int(ck_sk.parents[j])]]
-                target[where[j]] = self._with_training_twist(parent, target[where[j]], j)
-        rotations = _locals(ck_sk, cols, target, self.fill, motion.n_frames)
+        world = self._file_world(motion.rotations)
+        rotations = np.empty((motion.n_frames, ck_sk.n_joints, 4))
+        for span in _spans(motion.n_frames):
+            cols, target = self._targets(world[..., span])
+            self._untwist(cols, target)
+            _locals(ck_sk, cols, target, self.fill, rotations[span])
         trans = np.tile(ck_sk.offsets, (motion.n_frames, 1, 1))
         # the file's origin is its floor, as the training data's is
         u = np.broadcast_to(self.u, (motion.n_frames, 4))
-        trans[:, 0] = self.scale * rot.rotate(u, forward_kinematics(motion, [hips])[1][:, hips])
+        trans[:, 0] = self.scale * rot.rotate(u, _positions(motion, hips))
         return Motion(ck_sk, rotations, trans, motion.frame_time)
 
-    def targets(self, rotations: np.ndarray, chains: tuple[str, ...] | None = None
-                ) -> tuple[np.ndarray, np.ndarray]:
+    def _targets(self, world: np.ndarray, chains: tuple[str, ...] | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
         """The checkpoint joints ``cols (n,)`` that have a role and the world rotations
-        ``(n, T, 4)`` (joint-major) ``onto`` gives them before ``untwist``, from the file's local
-        ``rotations (T, J, 4)``; of ``chains`` only when given."""
-        cols, posed = self.posed(rotations, chains)
-        return cols, rot.multiply(posed, rot.conjugate(np.stack([self.frames_c[c] for c in cols]))[:, None])
+        ``(4, n, T)`` (planar, ``msxfer.rig.planar``) ``onto`` gives them before ``untwist``, from
+        the file's world rotations ``world`` (``_file_world``, or some frames of it); of ``chains``
+        only when given."""
+        cols, posed = self._posed(world, chains)
+        return cols, pq.multiply(posed, pq.conjugate(_constants(self.frames_c, cols)))
+
+    def _untwist(self, cols: np.ndarray, target: np.ndarray) -> None:
+        """``target`` (``_targets``) with the ``untwist`` joints given the training data's twist, in place."""
+        where = {int(c): k for k, c in enumerate(cols)}
+        for j in self.untwist:
+            parent = pq.interleaved(target[:, where[int(self.ck_skeleton.parents[j])]])
+            twisted = self._with_training_twist(parent, pq.interleaved(target[:, where[j]]), j)
+            target[:, where[j]] = pq.planar(twisted)
 
     def posed(self, rotations: np.ndarray, chains: tuple[str, ...] | None = None
               ) -> tuple[np.ndarray, np.ndarray]:
-        """``targets`` before the checkpoint's rest bone frames: per joint ``cols (n,)``, ``u`` times
-        the file's posed bone frame ``(n, T, 4)`` (what the fit computes once while it turns
-        ``frames_c``).
+        """``_targets`` before the checkpoint's rest bone frames: per joint ``cols (n,)``, ``u`` times
+        the file's posed bone frame, planar ``(4, n, T)``, from its local ``rotations (T, J, 4)``
+        (what the fit computes once while it turns ``frames_c``)."""
+        return self._posed(self._file_world(rotations), chains)
+
+    def _posed(self, world: np.ndarray, chains: tuple[str, ...] | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """``posed`` from the file's world rotations ``world (4, J, T)`` (``_file_world``).
 
         Every product covers all the joints at once (one call per step, not per joint: on clips of a
-        few hundred frames the calls cost more than the arithmetic), on joint-major arrays (picking
-        joints copies whole blocks); each element's arithmetic is the one-joint-at-a-time
-        product's, so the bits are the same."""
+        few hundred frames the calls cost more than the arithmetic), on planar arrays (picking
+        joints copies whole blocks, and each component is a contiguous plane); each element's
+        arithmetic is the one-joint-at-a-time product's, so the bits are the same."""
         pairs = self._pairs(chains)
         joints = sorted(self.frames_f) if chains is None else sorted(self._read(pairs))
-        g_f = world_by_joint(rotations, self.skeleton.parents, self._needed(joints))
-        bones = rot.multiply(g_f[joints], np.stack([self.frames_f[j] for j in joints])[:, None])  # posed frames
-        values = dict(zip(joints, bones))
+        bones = pq.multiply(pq.pick(world, joints), _constants(self.frames_f, joints))  # posed frames
+        values = {j: bones[:, k] for k, j in enumerate(joints)}
         cols, frames = [], []
         for chain, kind in pairs:
             c_joints, f_joints = self.ck_roles.chains[chain], self.roles.chains[chain]
             cols += c_joints
             frames += _along(f_joints, values, _base(self.roles, chain, values), len(c_joints), kind)
-        return np.array(cols, dtype=np.int64), rot.multiply(self.u, np.stack(frames))
+        return np.array(cols, dtype=np.int64), pq.multiply(self.u[:, None, None], np.stack(frames, axis=1))
 
     def _pairs(self, chains: tuple[str, ...] | None = None) -> list[tuple[str, str]]:
         """(chain, kind) of the chains (of ``chains`` when given) both skeletons have."""
@@ -131,40 +152,80 @@ class Rig:
         swing = rot.multiply(local, rot.conjugate(twist_about(local, axis)))
         return rot.multiply(parent, rot.multiply(swing, twist_about(self.fill[j], axis)))
 
-    def _needed(self, joints=None) -> np.ndarray:
-        """``(J,)`` bool: ``joints`` (default: the chain joints) and their ancestors (not the
-        fingers and face)."""
-        return _ancestry(self.skeleton.parents, self.frames_f if joints is None else joints)
+    def _file_world(self, rotations: np.ndarray, keep: bool = True) -> np.ndarray:
+        """World rotations ``(4, J, T)`` (planar) of the file's chain joints and their ancestors
+        (not the fingers and face; the other joints unset) for its local ``rotations (T, J, 4)``;
+        not to be written to.
+
+        A transfer reads them three times, all of one clip: the fit (when it reads every frame;
+        ``fit_rig`` leaves its own here), ``onto`` and ``back``. So the last ones are kept
+        (``keep``) with a copy of the rotations they are of, and given again only for rotations
+        equal to those: a clip changed in between is computed afresh."""
+        kept = self._pose
+        if kept is not None and kept[0].shape == rotations.shape and np.array_equal(kept[0], rotations):
+            return kept[1]
+        world = _chain_world(self.skeleton, self.frames_f, rotations)
+        if keep:
+            self._pose = (rotations.copy(), world)
+        return world
 
     def back(self, content: Motion, ck_in: Motion, ck_out: Motion) -> Motion:
         """``content`` with the change from ``ck_in`` to ``ck_out`` (both on the checkpoint's skeleton,
         frame by frame) applied to its own joints.
 
-        Joint-major throughout, and only the joints that are read: the checkpoint's chain joints
-        and the joints they hang from, the file's chain joints and their ancestors."""
+        Planar throughout, ``SPAN`` frames at a time, and only the joints that are read: the
+        checkpoint's chain joints and the joints they hang from, the file's chain joints and their
+        ancestors (``_file_world``, as ``onto`` left them for this clip; this is its last reader,
+        so they are let go). Joints below no chain joint keep their local rotation."""
         pairs = self._pairs()
-        read_c = {c for chain, _ in pairs for c in self.ck_roles.chains[chain]}
-        read_c |= {int(self.ck_skeleton.parents[self.ck_roles.chains[chain][0]]) for chain, _ in pairs} - {-1}
-        need_c = _ancestry(self.ck_skeleton.parents, read_c)
-        js = np.flatnonzero(need_c)
-        parents_c = self.ck_skeleton.parents
-        d_c = rot.multiply(world_by_joint(ck_out.rotations, parents_c, need_c)[js],
-                           rot.conjugate(world_by_joint(ck_in.rotations, parents_c, need_c)[js]))  # world change
-        d_c = np.concatenate([d_c[..., :1], d_c[..., 1:] @ rot.to_matrix(self.u)], axis=-1)  # u^-1 d u: file axes
-        deltas = self._file_deltas(dict(zip(js.tolist(), d_c)), pairs)  # (T, 4) world change per file chain joint
-        sk = self.skeleton
-        need = self._needed()  # joints below no chain joint keep their local rotation: nothing to do
-        world = world_by_joint(content.rotations, sk.parents, need)
-        chain = np.array(sorted(deltas), dtype=np.int64)
-        # chains are unbroken paths from the hips, so the other joints a chain needs are the hips'
-        # ancestors (a root above them), whose world rotation does not change
-        new = rot.multiply(np.stack([deltas[j] for j in chain]), world[chain])
-        world[chain] = new
-        parents = sk.parents[chain]
-        local = rot.multiply(rot.conjugate(world[np.maximum(parents, 0)]), new)
+        sk = self.ck_skeleton
+        read = {c for chain, _ in pairs for c in self.ck_roles.chains[chain]}
+        read |= {int(sk.parents[self.ck_roles.chains[chain][0]]) for chain, _ in pairs} - {-1}
+        need = _ancestry(sk.parents, read)
+        world = self._file_world(content.rotations, keep=False)
+        self._pose = None
         out = content.rotations.copy()
-        out[:, chain] = rot.normalize(np.where((parents < 0)[:, None, None], new, local)).transpose(1, 0, 2)
+        for span in _spans(content.n_frames):
+            d_c = self._world_change(ck_in.rotations[span], ck_out.rotations[span], need)
+            self._changed_locals(self._file_deltas(d_c, pairs), world[..., span], out[span])
         return content.copy(rotations=out)
+
+    def _world_change(self, q_in: np.ndarray, q_out: np.ndarray, need: np.ndarray) -> dict[int, np.ndarray]:
+        """The model's change of world rotation ``G_out G_in^-1``, planar ``(4, T)``, in the file's
+        axes, per checkpoint joint of ``need (Jc,)`` (the joints ``_file_deltas`` reads and the
+        joints above them), from local rotations ``q_in`` and ``q_out (T, Jc, 4)`` (the forward
+        kinematics of both in one pass)."""
+        js, t = np.flatnonzero(need), len(q_out)
+        world = pq.pick(world_by_joint([q_out, q_in], self.ck_skeleton.parents, need), js)
+        d_c = self._in_file_axes(pq.multiply(world[..., :t], pq.conjugate(world[..., t:])))
+        return {j: d_c[:, k] for k, j in enumerate(js.tolist())}
+
+    def _changed_locals(self, deltas: dict[int, np.ndarray], world: np.ndarray, out: np.ndarray) -> None:
+        """The file's chain joints' local rotations once their world rotations ``world (4, J, T)``
+        change by ``deltas`` (joint -> planar ``(4, T)``, ``_file_deltas``), written into ``out
+        (T, J, 4)``. Chains are unbroken paths from the hips, so the other joints a chain needs are
+        the hips' ancestors (a root above them), whose world rotation does not change."""
+        sk = self.skeleton
+        chain = np.array(sorted(deltas), dtype=np.int64)
+        new = pq.multiply(np.stack([deltas[j] for j in chain], axis=1), pq.pick(world, chain))
+        parents = sk.parents[chain]
+        # the parents' world rotations, changed where they are chain joints
+        above = pq.pick(world, np.maximum(parents, 0))
+        in_chain = np.zeros(sk.n_joints, dtype=bool)
+        in_chain[chain] = True
+        moved = np.flatnonzero((parents >= 0) & in_chain[parents])
+        above[:, moved] = new[:, np.searchsorted(chain, parents[moved])]
+        out[:, chain] = pq.normalize(_below(above, new, parents < 0)).transpose(2, 1, 0)
+
+    def _in_file_axes(self, d: np.ndarray) -> np.ndarray:
+        """``u^-1 d u`` of planar world changes ``d (4, n, T)``: the checkpoint's axes turned into
+        the file's, the vector part times ``u``'s matrix (the product ``v @ R`` of the interleaved
+        layout, here ``R^T @ v`` on the planes: one matrix product, whose bits numpy's BLAS gives
+        alike)."""
+        out = np.empty_like(d)
+        out[0] = d[0]
+        out[1:] = (rot.to_matrix(self.u).T @ d[1:].reshape(3, -1)).reshape(d[1:].shape)
+        return out
 
     def facing(self, motion: Motion) -> np.ndarray:
         """The file's heading ``(T, 4)``: the twist about its up axis of its hips' orientation, read
@@ -179,8 +240,9 @@ class Rig:
         return rot.normalize(twist * np.where(twist[:, :1] < 0, -1.0, 1.0))
 
     def _file_deltas(self, d_c: dict[int, np.ndarray], pairs: list[tuple[str, str]]) -> dict[int, np.ndarray]:
-        """World change ``(T, 4)`` per file chain joint, from the checkpoint's ``d_c`` (joint ->
-        ``(T, 4)``, its chain joints and the joints they hang from) along ``pairs`` (``_pairs``)."""
+        """World change, planar ``(4, T)``, per file chain joint, from the checkpoint's ``d_c``
+        (joint -> ``(4, T)``, its chain joints and the joints they hang from) along ``pairs``
+        (``_pairs``)."""
         out: dict[int, np.ndarray] = {}
         for chain, kind in pairs:
             c_joints, f_joints = self.ck_roles.chains[chain], self.roles.chains[chain]
@@ -190,19 +252,67 @@ class Rig:
         return out
 
 
-def world_by_joint(rotations: np.ndarray, parents: np.ndarray, need: np.ndarray | None = None) -> np.ndarray:
-    """World rotations ``(J, T, 4)``, joint-major, of local ``rotations (T, J, 4)`` (parents before
-    children); with ``need (J,)`` bool, of those joints only (the others are left unset). One
-    product per depth (the same bits as one per joint)."""
-    local = np.ascontiguousarray(rotations.transpose(1, 0, 2))
+def world_by_joint(rotations, parents: np.ndarray, need: np.ndarray | None = None) -> np.ndarray:
+    """World rotations ``(4, J, T)``, planar (``msxfer.rig.planar``), of local ``rotations (T, J, 4)``
+    (parents before children), or of a list of such clips of one skeleton side by side in time (T
+    their frames together); with ``need (J,)`` bool, of those joints only (the others are left
+    unset). One product per depth (the same bits as one per joint)."""
+    clips = [rotations] if isinstance(rotations, np.ndarray) else list(rotations)
+    local = np.empty((4, clips[0].shape[1], sum(len(c) for c in clips)), dtype=clips[0].dtype)
+    at = 0
+    for c in clips:  # one pass each: picking joints then copies rows
+        local[..., at:at + len(c)] = c.transpose(2, 1, 0)
+        at += len(c)
     world = np.empty_like(local)
     for level in _levels(tuple(int(p) for p in parents)):
         js = level if need is None else level[need[level]]
         if not len(js):
             continue
         ps = parents[js]
-        world[js] = local[js] if ps[0] < 0 else rot.multiply(world[ps], local[js])  # the roots first
+        # the roots first
+        world[:, js] = pq.pick(local, js) if ps[0] < 0 else pq.multiply(pq.pick(world, ps), pq.pick(local, js))
     return world
+
+
+def _chain_world(sk: Skeleton, frames_f: dict[int, np.ndarray], rotations: np.ndarray) -> np.ndarray:
+    """``Rig._file_world`` of a file skeleton ``sk`` whose chain joints are ``frames_f``'s keys
+    (read-only)."""
+    world = world_by_joint(rotations, sk.parents, _ancestry(sk.parents, frames_f))
+    world.flags.writeable = False
+    return world
+
+
+def _world_positions(world: np.ndarray, translations: np.ndarray, parents: np.ndarray, joints) -> np.ndarray:
+    """World positions ``(T, J, 3)`` of ``joints`` and their ancestors (the others unset), from the
+    world rotations ``world (4, J, T)`` (planar) of those ancestors and the local ``translations
+    (T, J, 3)``: ``chain_kinematics``'s sums of rotated offsets, one depth at a time (the same bits)."""
+    need = _ancestry(parents, joints)
+    pos = np.empty(translations.shape)
+    for level in _levels(tuple(int(p) for p in parents)):
+        js = level[need[level]]
+        if not len(js):
+            continue
+        ps = parents[js]
+        if ps[0] < 0:  # the roots
+            pos[:, js] = translations[:, js]
+        else:
+            parent = pq.interleaved(pq.pick(world, ps)).transpose(1, 0, 2)
+            pos[:, js] = pos[:, ps] + rot.rotate(parent, translations[:, js])
+    return pos
+
+
+def _positions(motion: Motion, j: int) -> np.ndarray:
+    """World positions ``(T, 3)`` of joint ``j``: a root's are its translations, as
+    ``chain_kinematics`` gives them."""
+    if motion.skeleton.parents[j] < 0:
+        return motion.translations[:, j]
+    return chain_kinematics(motion, [j], rotations=False)[1][:, j]
+
+
+def _constants(values: dict[int, np.ndarray], joints) -> np.ndarray:
+    """``(4, n, 1)``: the quaternions ``values[j] (4,)`` of ``joints``, planar, one per joint for
+    every frame."""
+    return np.stack([values[j] for j in joints], axis=1)[:, :, None]
 
 
 def _ancestry(parents: np.ndarray, joints) -> np.ndarray:
@@ -223,7 +333,8 @@ def _base(roles: Roles, chain: str, values: dict[int, np.ndarray]) -> np.ndarray
 
 def _along(src: tuple[int, ...], values: dict[int, np.ndarray], base: np.ndarray | None, m: int,
            kind: str) -> list[np.ndarray]:
-    """``m`` rotations ``(T, 4)`` spread along a chain of ``n = len(src)`` joints with ``values``.
+    """``m`` rotations, planar ``(4, T)``, spread along a chain of ``n = len(src)`` joints with
+    ``values`` (planar too).
 
     A limb segment gives its first joint's value to all ``m``. A bend chain is read at the tops
     of ``m`` equal parts: the k-th at ``(k + 1) n / m`` joints from its base, slerped between the
@@ -241,31 +352,44 @@ def _along(src: tuple[int, ...], values: dict[int, np.ndarray], base: np.ndarray
         if w >= 1.0 or lo_value is None:
             out.append(values[src[hi - 1]])
         else:
-            out.append(rot.slerp(lo_value, values[src[hi - 1]], np.full(lo_value.shape[:-1], w)))
+            out.append(pq.slerp(lo_value, values[src[hi - 1]], w))
     return out
 
 
-def _locals(sk: Skeleton, cols: np.ndarray, target: np.ndarray, fill: np.ndarray, t: int) -> np.ndarray:
-    """Local rotations ``(T, J, 4)`` giving the joints ``cols (n,)`` the world rotations ``target
-    (n, T, 4)`` and the others the local rotations ``fill (J, 4)``.
+def _locals(sk: Skeleton, cols: np.ndarray, target: np.ndarray, fill: np.ndarray, out: np.ndarray) -> None:
+    """Local rotations giving the joints ``cols (n,)`` the world rotations ``target (4, n, T)``
+    (planar) and the others the local rotations ``fill (J, 4)``, normalised, written into ``out
+    (T, J, 4)``.
 
-    The world rotations of the filled joints come one depth at a time (a child of a filled joint
-    needs its parent's); then every given joint's local rotation is one product."""
+    The world rotations of the filled joints that a given joint hangs from come one depth at a
+    time (a child of a filled joint needs its parent's); then every given joint's local rotation is
+    one product. A filled joint's rotation is the same on every frame: normalised once."""
     given = np.zeros(sk.n_joints, dtype=bool)
     given[cols] = True
-    world = np.empty((sk.n_joints, t, 4))
-    world[cols] = target
-    for level in _levels(tuple(int(p) for p in sk.parents)):
-        rest = level[~given[level]]
-        if len(rest):
-            ps = sk.parents[rest]
-            world[rest] = fill[rest][:, None] if ps[0] < 0 else rot.multiply(world[ps], fill[rest][:, None])
-    local = np.empty_like(world)
-    local[~given] = fill[~given][:, None]
     ps = sk.parents[cols]
-    inner = rot.multiply(rot.conjugate(world[np.maximum(ps, 0)]), target)
-    local[cols] = np.where((ps < 0)[:, None, None], target, inner)
-    return np.ascontiguousarray(rot.normalize(local).transpose(1, 0, 2))
+    above = _ancestry(sk.parents, ps[ps >= 0]) & ~given  # the filled joints whose world rotation is read
+    fill = pq.planar(fill)[:, :, None]  # (4, J, 1)
+    world = np.empty((4, sk.n_joints, len(out)))
+    world[:, cols] = target
+    for level in _levels(tuple(int(p) for p in sk.parents)):
+        rest = level[above[level]]
+        if len(rest):
+            pr = sk.parents[rest]
+            world[:, rest] = fill[:, rest] if pr[0] < 0 else pq.multiply(pq.pick(world, pr), pq.pick(fill, rest))
+    out[:, ~given] = pq.interleaved(pq.normalize(fill[:, ~given, 0]))
+    out[:, cols] = pq.normalize(_below(pq.pick(world, np.maximum(ps, 0)), target, ps < 0)).transpose(2, 1, 0)
+
+
+def _below(parent: np.ndarray, world: np.ndarray, roots: np.ndarray) -> np.ndarray:
+    """Local rotations ``conj(parent) * world``, planar ``(4, n, T)``, of joints with world rotations
+    ``world`` whose parents have ``parent``; for the roots (``roots (n,)`` bool, their ``parent``
+    rows not read) their world rotations."""
+    inner = np.flatnonzero(~roots)
+    if len(inner) == len(roots):
+        return pq.multiply(pq.conjugate(parent), world)
+    out = world.copy()
+    out[:, inner] = pq.multiply(pq.conjugate(pq.pick(parent, inner)), pq.pick(world, inner))
+    return out
 
 
 def is_native(motion: Motion, ck_sk: Skeleton, degrees: float = 1.0) -> bool:
@@ -394,6 +518,17 @@ def _standing_rest(names: tuple[str, ...], parents: bytes, offsets: bytes
     return (roles, axes, frames_f) if ref == "rest pose" else None
 
 
+@functools.lru_cache(maxsize=64)
+def _axes_turn(ck_frame: bytes, left: bytes, up: bytes) -> np.ndarray:
+    """``u (4,)``, turning the file's axes (world ``left`` and ``up``, ``(3,)`` as bytes) into the
+    checkpoint's (its axes' ``frame()``, ``(3, 3)``): snapped axes, so a few turns serve every
+    file (read-only)."""
+    left, up = np.frombuffer(left), np.frombuffer(up)
+    u = rot.from_matrix(np.frombuffer(ck_frame).reshape(3, 3) @ np.stack([left, up, np.cross(left, up)], axis=1).T)
+    u.flags.writeable = False
+    return u
+
+
 def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: dict[str, str] | None = None,
             name: str = "file") -> Rig:
     """The mapping of ``motion``'s skeleton onto ``ck_skeleton``; ``fill (Jc, 4)`` the local
@@ -407,15 +542,22 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
     else:
         roles = find_roles(motion.skeleton, joint_map, name)
         roles, axes, frames_f, ref = _file_frames(motion, roles, name, check_upright=not joint_map)
-    up, left = world_axes(motion, roles, axes)
-    u = rot.from_matrix(ck_axes.frame() @ np.stack([left, up, np.cross(left, up)], axis=1).T)
+    # the frames ``world_axes`` reads tell how the elbows bend and twist too: their forward
+    # kinematics serves both (and ``onto``, when they are every frame)
+    frames = slice(None, None, axes_step(motion.n_frames))
+    q = motion.rotations[frames]
+    world = _chain_world(motion.skeleton, frames_f, q)
+    legs = _world_positions(world, motion.translations[frames], motion.skeleton.parents, leg_joints(roles))
+    up, left = world_axes(motion, roles, axes, legs)
+    u = _axes_turn(ck_axes.frame().tobytes(), np.asarray(left, float).tobytes(), np.asarray(up, float).tobytes())
     fill = rot.normalize(np.asarray(fill, dtype=float))
     rig = Rig(roles, ck_roles, axes, ck_axes, u, ck_axes.leg / axes.leg, frames_f, dict(frames_c), fill, ref, up,
-              ck_skeleton)
-    step = max(1, motion.n_frames // 256)  # a few hundred frames tell how the elbows bend and twist
-    arms = rig.posed(motion.rotations[::step], ARMS)
-    align_hinges(rig, arms)
-    untwist_forearms(rig, arms)
+              ck_skeleton, _pose=(q.copy(), world))
+    arms = rig.posed(q, ARMS)
+    local = forearm_locals(rig, arms)
+    if align_hinges(rig, local):  # the arms' checkpoint frames turned: the forearms read anew
+        local = forearm_locals(rig, arms)
+    untwist_forearms(rig, local)
     return rig
 
 
@@ -432,8 +574,8 @@ def forearm_locals(rig: Rig, arms: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
     at = {int(c): k for k, c in enumerate(cols)}
     fore = [rig.ck_roles.joints[f"{s}_forearm"] for s in SIDES]
     joints = [int(rig.ck_skeleton.parents[j]) for j in fore] + fore
-    t = rot.multiply(posed[[at[j] for j in joints]], rot.conjugate(np.stack([rig.frames_c[j] for j in joints]))[:, None])
-    return rot.normalize(rot.multiply(rot.conjugate(t[:2]), t[2:]))
+    t = pq.multiply(pq.pick(posed, [at[j] for j in joints]), pq.conjugate(_constants(rig.frames_c, joints)))
+    return pq.interleaved(pq.normalize(pq.multiply(pq.conjugate(t[:, :2]), t[:, 2:])))
 
 
 TWIST_SLACK = np.radians(10.0)  # a forearm twisting this far from the training data's is given its twist
@@ -446,13 +588,12 @@ def twist_about(q: np.ndarray, axis: np.ndarray) -> np.ndarray:
     return t * np.where(t[..., :1] < 0, -1.0, 1.0)
 
 
-def untwist_forearms(rig: Rig, arms: tuple[np.ndarray, np.ndarray]) -> None:
+def untwist_forearms(rig: Rig, local: np.ndarray) -> None:
     """Forearms whose twist about their own bone (the palm turning) leaves the training data's by
     more than ``TWIST_SLACK`` are given the training mean's twist for the model; the file keeps its
     own (``back`` applies world changes), so the elbow is styled instead of held. The training data's
     forearms hardly twist; another rig's rest pose may turn the palm another way (Bandai-Namco).
-    ``arms``: ``Rig.posed`` of the ``ARMS`` chains on the clip's frames (or some of them)."""
-    local = forearm_locals(rig, arms)
+    ``local``: ``forearm_locals`` on the clip's frames (or some of them)."""
     out = []
     for k, side in enumerate(SIDES):
         j = rig.ck_roles.joints[f"{side}_forearm"]
@@ -467,7 +608,7 @@ HINGE_SLACK = np.radians(20.0)  # elbows and knees whose hinge is this close to 
 MIN_BEND = np.radians(30.0)  # a limb that bends less than this does not tell its hinge well enough
 
 
-def align_hinges(rig: Rig, arms: tuple[np.ndarray, np.ndarray]) -> None:
+def align_hinges(rig: Rig, local: np.ndarray) -> bool:
     """Turn each arm's upper arm and forearm about the arm's rest axis so that the elbow's hinge, as
     the clip bends it, lies where the training data's does.
 
@@ -475,11 +616,11 @@ def align_hinges(rig: Rig, arms: tuple[np.ndarray, np.ndarray]) -> None:
     arms, read with the same convention as the training skeleton's, bend their elbows about an axis
     30 degrees away, which the network has never seen (measured: 33 sd). Bone directions do not
     change (the turn is about the bone), only which way the joint's rotation reads as a hinge.
-    ``arms``: as for ``untwist_forearms``."""
+    ``local``: as for ``untwist_forearms``. Returns whether any arm was turned."""
     from ..footlock import knee_hinge
 
-    local = forearm_locals(rig, arms)
     sk = rig.ck_skeleton
+    turned = False
     for k, side in enumerate(SIDES):
         for upper, lower in (("upper_arm", "forearm"),):  # knees: measured within 9 degrees on every wild file
             u, low = rig.ck_roles.joints[f"{side}_{upper}"], rig.ck_roles.joints[f"{side}_{lower}"]
@@ -493,4 +634,6 @@ def align_hinges(rig: Rig, arms: tuple[np.ndarray, np.ndarray]) -> None:
                 turn = rot.conjugate(rot.from_axis_angle(b, angle))
                 for j in (u, low):
                     rig.frames_c[j] = rot.multiply(turn, rig.frames_c[j])
+                turned = True
+    return turned
 
