@@ -9,6 +9,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from . import planar as pq
 from . import rotations as rot
 
 POSITION_CHANNELS = ("Xposition", "Yposition", "Zposition")
@@ -157,15 +158,26 @@ def chain_kinematics_many(motions: list[Motion], joints, rotations: list[bool] |
 
 def _chain_block(world_rot: np.ndarray, world_pos: np.ndarray, rotations: np.ndarray, translations: np.ndarray,
                  steps: list, column: np.ndarray) -> None:
-    """Forward kinematics of some frames, level by level, written into ``world_rot`` and ``world_pos``."""
-    for js, cs, ps in steps:
+    """Forward kinematics of some frames, level by level, written into ``world_rot`` and ``world_pos``.
+
+    Computed on planar arrays (``msxfer.planar``: one contiguous plane per component, about twice
+    as fast as the strided components of ``(..., 4)`` arrays), whose arithmetic is
+    ``msxfer.rotations``' term for term: the same bits."""
+    joint_of = np.empty(world_pos.shape[1], dtype=np.int64)
+    for js, cs, _ in steps:
+        joint_of[cs] = js
+    q = np.ascontiguousarray(rotations[:, joint_of].transpose(2, 1, 0))  # (4, n, frames)
+    v = np.ascontiguousarray(translations[:, joint_of].transpose(2, 1, 0))  # (3, n, frames)
+    wr, wp = np.empty_like(q), np.empty_like(v)
+    for _, cs, ps in steps:
         if ps[0] < 0:  # the roots (depth 0)
-            world_rot[:, cs] = rotations[:, js]
-            world_pos[:, cs] = translations[:, js]
+            wr[:, cs], wp[:, cs] = q[:, cs], v[:, cs]
             continue
-        pc = column[ps]
-        world_rot[:, cs] = rot.multiply(world_rot[:, pc], rotations[:, js])
-        world_pos[:, cs] = world_pos[:, pc] + rot.rotate(world_rot[:, pc], translations[:, js])
+        parent = pq.pick(wr, column[ps])
+        wr[:, cs] = pq.multiply(parent, pq.pick(q, cs))
+        wp[:, cs] = pq.pick(wp, column[ps]) + pq.rotate(parent, pq.pick(v, cs))
+    world_rot[:] = wr.transpose(2, 1, 0)
+    world_pos[:] = wp.transpose(2, 1, 0)
 
 
 def forward_kinematics(motion: Motion, joints=None) -> tuple[np.ndarray, np.ndarray]:

@@ -302,7 +302,7 @@ def test_planar_quaternions_give_the_bits_of_msxfer_rotations():
     arrays: products (whole, per joint constant, one quaternion), inverses, normalising (zeros
     too) and slerp give the same bits."""
     from msxfer import rotations as rot
-    from msxfer.rig import planar as pq
+    from msxfer import planar as pq
 
     rng = np.random.default_rng(3)
     a, b = rng.normal(size=(5, 70, 4)), rng.normal(size=(5, 70, 4))

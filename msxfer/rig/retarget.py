@@ -20,7 +20,7 @@ import numpy as np
 
 from .. import rotations as rot
 from ..motion import Motion, Skeleton, _levels, chain_kinematics, forward_kinematics
-from . import planar as pq
+from .. import planar as pq
 from .axes import Axes, axes_step, find_axes, leg_joints, rest_positions, world_axes
 from .frames import bone_frames, reference_pose
 from .roles import CHAINS, SIDES, RigError, Roles, find_roles

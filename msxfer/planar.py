@@ -1,6 +1,6 @@
 """Quaternions stored component first, ``(4, ...)``: one contiguous plane per component.
 
-The retargeting's products run on whole joints times whole clips; ``msxfer.rotations`` reads each
+The retargeting's and the forward kinematics' products run on whole joints times whole clips; ``msxfer.rotations`` reads each
 component as a view with a stride of four, which numpy loops over several times slower than over
 a contiguous plane. Here every function does the arithmetic of its ``msxfer.rotations`` namesake,
 term for term and in the same order (the same bits), on planes; ``planar`` and ``interleaved``
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import rotations as rot
+from . import rotations as rot
 
 
 def planar(q: np.ndarray) -> np.ndarray:
@@ -57,6 +57,19 @@ def _planes(q: np.ndarray, shape: tuple[int, ...]) -> tuple[np.ndarray, ...]:
     if q.shape[1:] != shape and q[0].size > 1:
         q = np.ascontiguousarray(np.broadcast_to(q, (4,) + shape))
     return tuple(q)
+
+
+def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Vectors ``v (3, ...)`` rotated by planar unit quaternions ``q (4, ...)`` (``rotations.rotate``:
+    ``v + w t + u x t``, ``t = 2 u x v``, term for term)."""
+    w, x, y, z = q
+    vx, vy, vz = v
+    tx, ty, tz = 2.0 * (y * vz - z * vy), 2.0 * (z * vx - x * vz), 2.0 * (x * vy - y * vx)
+    out = np.empty((3,) + np.broadcast_shapes(q.shape[1:], v.shape[1:]), dtype=np.result_type(q, v))
+    out[0] = vx + w * tx + (y * tz - z * ty)
+    out[1] = vy + w * ty + (z * tx - x * tz)
+    out[2] = vz + w * tz + (x * ty - y * tx)
+    return out
 
 
 def conjugate(q: np.ndarray) -> np.ndarray:
