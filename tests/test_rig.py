@@ -298,7 +298,7 @@ def test_joints_without_a_role_are_held_when_the_checkpoint_was_trained_so(walk,
 
 
 def test_planar_quaternions_give_the_bits_of_msxfer_rotations():
-    """``msxfer.rig.planar`` repeats ``msxfer.rotations``' arithmetic term for term on (4, ...)
+    """``msxfer.planar`` repeats ``msxfer.rotations``' arithmetic term for term on (4, ...)
     arrays: products (whole, per joint constant, one quaternion), inverses, normalising (zeros
     too) and slerp give the same bits."""
     from msxfer import rotations as rot

@@ -80,7 +80,7 @@ class Rig:
     def _targets(self, world: np.ndarray, chains: tuple[str, ...] | None = None
                  ) -> tuple[np.ndarray, np.ndarray]:
         """The checkpoint joints ``cols (n,)`` that have a role and the world rotations
-        ``(4, n, T)`` (planar, ``msxfer.rig.planar``) ``onto`` gives them before ``untwist``, from
+        ``(4, n, T)`` (planar, ``msxfer.planar``) ``onto`` gives them before ``untwist``, from
         the file's world rotations ``world`` (``_file_world``, or some frames of it); of ``chains``
         only when given."""
         cols, posed = self._posed(world, chains)
@@ -253,7 +253,7 @@ class Rig:
 
 
 def world_by_joint(rotations, parents: np.ndarray, need: np.ndarray | None = None) -> np.ndarray:
-    """World rotations ``(4, J, T)``, planar (``msxfer.rig.planar``), of local ``rotations (T, J, 4)``
+    """World rotations ``(4, J, T)``, planar (``msxfer.planar``), of local ``rotations (T, J, 4)``
     (parents before children), or of a list of such clips of one skeleton side by side in time (T
     their frames together); with ``need (J,)`` bool, of those joints only (the others are left
     unset). One product per depth (the same bits as one per joint)."""
