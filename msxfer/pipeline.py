@@ -28,6 +28,7 @@ from .model import adain, style_stats
 from .motion import Motion, Skeleton
 from .rig import Rig, body_joints, checkpoint_rig, lock_feet_by_role, roleless_joints, rest_roles
 from .rig.plausible import plausibility, problems
+from .smoothing import sample_rotations_cubic, smooth_rotations
 
 CHUNK = 256  # model frames per chunk for long clips; results equal one pass (local attention)
 BLOCK = 4096  # content frames the change is applied to at a time (memory, not results)
@@ -50,6 +51,10 @@ OOD_SIGMA = 16.0  # normalised units; real Xia test clips reach about 10 (heavy 
 # value leaves the training value by this much (raw quaternion units; training varied < 1e-4)
 HOLD_TOL = 1e-3
 MAX_HELD = 0.5  # share of the body's joints that may be held before a clip is refused
+# the model's change is smoothed by a Gaussian of this many seconds (one frame at 30 fps), chosen
+# on the validation split: jerk added 3.5x rather than 12x, worst judge's style 28.1% (28.6% unsmoothed),
+# contents kept 95.3% (91.4%); two frames cost 1.5 points of style (docs/results.md, "Jitter")
+SMOOTH_SECONDS = 1.0 / 30.0
 
 
 @dataclass
@@ -305,11 +310,12 @@ def refuse_implausible(item: Prepared, out: Motion) -> None:
 def _change(item: Prepared, decoded: np.ndarray, ck: Checkpoint) -> np.ndarray:
     """The model's change ``delta = q_out * q_in^-1 (T', J, 4)`` at its own frame rate, from the
     features the flow encoded (held channels at their training values, as the flow saw them) to the
-    decoded styled ones; identity on the held joints and on the trajectory joint's ancestors."""
+    decoded styled ones, smoothed over ``SMOOTH_SECONDS`` (``smoothing``: the network's frame-to-frame
+    wobble is jitter, not style); identity on the held joints and on the trajectory joint's ancestors."""
     parents = item.content.skeleton.parents
     q_out = _decoded_rotations(decoded, parents, ck.tj, item.heading)
     q_in = _decoded_rotations(encoded_features(item, ck), parents, ck.tj, item.heading)
-    delta = rot.multiply(q_out, rot.conjugate(q_in))
+    delta = smooth_rotations(rot.multiply(q_out, rot.conjugate(q_in)), SMOOTH_SECONDS / item.resampled.frame_time)
     delta[:, item.held] = np.array([1.0, 0.0, 0.0, 0.0])  # held joints keep the content's own motion
     # the trajectory joint's ancestors carry placement, not style: they stay the content's
     delta[:, feat.ancestors_of(parents, ck.tj)] = np.array([1.0, 0.0, 0.0, 0.0])
@@ -339,7 +345,7 @@ def _apply_change(delta: np.ndarray, model_frame_time: float, q: np.ndarray, tim
                   parents: np.ndarray, tj: int) -> np.ndarray:
     """The content's rotations ``q (N, J, 4)`` at ``times (N,)`` with the change ``delta (T', J, 4)``
     (at the model's frame rate) interpolated there and applied, and the heading kept exactly."""
-    delta_c = feat.sample_rotations(delta, model_frame_time, times)
+    delta_c = sample_rotations_cubic(delta, model_frame_time, times)  # C1: no kink at the model's frames
     if feat.ancestors_of(parents, tj):  # the trajectory joint's delta is in the world frame (its ancestors are folded into it)
         p = feat._ancestors_world(q, parents, tj)
         delta_c[:, tj] = rot.multiply(rot.conjugate(p), rot.multiply(delta_c[:, tj], p))

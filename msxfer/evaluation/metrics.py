@@ -92,6 +92,16 @@ def foot_sliding(content_pos: np.ndarray, output_pos: np.ndarray, feet: list[int
             float(mask.mean()))
 
 
+def jerk(pos: np.ndarray, fps: float, scale: float) -> float:
+    """Mean magnitude of the third time derivative of joint positions ``pos (T, J, 3)`` at ``fps``,
+    in ``scale`` units (body heights) per s^3; NaN under 4 frames. Jitter shows here first: a
+    change that kinks every few frames leaves velocity and acceleration nearly alone and multiplies
+    this."""
+    if len(pos) < 4:
+        return float("nan")
+    return float(np.linalg.norm(np.diff(pos, n=3, axis=0), axis=-1).mean() * fps ** 3 / scale)
+
+
 def joint_subset(names: tuple[str, ...], wanted: tuple[str, ...] = MOST_JOINTS) -> tuple[list[int], str]:
     """Indices of ``wanted`` joints when the skeleton has all of them, else all joints; and a label."""
     if all(n in names for n in wanted):

@@ -11,7 +11,7 @@ from . import panel_md
 from .fmt import num, pct, table as _table  # noqa: F401 (pct, num: also here)
 
 TSV_COLUMNS = ("model", "content", "content_style", "content_label", "target", "style_clip", "strength", "frames_ok",
-               "bvh_roundtrip", "bone_error", "quat_error", "slide_content", "slide_output", "contact_share",
+               "bvh_roundtrip", "bone_error", "quat_error", "slide_content", "slide_output", "contact_share", "jerk_content", "jerk_output",
                "style_dist_content", "style_dist_output", "judge_style", "style_hit", "judge_content", "content_hit", "refused")
 
 
@@ -157,10 +157,12 @@ def _transfer_md(t: dict) -> list[str]:
              f"- copy-the-content baseline: style accuracy {pct(t['baseline']['style_accuracy'])}, "
              f"content kept {pct(t['baseline']['content_kept'])}", ""]
     head = ["strength", "refused", "style acc.", "style acc. (other styles)", "content kept",
-            "style dist. output -> target", "content -> target", "foot slide output", "content"]
+            "style dist. output -> target", "content -> target", "foot slide output", "content",
+            "jerk output / content"]
     rows = [[f"{p['strength']:g}", pct(p.get("refused")), pct(p["style_accuracy"]), pct(p["style_accuracy_other_styles"]),
              pct(p["content_kept"]), num(p["style_dist_output"]), num(p["style_dist_content"]),
-             num(p["foot_slide_output"]), num(p["foot_slide_content"])] for p in t["per_strength"]]
+             num(p["foot_slide_output"]), num(p["foot_slide_content"]), num(p.get("jerk_ratio"))]
+            for p in t["per_strength"]]
     lines += _table(head, rows)
     lines += ["", "Foot sliding: mean horizontal speed (file units / s) of the foot and toe joints over the "
               "content's contact frames (foot lower than 5% of the skeleton's height above its lowest point "
@@ -168,6 +170,8 @@ def _transfer_md(t: dict) -> list[str]:
               + ("Foot lock on (as `transfer` does by default): the feet follow the content's during its "
                  "contacts." if t.get("foot_lock", True) else "Foot lock off (`--no-foot-lock`): the model's "
                  "output as it is."), "",
+              "Jerk: the mean magnitude of the third time derivative of the joints' world positions, output "
+              "over content, averaged over the transfers (1 = no jitter added; `metrics.jerk`).", "",
               "Style accuracy per target style at the top strength:", ""]
     per = t["per_target_style"]
     return lines + _table(list(per), [[pct(v) for v in per.values()]])

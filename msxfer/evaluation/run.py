@@ -274,7 +274,8 @@ def summarise(rows: list[dict], clips: list[Clip], judge: Judge, strengths: tupl
             style_dist_output=float(np.mean([r["style_dist_output"] for r in sel])),
             style_dist_content=float(np.mean([r["style_dist_content"] for r in sel])),
             foot_slide_output=float(np.nanmean([r["slide_output"] for r in sel])),
-            foot_slide_content=float(np.nanmean([r["slide_content"] for r in sel]))))
+            foot_slide_content=float(np.nanmean([r["slide_content"] for r in sel])),
+            jerk_ratio=float(np.nanmean([r["jerk_output"] / r["jerk_content"] for r in sel]))))
     out["per_target_style"] = {s: frac([r["style_hit"] for r in rows if r["strength"] == top and r["target"] == s])
                                for s in sorted({r["target"] for r in rows})}
     return out

@@ -118,6 +118,7 @@ def _row(content: _Content, out: Motion, style_clip: Clip, f_target: np.ndarray,
                 frames_ok=bool(out.n_frames == c.motion.n_frames and out.frame_time == c.motion.frame_time),
                 bone_error=M.bone_length_error(out, c.motion, pos, content.pos), quat_error=M.quat_norm_error(out),
                 slide_content=slide_c, slide_output=slide_o, contact_share=contact,
+                jerk_content=M.jerk(content.pos, c.motion.fps, scale), jerk_output=M.jerk(pos, c.motion.fps, scale),
                 style_dist_content=M.style_distance(content.f, f_target),
                 style_dist_output=M.style_distance(f_out, f_target))
 
