@@ -2,10 +2,13 @@
 
 The network runs at the checkpoint's frame rate; what it changes is measured there as a per-joint
 rotation ``delta = q_out * q_in^-1`` (``q_in`` being the features the flow encoded, which its
-lossless inverse gives back to within 1e-6), interpolated to the content's own frame times and
-applied to the content's own rotations. So the content keeps its frame count, frame rate, detail
-at 120 fps, root path, heading and bone lengths, and strength 0 (or the clip's own style) returns
-it (to 1e-6). Last, the feet are held to the content's during its foot contacts (``msxfer.footlock``).
+lossless inverse gives back to within 1e-6), smoothed over ``SMOOTH_SECONDS`` and resampled by a
+cubic onto the content's own frame times (``msxfer.smoothing``: no jitter), and applied to the
+content's own rotations. So the content keeps its frame count, frame rate, detail at 120 fps, root
+path, heading and bone lengths, and strength 0 (or the clip's own style) returns it (to 1e-6). Then
+the feet are held to the content's during its foot contacts (``msxfer.footlock``). Last, an output
+whose body is not plausible against its content is refused (``ImplausibleError``,
+``msxfer.rig.plausible``): what is returned is either right or not returned at all.
 
 A file on another humanoid skeleton is mapped onto the checkpoint's in ``prepare`` and the model's
 change mapped back onto its own joints in ``finish`` (``msxfer.rig``): everything between sees the
