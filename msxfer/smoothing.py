@@ -54,9 +54,12 @@ def sample_rotations_cubic(q: np.ndarray, frame_time: float, times: np.ndarray) 
     f = np.clip(np.asarray(times, dtype=float) / frame_time, 0.0, max(t - 1, 0))
     i1 = np.minimum(np.floor(f).astype(np.int64), max(t - 2, 0))
     u = (f - i1)[:, None, None]
-    q = continuous(q)
+    if len(i1) == 0:
+        return np.empty((0,) + q.shape[1:])
+    lo, hi = max(int(i1.min()) - 1, 0), min(int(i1.max()) + 3, t)  # only the frames these times need
+    q, i1 = continuous(q[lo:hi]), i1 - lo
     p0, p1 = q[np.maximum(i1 - 1, 0)], q[i1]
-    p2, p3 = q[np.minimum(i1 + 1, t - 1)], q[np.minimum(i1 + 2, t - 1)]
+    p2, p3 = q[np.minimum(i1 + 1, hi - lo - 1)], q[np.minimum(i1 + 2, hi - lo - 1)]
     out = p1 + u * (0.5 * (p2 - p0) + u * ((p0 - 2.5 * p1 + 2.0 * p2 - 0.5 * p3)
                                            + u * (1.5 * (p1 - p2) + 0.5 * (p3 - p0))))
     return rot.normalize(out)

@@ -54,6 +54,17 @@ def test_a_torso_tipped_over_or_sunk_is_implausible_and_one_that_stands_up_is_no
     assert problems(dict(f, lean_max=float("nan")))  # not a number: not plausible
 
 
+def test_figures_do_not_depend_on_the_block_of_frames(walk, monkeypatch):
+    from msxfer.rig import plausible
+
+    roles, axes = rest_roles(walk.skeleton)
+    out = _bent(walk, 30.0)
+    out.translations[::7, 0] -= 0.01 * axes.height * np.asarray(axes.up)
+    whole = plausibility(walk, out, roles, axes)
+    monkeypatch.setattr(plausible, "BLOCK", 17)  # a 10-minute take is measured in blocks
+    assert plausibility(walk, out, roles, axes) == pytest.approx(whole, rel=1e-12, abs=1e-12)
+
+
 def test_transfer_refuses_an_implausible_output_and_names_the_file(walk):
     ck = load_checkpoint(None)
     old = style_from_bank("old", ck)

@@ -27,6 +27,8 @@ run given a childlike clip throws its arms out (a hand 0.75 body heights from th
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from ..motion import Motion, chain_kinematics_many, skeleton_height
@@ -41,23 +43,43 @@ _WHAT = dict(lean_max="the torso leans {v:.1f} degrees further from upright than
              move_max="a joint moves {v:.3f} body heights from where the content has it (at most {lim:g})")
 
 
+BLOCK = 4096  # frames measured at a time: a 10-minute take needs no full-length position arrays
+
+
 def plausibility(content: Motion, output: Motion, roles: Roles | None, axes: Axes | None) -> dict[str, float]:
-    """The figures above for ``output`` against ``content`` (same skeleton and frames). A skeleton
-    with no roles (``roles`` and ``axes`` None) has no torso to tilt (0) and is taken as +Y up, at
-    its rest height (``motion.skeleton_height``)."""
-    (_, wc), (_, wo) = chain_kinematics_many([content, output], range(content.skeleton.n_joints), [False, False])
-    pc, po = wc.data, wo.data  # every joint, in order
+    """The figures above for ``output`` against ``content`` (same skeleton and frames), measured
+    ``BLOCK`` frames at a time (the same figures). A skeleton with no roles (``roles`` and ``axes``
+    None) has no torso to tilt (0) and is taken as +Y up, at its rest height
+    (``motion.skeleton_height``)."""
+    if content.n_frames == 0:
+        return dict.fromkeys(("tilt_median", "tilt_max", "lean_max", "leg_max", "move_median", "move_max", "sink",
+                              "change"), 0.0)
     up, height = (np.array([0.0, 1.0, 0.0]), skeleton_height(content.skeleton)) if axes is None else (axes.up, axes.height)
-    tilt, lean = (np.zeros(1), np.zeros(1)) if roles is None else _tilt(pc, po, roles, up)
-    leg = np.zeros(1) if roles is None else np.stack([
-        _from(po[:, f] - po[:, h], -up) - _from(pc[:, f] - pc[:, h], -up)
-        for h, f in ((roles.joints[f"{s}_upper_leg"], roles.joints[f"{s}_foot"]) for s in ("left", "right"))])
-    move = np.linalg.norm(po - pc, axis=-1) / height  # (T, J)
-    ground = (pc @ up).min()
+    per_frame: dict[str, list[np.ndarray]] = {k: [] for k in ("tilt", "lean", "leg", "move")}
+    low_c, low_o, moved = np.inf, np.inf, 0.0
+    for a in range(0, content.n_frames, BLOCK):
+        frames = slice(a, a + BLOCK)
+        (_, wc), (_, wo) = chain_kinematics_many([_frames(content, frames), _frames(output, frames)],
+                                                 range(content.skeleton.n_joints), [False, False])
+        pc, po = wc.data, wo.data  # every joint, in order
+        tilt, lean = (np.zeros(1), np.zeros(1)) if roles is None else _tilt(pc, po, roles, up)
+        leg = np.zeros(1) if roles is None else np.max([
+            _from(po[:, f] - po[:, h], -up) - _from(pc[:, f] - pc[:, h], -up)
+            for h, f in ((roles.joints[f"{s}_upper_leg"], roles.joints[f"{s}_foot"]) for s in ("left", "right"))], axis=0)
+        move = np.linalg.norm(po - pc, axis=-1) / height  # (frames, J)
+        for k, v in (("tilt", tilt), ("lean", lean), ("leg", leg), ("move", move.max(axis=1, initial=0.0))):
+            per_frame[k].append(v)
+        low_c, low_o, moved = min(low_c, (pc @ up).min(initial=np.inf)), min(low_o, (po @ up).min(initial=np.inf)), moved + move.sum()
+    tilt, lean, leg, move = (np.concatenate(per_frame[k]) for k in ("tilt", "lean", "leg", "move"))
     return dict(tilt_median=float(np.median(tilt)), tilt_max=float(tilt.max()), lean_max=float(lean.max()),
-                leg_max=float(leg.max()),
-                move_median=float(np.median(move.max(axis=1))), move_max=float(move.max()),
-                sink=float(max(0.0, ground - (po @ up).min()) / height), change=float(move.mean()))
+                leg_max=float(leg.max()), move_median=float(np.median(move)), move_max=float(move.max()),
+                sink=float(max(0.0, low_c - low_o) / height),
+                change=float(moved / max(1, content.n_frames * content.skeleton.n_joints)))
+
+
+def _frames(m: Motion, frames: slice) -> Motion:
+    """Some frames of ``m``, as views (``Motion.copy`` would first copy the whole take)."""
+    return replace(m, rotations=m.rotations[frames], translations=m.translations[frames])
 
 
 def _tilt(pc: np.ndarray, po: np.ndarray, roles: Roles, up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
