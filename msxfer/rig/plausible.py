@@ -38,9 +38,7 @@ from .roles import Roles
 LIMITS = dict(lean_max=65.0, leg_max=60.0, sink=0.07)  # degrees, degrees, body heights
 _WHAT = dict(lean_max="the torso leans {v:.1f} degrees further from upright than the content's (at most {lim:g})",
              leg_max="a leg lifts {v:.1f} degrees further from straight down than the content's (at most {lim:g})",
-             sink="a joint sinks {v:.3f} body heights below the content's floor (at most {lim:g})",
-             tilt_max="the torso turns {v:.1f} degrees from the content's (at most {lim:g})",
-             move_max="a joint moves {v:.3f} body heights from where the content has it (at most {lim:g})")
+             sink="a joint sinks {v:.3f} body heights below the content's floor (at most {lim:g})")
 
 
 BLOCK = 4096  # frames measured at a time: a 10-minute take needs no full-length position arrays
@@ -101,7 +99,7 @@ def _degrees(cos: np.ndarray) -> np.ndarray:
 
 
 def problems(figures: dict[str, float], limits: dict[str, float] | None = None) -> list[str]:
-    """What in ``figures`` (``plausibility``) passes ``limits`` (default ``LIMITS``), in words; empty
-    when the output is plausible. A figure that is not a number (NaN) fails."""
+    """What in ``figures`` (``plausibility``) passes ``limits`` (default ``LIMITS``; a subset of its
+    keys), in words; empty when the output is plausible. A figure that is not a number (NaN) fails."""
     limits = LIMITS if limits is None else limits
     return [_WHAT[k].format(v=figures[k], lim=lim) for k, lim in limits.items() if not figures[k] < lim]
