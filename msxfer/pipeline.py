@@ -281,7 +281,7 @@ def finish(item: Prepared, decoded: np.ndarray, ck: Checkpoint, foot_lock: bool 
     file's own skeleton when ``prepare`` mapped it.
 
     ``check``: an output whose body is not plausible against the content (``rig.plausible.LIMITS``:
-    the torso tipped over, a joint thrown far, the body pushed into the floor) raises
+    the torso tipped over, a leg lifted far past the content's, the body pushed into the floor) raises
     ``ImplausibleError`` instead of being returned, whatever the checkpoint or strength. Off only
     for measuring the model itself."""
     delta = _change(item, decoded, ck)

@@ -4,7 +4,7 @@ The pipeline smooths the model's change (``pipeline._change``: a rotation per jo
 frame) and resamples it onto the content's frames with a Catmull-Rom cubic. The network's output
 wobbles a little from frame to frame, and linear interpolation (slerp) between 30 fps samples
 kinks the change every few frames of a 120 fps take: together they multiplied the joints' jerk
-(third derivative of position) by about 12 on Xia clips, where the content's own motion, to which
+(third derivative of position) by 10.5 on the Xia validation clips at strength 1 (``evaluate``), where the content's own motion, to which
 the change is applied, keeps all its detail.
 
 Both work on the quaternions' components (each sequence first put on one hemisphere, frame to
