@@ -2,7 +2,7 @@
 
     python benchmarks/stages.py [--style old] [--limit N]
 
-Reads, prepares, styles (the flow, in the CLI's groups), finishes, checks and writes every file as
+Reads, prepares, styles (the flow, in the CLI's groups), finishes, checks (a group at once) and writes every file as
 ``msxfer transfer FOLDER --style old -o OUT --jobs 1`` does, timing each stage with
 ``time.process_time`` (CPU time, which time stolen by the host does not inflate); start-up (``import
 torch``, the checkpoint) is not in it. Outputs go to a temporary folder that is removed.
@@ -53,14 +53,17 @@ def measure(style_name: str = "old", limit: int | None = None) -> tuple[dict[str
                 except P.TransferError:
                     continue  # too short: the CLI reports it and goes on
             decoded = timed("flow", P.stylize, [p for _, p in items], style, ck, 1.0)
+            outs = []
             for (job, item), dec in zip(items, decoded):
                 delta = timed("change", P._change, item, dec, ck)
                 out = timed("apply", P._finish_on_checkpoint, item, delta, ck, False)
                 out, _ = timed("foot_lock", lock_feet, out, item.content, typical=ck.x_norm.mean.reshape(-1, 4),
                                in_place=True)
-                try:
-                    timed("check", P.refuse_implausible, item, out)  # the plausibility gate
-                except P.ImplausibleError:
+                outs.append(out)
+            # the plausibility gate, on the group at once as the CLI does
+            verdicts = timed("check", P.implausible_many, [p for _, p in items], outs)
+            for (job, _), out, wrong in zip(items, outs, verdicts):
+                if wrong is not None:
                     refused += 1
                     continue  # the CLI reports it and writes nothing
                 timed("write", write_bvh, job.output, out)

@@ -155,12 +155,14 @@ class Workers:
                                            initargs=(checkpoint,)) if n > 0 else None
         # the pool starts a process per task submitted while none is idle: one task each starts them all
         self.up = [self.pool.submit(_ready) for _ in range(n)] if self.pool else []
+        self.idle = False  # every task given to them has ended (``run_jobs`` sets it)
 
     def close(self) -> None:
-        """End the workers; those still starting are stopped rather than waited for."""
+        """End the workers; those still starting, or with nothing left to do, are stopped rather
+        than waited for (a worker's own exit, torch's teardown, takes 0.3-0.4 s)."""
         if self.pool is None:
             return
-        if not all(f.done() for f in self.up):
+        if self.idle or not all(f.done() for f in self.up):
             _stop_workers(self.pool)
         self.pool.shutdown(wait=True, cancel_futures=True)
         self.pool = None
@@ -220,7 +222,7 @@ def _run_group(group: list[Job], setup: tuple | None = None) -> list[Result]:
     """Style a group of files: each read and prepared alone, the flow on all at once, each finished
     and written alone. One bad file fails alone; its warnings stay with its own result. A worker's
     task carries its ``setup`` (``_configure``)."""
-    from .pipeline import TransferError, prepare, stylize
+    from .pipeline import TransferError, finish, implausible_many, prepare, stylize
 
     if setup is not None:
         _configure(setup)
@@ -244,25 +246,32 @@ def _run_group(group: list[Job], setup: tuple | None = None) -> list[Result]:
             results[k] = _failed(job, t_flow, e)
         ready, decoded = [], []
     share = (time.time() - t_flow) / max(1, len(ready))  # each file's part of the batched flow
-    for (k, job, item, spent, caught), dec in zip(ready, decoded):
-        results[k] = _finish_one(job, item, dec, caught, spent + share)
+    finished = []  # (index, job, item, output, start, warnings)
+    for n, (k, job, item, spent, caught) in enumerate(ready):
+        t0 = time.time() - spent - share  # its seconds: its own reading, preparing and finishing, and its share
+        dec, decoded[n] = decoded[n], None  # each decoding freed once finished (a long take's: 65 MB)
+        try:
+            with warnings.catch_warnings(record=True) as more:
+                warnings.simplefilter("always")
+                finished.append((k, job, item, finish(item, dec, ck, _WORKER["foot_lock"], check=False), t0,
+                                 caught + list(more)))
+        except errors as e:
+            results[k] = _failed(job, t0, e)
+    # the plausibility check of the whole group in one pass (``implausible_many``), then each written alone
+    verdicts = implausible_many([f[2] for f in finished], [f[3] for f in finished])
+    for (k, job, item, out, t0, caught), wrong in zip(finished, verdicts):
+        results[k] = _failed(job, t0, wrong) if wrong is not None else _write_one(job, out, caught, t0)
     return [results[k] for k in range(len(group))]
 
 
-def _finish_one(job: Job, item, decoded, caught: list, spent: float) -> Result:
-    from .pipeline import TransferError, finish
-
-    t0 = time.time() - spent  # its seconds: its own reading, preparing, finishing and writing, and its share
+def _write_one(job: Job, out, caught: list, t0: float) -> Result:
     try:
-        with warnings.catch_warnings(record=True) as more:
-            warnings.simplefilter("always")
-            out = finish(item, decoded, _WORKER["ck"], _WORKER["foot_lock"])
         Path(job.output).parent.mkdir(parents=True, exist_ok=True)
         write_bvh(job.output, out)
-    except (BvhError, TransferError, OSError, ValueError) as e:
+    except (BvhError, OSError, ValueError) as e:
         return _failed(job, t0, e)
-    note = " ".join(str(w.message) for w in caught + list(more))
-    return Result(job.input, job.output, "done", item.content.n_frames, round(time.time() - t0, 3), warning=note)
+    note = " ".join(str(w.message) for w in caught)
+    return Result(job.input, job.output, "done", out.n_frames, round(time.time() - t0, 3), warning=note)
 
 
 def run_jobs(jobs: list[Job], ck, stats, strength: float, workers: int = 1,
@@ -306,8 +315,9 @@ def run_jobs(jobs: list[Job], ck, stats, strength: float, workers: int = 1,
 
 def _stop_workers(pool) -> None:
     """End workers that are still importing torch once this process has done every group, rather
-    than wait for them to start (a small folder would pay their start-up). ``_processes`` is the
-    executor's own table; without it the workers are simply waited for."""
+    than wait for them to start (a small folder would pay their start-up), or that have nothing
+    left to do, rather than wait for their exit. ``_processes`` is the executor's own table;
+    without it the workers are simply waited for."""
     for proc in list((getattr(pool, "_processes", None) or {}).values()):
         proc.kill()
 
@@ -376,4 +386,5 @@ def _run_shared(parts: list[list[Job]], workers: Workers, setup: tuple, bar) -> 
     while (i := take()) is not None:  # groups given back by a worker that died
         results[i] = _run_group(parts[i])
         bar.update(len(parts[i]))
+    workers.idle = True  # each task's files were written and closed before its result came back
     return results  # type: ignore[return-value]

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import functools
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -54,6 +55,33 @@ def _one_line(e: BaseException) -> str:
 
 def _emit(result: dict, as_json: bool, human: str) -> None:
     click.echo(json.dumps(result, indent=2, default=str) if as_json else human)
+
+
+def entry() -> None:
+    """The console script and ``python -m msxfer``: ``main``, then, once torch is loaded, an
+    immediate exit after flushing stdout and stderr.
+
+    The interpreter's teardown after ``import torch`` (collecting its modules' objects) takes
+    0.35-0.5 s on a 2-core machine, a twentieth of styling the whole Xia folder, and it has nothing
+    left to do: each command has written and closed its files, and closed its workers, before it
+    returns. A traceback (``--debug``) takes the normal way out."""
+    try:
+        main()
+        code = 0
+    except SystemExit as e:
+        code = e.code
+    if "torch" not in sys.modules:
+        sys.exit(code)
+    if not isinstance(code, int):
+        if code is not None:
+            click.echo(code, err=True)
+        code = 0 if code is None else 1
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe: nothing more can reach it
+            pass
+    os._exit(code)
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -262,6 +290,9 @@ def _load(checkpoint):
     return load_checkpoint(checkpoint)
 
 
+TABLE_ROWS = 40  # a folder of more files lists in its table only those that failed, were skipped or warn
+
+
 def _report(results, as_json: bool, single: bool) -> None:
     for r in results:
         if r.warning:
@@ -280,16 +311,21 @@ def _report(results, as_json: bool, single: bool) -> None:
     from rich.console import Console
     from rich.table import Table
 
+    # a large folder's table lists the files that need a look; --json lists every file
+    plain = [r for r in results if r.status == "done" and not r.warning] if len(results) > TABLE_ROWS else []
+    listed = [r for r in results if r.status != "done" or r.warning] if plain else results
     table = Table(title="msxfer transfer")
     for col in ("input", "status", "frames", "seconds", "note"):
         table.add_column(col)
-    for r in results:
+    for r in listed:
         table.add_row(r.input, r.status, str(r.frames) if r.frames else "", f"{r.seconds:.2f}",
                       r.error or ("unusual input, see the warning" if r.warning else ""))
     con = Console(width=160)
-    con.print(table)
+    if listed:
+        con.print(table)
     counts = {s: sum(r.status == s for r in results) for s in ("done", "failed", "skipped")}
-    con.print(f"{counts['done']} done, {counts['failed']} failed, {counts['skipped']} skipped")
+    more = f" ({len(plain)} done without a note are not listed; --json lists every file)" if plain else ""
+    con.print(f"{counts['done']} done, {counts['failed']} failed, {counts['skipped']} skipped{more}")
     for r in results:  # the table shortens long paths: each failure in full, one line each
         if r.status == "failed":
             click.echo(f"Error: {r.error if r.input in r.error else f'{r.input}: {r.error}'}", err=True)

@@ -136,17 +136,24 @@ def chain_kinematics_many(motions: list[Motion], joints, rotations: list[bool] |
     t, n = motions[0].n_frames, int(need.sum())
     steps = [(js, column[js], sk.parents[js]) for js in (level[need[level]] for level in
                                                        _levels(tuple(int(p) for p in sk.parents))) if len(js)]
+    step = max(1, FK_BLOCK // k)
+    if 1 < k and t <= step:  # one block: each motion's tracks are views of it
+        block_rot = np.empty((k * t, n, 4)) if any(keep) else None
+        block_pos = np.empty((k * t, n, 3))
+        _chain_block(block_rot, block_pos, np.concatenate([m.rotations for m in motions]),
+                     np.concatenate([m.translations for m in motions]), steps, column)
+        return [(JointTracks(block_rot[i * t:(i + 1) * t], column) if keep[i] else None,
+                 JointTracks(block_pos[i * t:(i + 1) * t], column)) for i in range(k)]
     world_pos = [np.empty((t, n, 3)) for _ in motions]
     world_rot = [np.empty((t, n, 4)) if kept else None for kept in keep]
-    step = max(1, FK_BLOCK // k)
     for a in range(0, t, step):
         b = min(t, a + step)
         if k == 1:
-            block_rot = world_rot[0][a:b] if keep[0] else np.empty((b - a, n, 4))
-            _chain_block(block_rot, world_pos[0][a:b], motions[0].rotations[a:b], motions[0].translations[a:b],
-                         steps, column)
+            _chain_block(world_rot[0][a:b] if keep[0] else None, world_pos[0][a:b], motions[0].rotations[a:b],
+                         motions[0].translations[a:b], steps, column)
             continue
-        block_rot, block_pos = np.empty((k * (b - a), n, 4)), np.empty((k * (b - a), n, 3))
+        block_rot = np.empty((k * (b - a), n, 4)) if any(keep) else None
+        block_pos = np.empty((k * (b - a), n, 3))
         _chain_block(block_rot, block_pos, np.concatenate([m.rotations[a:b] for m in motions]),
                      np.concatenate([m.translations[a:b] for m in motions]), steps, column)
         for i in range(k):
@@ -156,9 +163,10 @@ def chain_kinematics_many(motions: list[Motion], joints, rotations: list[bool] |
     return [(None if r is None else JointTracks(r, column), JointTracks(p, column)) for r, p in zip(world_rot, world_pos)]
 
 
-def _chain_block(world_rot: np.ndarray, world_pos: np.ndarray, rotations: np.ndarray, translations: np.ndarray,
+def _chain_block(world_rot: np.ndarray | None, world_pos: np.ndarray, rotations: np.ndarray, translations: np.ndarray,
                  steps: list, column: np.ndarray) -> None:
-    """Forward kinematics of some frames, level by level, written into ``world_rot`` and ``world_pos``.
+    """Forward kinematics of some frames, level by level, written into ``world_rot`` (None: not
+    kept) and ``world_pos``.
 
     Computed on planar arrays (``msxfer.planar``: one contiguous plane per component, about twice
     as fast as the strided components of ``(..., 4)`` arrays), whose arithmetic is
@@ -176,7 +184,8 @@ def _chain_block(world_rot: np.ndarray, world_pos: np.ndarray, rotations: np.nda
         parent = pq.pick(wr, column[ps])
         wr[:, cs] = pq.multiply(parent, pq.pick(q, cs))
         wp[:, cs] = pq.pick(wp, column[ps]) + pq.rotate(parent, pq.pick(v, cs))
-    world_rot[:] = wr.transpose(2, 1, 0)
+    if world_rot is not None:
+        world_rot[:] = wr.transpose(2, 1, 0)
     world_pos[:] = wp.transpose(2, 1, 0)
 
 

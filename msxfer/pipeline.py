@@ -30,7 +30,7 @@ from .footlock import lock_feet
 from .model import adain, style_stats
 from .motion import Motion, Skeleton
 from .rig import Rig, body_joints, checkpoint_rig, lock_feet_by_role, roleless_joints, rest_roles
-from .rig.plausible import plausibility, problems
+from .rig.plausible import plausibility_many, problems
 from .smoothing import sample_rotations_cubic, smooth_rotations
 
 CHUNK = 256  # model frames per chunk for long clips; results equal one pass (local attention)
@@ -299,15 +299,41 @@ def finish(item: Prepared, decoded: np.ndarray, ck: Checkpoint, foot_lock: bool 
 def refuse_implausible(item: Prepared, out: Motion) -> None:
     """Raise ``ImplausibleError`` naming the file and what is wrong when ``out`` (on the file's own
     skeleton) is not a plausible styling of the file (``rig.plausible``)."""
-    if item.rig is None:
-        content, found = item.content, rest_roles(item.content.skeleton)
-        roles, axes = found if found is not None else (None, None)
-    else:
-        content, roles, axes = item.original, item.rig.roles, item.rig.axes
-    wrong = problems(plausibility(content, out, roles, axes))
-    if wrong:
-        raise ImplausibleError(f"{item.name}: the styled body is not plausible, nothing was written: "
-                               f"{'; '.join(wrong)}. Try a lower --strength or another style clip")
+    wrong = implausible_many([item], [out])[0]
+    if wrong is not None:
+        raise wrong
+
+
+def implausible_many(items: list[Prepared], outs: list[Motion]) -> list[ImplausibleError | None]:
+    """``refuse_implausible`` of many outputs at once, as its error (not raised) or None per output:
+    the outputs of one skeleton measured together (``plausibility_many``: a folder's short takes in
+    one pass rather than one each)."""
+    together: dict[tuple, list[int]] = {}
+    sides = []
+    for k, (item, out) in enumerate(zip(items, outs)):
+        if item.rig is None:
+            content, found = item.content, rest_roles(item.content.skeleton)
+            roles, axes = found if found is not None else (None, None)
+        else:
+            content, roles, axes = item.original, item.rig.roles, item.rig.axes
+        sides.append((content, roles, axes))
+        sk = content.skeleton
+        key = (sk.names, sk.parents.tobytes(), None if roles is None else tuple(sorted(roles.joints.items())),
+               None if axes is None else tuple(np.asarray(axes.up, dtype=float)))
+        together.setdefault(key, []).append(k)
+    verdicts: list[ImplausibleError | None] = [None] * len(items)
+    for members in together.values():
+        _, roles, axes = sides[members[0]]  # one skeleton, roles and up axis; each its own height
+        heights = {k: sides[k][2] for k in members}
+        figures = plausibility_many([(sides[k][0], outs[k]) for k in members], roles, axes,
+                                    [None if heights[k] is None else heights[k].height for k in members])
+        for k, f in zip(members, figures):
+            wrong = problems(f)
+            if wrong:
+                verdicts[k] = ImplausibleError(
+                    f"{items[k].name}: the styled body is not plausible, nothing was written: "
+                    f"{'; '.join(wrong)}. Try a lower --strength or another style clip")
+    return verdicts
 
 
 def _change(item: Prepared, decoded: np.ndarray, ck: Checkpoint) -> np.ndarray:

@@ -56,6 +56,24 @@ def test_version_in_a_real_process():
     assert proc.stdout.strip() == f"msxfer, version {msxfer.__version__}"
 
 
+def test_a_real_process_ends_at_once_with_its_output_whole_and_its_exit_status(tmp_path):
+    """``cli.entry`` ends the process without the interpreter's teardown once torch is loaded: every
+    byte printed still arrives, the written file is whole, and a failure still exits 1."""
+    walk = Path(__file__).resolve().parents[1] / "examples" / "walk.bvh"
+    out = tmp_path / "old.bvh"
+    cmd = [sys.executable, "-m", "msxfer", "transfer", str(walk), "--style", "old", "-o", str(out)]
+    proc = subprocess.run(cmd + ["--json"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)  # the whole JSON, flushed before the exit
+    assert report["done"] == 1 and msxfer.read_bvh(out).n_frames == msxfer.read_bvh(walk).n_frames
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)  # exists, no --force
+    assert again.returncode == 1 and again.stderr.strip().startswith("Error: ") and "exists" in again.stderr
+    bad = subprocess.run(cmd[:-4] + ["--style", "no-such-style", "-o", str(tmp_path / "x.bvh")],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 1 and len(bad.stderr.strip().splitlines()) == 1 and "Traceback" not in bad.stderr
+    assert not (tmp_path / "x.bvh").exists()
+
+
 def test_every_subcommand_has_help():
     assert {"preprocess", "train", "transfer", "styles"} <= set(main.commands)
     for name in main.commands:

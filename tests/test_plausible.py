@@ -65,6 +65,34 @@ def test_figures_do_not_depend_on_the_block_of_frames(walk, monkeypatch):
     assert plausibility(walk, out, roles, axes) == pytest.approx(whole, rel=1e-12, abs=1e-12)
 
 
+def test_many_pairs_measured_together_give_each_pair_its_own_figures(walk, monkeypatch):
+    from msxfer.rig import plausible
+
+    roles, axes = rest_roles(walk.skeleton)
+    short = walk.copy(rotations=walk.rotations[:50], translations=walk.translations[:50])
+    sunk = short.copy()
+    sunk.translations[:, 0] -= 0.1 * axes.height * np.asarray(axes.up)
+    pairs = [(walk, _bent(walk, 30.0)), (short, sunk), (walk, walk), (short, _bent(short, 80.0))]
+    alone = [plausibility(c, o, roles, axes) for c, o in pairs]
+    for block in (plausible.BLOCK, 37):  # all in one pass; and pieces of clips across passes
+        monkeypatch.setattr(plausible, "BLOCK", block)
+        together = plausible.plausibility_many(pairs, roles, axes)
+        assert together == [pytest.approx(a, rel=1e-12, abs=1e-12) for a in alone]
+    assert [bool(problems(f)) for f in alone] == [False, True, False, True]
+    half = plausible.plausibility_many(pairs[:2], roles, axes, heights=[None, 0.5 * axes.height])
+    assert half[1]["sink"] == pytest.approx(2 * alone[1]["sink"]) and half[0] == pytest.approx(alone[0])
+
+
+def test_a_group_is_checked_at_once_and_each_output_gets_its_own_verdict(walk):
+    from msxfer.pipeline import implausible_many
+
+    items = [SimpleNamespace(rig=None, content=walk, name=n) for n in ("a.bvh", "b.bvh", "c.bvh")]
+    verdicts = implausible_many(items, [walk, _bent(walk, 90.0), _bent(walk, 20.0)])
+    assert verdicts[0] is None and verdicts[2] is None
+    assert isinstance(verdicts[1], ImplausibleError) and str(verdicts[1]).startswith("b.bvh: the styled body")
+    assert implausible_many([], []) == []
+
+
 def test_transfer_refuses_an_implausible_output_and_names_the_file(walk):
     ck = load_checkpoint(None)
     old = style_from_bank("old", ck)

@@ -7,11 +7,11 @@ lies along the floor (the elephant in ``wild/``, whose joints carry Biped names)
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..motion import Motion, Skeleton, forward_kinematics, world_positions
+from ..motion import Motion, Skeleton, chain_kinematics, world_positions
 from .roles import SIDES, HOW_TO_MAP, RigError, Roles
 
 AXIS_NAMES = ("+X", "+Y", "+Z", "-X", "-Y", "-Z")
@@ -123,8 +123,9 @@ def world_axes(motion: Motion, roles: Roles, fallback: Axes, positions: np.ndarr
         return fallback.up, fallback.left
     j = roles.joints
     step = axes_step(motion.n_frames)
-    p = positions if positions is not None else forward_kinematics(
-        motion.copy(rotations=motion.rotations[::step], translations=motion.translations[::step]), leg_joints(roles))[1]
+    p = positions if positions is not None else chain_kinematics(  # the legs' positions only
+        replace(motion, rotations=motion.rotations[::step], translations=motion.translations[::step]),
+        leg_joints(roles), rotations=False)[1]
     legs = [p[:, j[f"{s}_foot"]] - p[:, j[f"{s}_upper_leg"]] for s in SIDES]
     down = sum((v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)).mean(axis=0) for v in legs)
     up = _snap(-down)

@@ -41,7 +41,9 @@ _WHAT = dict(lean_max="the torso leans {v:.1f} degrees further from upright than
              sink="a joint sinks {v:.3f} body heights below the content's floor (at most {lim:g})")
 
 
-BLOCK = 4096  # frames measured at a time: a 10-minute take needs no full-length position arrays
+BLOCK = 1024  # content frames measured in one pass: short clips together, a long take in pieces (measured: a
+# pass of 1024 frames costs 0.8x one clip at a time, one of 4096 1.4x, its arrays no longer in cache)
+_NAMES = ("tilt_median", "tilt_max", "lean_max", "leg_max", "move_median", "move_max", "sink", "change")
 
 
 def plausibility(content: Motion, output: Motion, roles: Roles | None, axes: Axes | None) -> dict[str, float]:
@@ -49,35 +51,85 @@ def plausibility(content: Motion, output: Motion, roles: Roles | None, axes: Axe
     ``BLOCK`` frames at a time (the same figures). A skeleton with no roles (``roles`` and ``axes``
     None) has no torso to tilt (0) and is taken as +Y up, at its rest height
     (``motion.skeleton_height``)."""
-    if content.n_frames == 0:
-        return dict.fromkeys(("tilt_median", "tilt_max", "lean_max", "leg_max", "move_median", "move_max", "sink",
-                              "change"), 0.0)
-    up, height = (np.array([0.0, 1.0, 0.0]), skeleton_height(content.skeleton)) if axes is None else (axes.up, axes.height)
-    per_frame: dict[str, list[np.ndarray]] = {k: [] for k in ("tilt", "lean", "leg", "move")}
-    low_c, low_o, moved = np.inf, np.inf, 0.0
-    for a in range(0, content.n_frames, BLOCK):
-        frames = slice(a, a + BLOCK)
-        (_, wc), (_, wo) = chain_kinematics_many([_frames(content, frames), _frames(output, frames)],
-                                                 range(content.skeleton.n_joints), [False, False])
-        pc, po = wc.data, wo.data  # every joint, in order
-        tilt, lean = (np.zeros(1), np.zeros(1)) if roles is None else _tilt(pc, po, roles, up)
-        leg = np.zeros(1) if roles is None else np.max([
+    return plausibility_many([(content, output)], roles, axes)[0]
+
+
+def plausibility_many(pairs: list[tuple[Motion, Motion]], roles: Roles | None, axes: Axes | None,
+                      heights: list[float | None] | None = None) -> list[dict[str, float]]:
+    """``plausibility`` of each ``(content, output)`` pair, all on one hierarchy with the same
+    ``roles`` and ``axes`` (a folder of one rig's takes): the short clips' frames side by side in
+    one forward-kinematics pass of up to ``BLOCK`` content frames (a 140-frame clip's FK is mostly
+    numpy's per-call cost, which a pass of 30 clips pays once), each figure that clip's own (every
+    per-frame product is its row's alone; only ``change``'s sum may differ in its last bits). Each
+    pair's body height is ``heights[k]`` where given (each file's own, when one rig's files differ
+in size), else ``axes.height``, or its rest height without roles."""
+    if not pairs:
+        return []
+    up = np.array([0.0, 1.0, 0.0]) if axes is None else np.asarray(axes.up, dtype=float)
+    frames: list[dict[str, list[np.ndarray]]] = [{k: [] for k in ("tilt", "lean", "leg", "move", "low_c", "low_o",
+                                                                  "moved")} for _ in pairs]
+    for batch in _batches([c.n_frames for c, _ in pairs]):
+        cut = [(i, a, b) for i, a, b in batch]
+        joined = [_joined([(pairs[i][0], a, b) for i, a, b in cut]), _joined([(pairs[i][1], a, b) for i, a, b in cut])]
+        (_, wc), (_, wo) = chain_kinematics_many(joined, range(joined[0].skeleton.n_joints), [False, False])
+        pc, po = wc.data, wo.data  # every joint, in order; the batch's frames one clip after another
+        tilt, lean = (np.zeros(len(pc)), np.zeros(len(pc))) if roles is None else _tilt(pc, po, roles, up)
+        leg = np.zeros(len(pc)) if roles is None else np.max([
             _from(po[:, f] - po[:, h], -up) - _from(pc[:, f] - pc[:, h], -up)
             for h, f in ((roles.joints[f"{s}_upper_leg"], roles.joints[f"{s}_foot"]) for s in ("left", "right"))], axis=0)
-        move = np.linalg.norm(po - pc, axis=-1) / height  # (frames, J)
-        for k, v in (("tilt", tilt), ("lean", lean), ("leg", leg), ("move", move.max(axis=1, initial=0.0))):
-            per_frame[k].append(v)
-        low_c, low_o, moved = min(low_c, (pc @ up).min(initial=np.inf)), min(low_o, (po @ up).min(initial=np.inf)), moved + move.sum()
-    tilt, lean, leg, move = (np.concatenate(per_frame[k]) for k in ("tilt", "lean", "leg", "move"))
+        move = np.linalg.norm(po - pc, axis=-1)  # (frames, J), file units
+        low_c, low_o = (pc @ up).min(axis=1, initial=np.inf), (po @ up).min(axis=1, initial=np.inf)
+        per = dict(tilt=tilt, lean=lean, leg=leg, move=move.max(axis=1, initial=0.0), low_c=low_c, low_o=low_o,
+                   moved=move.sum(axis=1))
+        at = 0
+        for i, a, b in cut:
+            for k, v in per.items():
+                frames[i][k].append(v[at:at + b - a])
+            at += b - a
+    heights = [None] * len(pairs) if heights is None else heights
+    return [_figures(f, c, axes if h is None else h) for f, (c, _), h in zip(frames, pairs, heights)]
+
+
+def _batches(lengths: list[int]):
+    """Pieces ``(clip, first frame, end frame)`` of clips of ``lengths`` frames, at most ``BLOCK``
+    frames each, in batches of at most ``BLOCK`` frames (consecutive clips; a clip with no frames in none)."""
+    batch, n = [], 0
+    for i, t in enumerate(lengths):
+        for a in range(0, t, BLOCK):
+            b = min(t, a + BLOCK)
+            if batch and n + b - a > BLOCK:
+                yield batch
+                batch, n = [], 0
+            batch.append((i, a, b))
+            n += b - a
+    if batch:
+        yield batch
+
+
+def _joined(pieces: list[tuple[Motion, int, int]]) -> Motion:
+    """The frames ``[a, b)`` of each motion (one hierarchy), one after another (a single piece: views,
+    as ``Motion.copy`` would first copy the whole take)."""
+    m = pieces[0][0]
+    if len(pieces) == 1:
+        _, a, b = pieces[0]
+        return replace(m, rotations=m.rotations[a:b], translations=m.translations[a:b])
+    return replace(m, rotations=np.concatenate([p.rotations[a:b] for p, a, b in pieces]),
+                   translations=np.concatenate([p.translations[a:b] for p, a, b in pieces]))
+
+
+def _figures(per: dict[str, list[np.ndarray]], content: Motion, size: Axes | float | None) -> dict[str, float]:
+    """One clip's figures from its per-frame measures (``plausibility_many``), in body heights of
+    ``size`` (a height, the axes', or None: the rest height)."""
+    if content.n_frames == 0:
+        return dict.fromkeys(_NAMES, 0.0)
+    height = skeleton_height(content.skeleton) if size is None else getattr(size, "height", size)
+    tilt, lean, leg, move, low_c, low_o, moved = (np.concatenate(per[k]) for k in
+                                                  ("tilt", "lean", "leg", "move", "low_c", "low_o", "moved"))
+    move = move / height
     return dict(tilt_median=float(np.median(tilt)), tilt_max=float(tilt.max()), lean_max=float(lean.max()),
                 leg_max=float(leg.max()), move_median=float(np.median(move)), move_max=float(move.max()),
-                sink=float(max(0.0, low_c - low_o) / height),
-                change=float(moved / max(1, content.n_frames * content.skeleton.n_joints)))
-
-
-def _frames(m: Motion, frames: slice) -> Motion:
-    """Some frames of ``m``, as views (``Motion.copy`` would first copy the whole take)."""
-    return replace(m, rotations=m.rotations[frames], translations=m.translations[frames])
+                sink=float(max(0.0, low_c.min() - low_o.min()) / height),
+                change=float(moved.sum() / height / max(1, content.n_frames * content.skeleton.n_joints)))
 
 
 def _tilt(pc: np.ndarray, po: np.ndarray, roles: Roles, up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
