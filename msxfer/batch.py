@@ -177,7 +177,7 @@ class Workers:
 def extra_workers(jobs: list[Job], workers: int) -> int:
     """How many worker processes beside this one a run of ``jobs`` with ``--jobs workers`` uses:
     one per group at most."""
-    return max(0, min(workers, len(groups(jobs))) - 1) if workers > 1 else 0
+    return max(0, min(workers, len(groups(jobs, workers))) - 1) if workers > 1 else 0
 
 
 def resolve_style(style: StyleRequest, ck, joint_map: dict | None = None):
@@ -193,12 +193,17 @@ GROUP_FILES = 32  # files styled together: the flow runs on them as one batch
 GROUP_BYTES = 64 << 20  # ... unless they are large: a group holds at most this much BVH text
 
 
-def groups(jobs: list[Job]) -> list[list[Job]]:
-    """Consecutive jobs in groups of at most ``GROUP_FILES`` files and ``GROUP_BYTES`` of input.
+TAIL_FILES = 8  # with several processes, the last groups hold this many files: they finish together
 
-    The groups depend only on the job list, never on the number of workers, and a clip's result
-    does not depend on its group (``MPFN.encode_batch``), so outputs are the same to the byte
-    with any ``--jobs``."""
+
+def groups(jobs: list[Job], workers: int = 1) -> list[list[Job]]:
+    """Consecutive jobs in groups of at most ``GROUP_FILES`` files and ``GROUP_BYTES`` of input; with
+    ``workers`` > 1 processes the last ``2 * workers`` groups are cut into groups of ``TAIL_FILES``,
+    so that no process is left with a whole group (half a second of one process's work on Xia
+    clips) while the others wait.
+
+    A clip's result does not depend on its group (``MPFN.encode_batch``), so outputs are the same
+    to the byte with any grouping, and so with any ``--jobs``."""
     out: list[list[Job]] = []
     size = 0
     for j in jobs:
@@ -211,6 +216,9 @@ def groups(jobs: list[Job]) -> list[list[Job]]:
             size = 0
         out[-1].append(j)
         size += n
+    if workers > 1:
+        cut = max(0, len(out) - 2 * workers)
+        out = out[:cut] + [g[i:i + TAIL_FILES] for g in out[cut:] for i in range(0, len(g), TAIL_FILES)]
     return out
 
 
@@ -292,10 +300,10 @@ def run_jobs(jobs: list[Job], ck, stats, strength: float, workers: int = 1,
     import torch
     from tqdm import tqdm
 
-    parts = groups(jobs)
+    extra = started.n if started is not None else extra_workers(jobs, workers)
+    parts = groups(jobs, extra + 1)
     bar = tqdm(total=len(jobs), unit="file", file=sys.stderr, disable=not progress or len(jobs) < 2)
     threads = torch.get_num_threads()
-    extra = started.n if started is not None else extra_workers(jobs, workers)
     torch.set_num_threads(1)
     _WORKER.update(ck=ck, style=stats, strength=strength, foot_lock=foot_lock, joint_map=joint_map)
     try:

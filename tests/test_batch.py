@@ -265,6 +265,9 @@ def test_groups_are_bounded_and_depend_only_on_the_jobs(tmp_path, monkeypatch):
     parts = batch.groups(jobs)
     assert [len(g) for g in parts] == [2, 2, 3]  # 10+10 (50 more is over 60), 50+10, then 3 files at most
     assert sum(parts, []) == jobs and batch.groups(jobs) == parts
+    monkeypatch.setattr(batch, "TAIL_FILES", 1)  # several processes: the last 2 x 2 groups cut finer
+    assert [len(g) for g in batch.groups(jobs, workers=2)] == [1, 1, 1, 1, 1, 1, 1]
+    assert [len(g) for g in batch.groups(jobs * 3, workers=2)][:3] == [2, 2, 3] and sum(batch.groups(jobs * 3, 2), []) == jobs * 3
 
 
 def test_warnings_stay_with_their_own_file_in_a_folder(work, xia_dir):
