@@ -3,7 +3,8 @@
 It carries everything a transfer needs: format name and version, msxfer version, model and
 training configs, weights, normaliser statistics, the skeleton, fps and window, the trajectory
 joint, style names with a style bank (latent mean/std per named style), the style offsets (when the
-model was trained for them), step and data fingerprint.
+model was trained for them), the fill of the joints without a role for files from other skeletons
+(``rig.fill``), step and data fingerprint.
 """
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ from .features import Normaliser
 from .fileio import atomic_path
 from .model import FlowConfig, MPFN
 from .motion import Skeleton
+from .rig.fill import RoleFill
 from .style_offsets import StyleMap
 
 FORMAT = "msxfer-checkpoint"
@@ -101,6 +103,7 @@ class Checkpoint:
     extra: dict = field(default_factory=dict)
     path: str = ""
     style_map: StyleMap | None = None  # style offsets (msxfer preset); None: plain AdaIN (the paper)
+    fill: RoleFill | None = None  # the roleless joints' channels of a mapped file, predicted (``rig.fill``)
 
 
 def to_payload(ck: Checkpoint) -> dict:
@@ -116,6 +119,7 @@ def to_payload(ck: Checkpoint) -> dict:
         "trajectory_joint": int(ck.tj), "style_names": list(ck.style_names), "style_bank": bank,
         "step": int(ck.step), "data_fingerprint": ck.fingerprint, "extra": ck.extra,
         "style_map": ck.style_map.to_payload() if ck.style_map is not None else None,
+        "fill": ck.fill.to_payload() if ck.fill is not None else None,
     }
 
 
@@ -159,8 +163,12 @@ def from_payload(p: dict, path: str = "") -> Checkpoint:
         style_map = StyleMap.from_payload(p["style_map"]) if p.get("style_map") else None
     except (KeyError, TypeError, ValueError):
         raise CheckpointError(f"{path}: its style offsets are not in the form this msxfer reads") from None
+    try:
+        fill = RoleFill.from_payload(p["fill"]) if p.get("fill") else None
+    except (KeyError, TypeError, ValueError, AttributeError):
+        raise CheckpointError(f"{path}: its fill of the roleless joints is not in the form this msxfer reads") from None
     return Checkpoint(model, cfg, Normaliser.from_dict(p["x_norm"]), Normaliser.from_dict(p["r_norm"]),
                       skeleton_from_dict(p["skeleton"]), p["fps"], p["window"], p["trajectory_joint"],
                       list(p["style_names"]), bank, p.get("train_config", {}), p.get("step", 0),
                       p.get("data_fingerprint", ""), p.get("extra", {}), path,
-                      style_map)
+                      style_map, fill)

@@ -119,7 +119,10 @@ def prepare(motion: Motion, ck: Checkpoint, name: str, joint_map: dict[str, str]
                             f"({min_frames(ck) / ck.fps:.2f} s)")
     x, r, h = feat.motion_to_features(m, ck.tj)
     dtype = next(ck.model.parameters()).dtype
-    xn, held = hold_unseen(ck.x_norm.transform(x), ck)
+    xn = ck.x_norm.transform(x)
+    if rig is not None and ck.fill is not None:  # the joints a mapped file has no role for (rig.fill)
+        xn = ck.fill.apply(xn)
+    xn, held = hold_unseen(xn, ck)
     _refuse_if_mostly_held(held, ck, name)
     return Prepared(motion, name, torch.as_tensor(xn, dtype=dtype), torch.as_tensor(ck.r_norm.transform(r), dtype=dtype),
                     h, m, held, rig, original)

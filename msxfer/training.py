@@ -339,13 +339,19 @@ def make_checkpoint(model: MPFN, ds: ClipDataset, train_config: dict, step: int,
         fm, fs, first = pool_by_file(mean, std, ds.clip_file[train])
         style_map = fit_style_map(fm, fs, ds.style[train][first], ds.content[train][first], list(ds.style_names),
                                   list(ds.content_names))
+    fill = None  # the roleless joints of files from other skeletons, predicted from the body (rig.fill)
+    if not train_config.get("hold_roleless", False):
+        from .rig import roleless_joints
+        from .rig.fill import fit_fill
+
+        fill = fit_fill(ds.x_norm.transform(ds.x[train]), roleless_joints(ds.skeleton), np.asarray(ds.x_norm.std) == 1.0)
     return Checkpoint(model, model.cfg, ds.x_norm, ds.r_norm, ds.skeleton, float(ds.meta["fps"]),
                       int(ds.meta["window"]), int(ds.meta["tj"]), list(ds.style_names), bank,
                       train_config, step, ds.meta.get("fingerprint", ""),
                       {"holdout_styles": ds.meta.get("holdout_styles", []),
                        "holdout_contents": ds.meta.get("holdout_contents", []), "style_channels": int(style_channels),
                        "hold_roleless": bool(train_config.get("hold_roleless", False))},
-                      style_map=style_map)
+                      style_map=style_map, fill=fill)
 
 
 @torch.no_grad()

@@ -23,6 +23,17 @@ def ck():
 
 
 @pytest.fixture(scope="module")
+def ck_mapping(ck):
+    """The shipped checkpoint without its fill of the roleless joints (``rig.fill``): what the mapping
+    alone does, so that a mapped file and its original read the same finger values."""
+    import copy
+
+    c = copy.copy(ck)
+    c.fill = None
+    return c
+
+
+@pytest.fixture(scope="module")
 def walk(xia_dir):
     return read_bvh(xia_dir / "neutral_01_000.bvh")
 
@@ -96,7 +107,7 @@ def _fingers_filled(m, ck):
 
 
 @pytest.mark.parametrize("case", list(FIXTURES))
-def test_transfer_on_a_reexpressed_clip_matches_the_original(walk, ck, case):
+def test_transfer_on_a_reexpressed_clip_matches_the_original(walk, ck_mapping, case):
     """Tolerances: the first two re-express the clip exactly (same bone frames, fingers filled the
     same way), so the joints with roles agree to float error (asserted below 1e-6); the finger
     joints, which the file keeps as they are, differ by the model's small change the checkpoint
@@ -104,7 +115,9 @@ def test_transfer_on_a_reexpressed_clip_matches_the_original(walk, ck, case):
     three checkpoint spine joints read (the chain is interpolated: measured 0.055 max, 0.007 median
     with the shipped checkpoint, whose style is stronger than its predecessor's, which gave 0.02).
     A rest pose with every bone turned gives no twist reference: the first frame stands in for it,
-    and twist about the bones is guessed (measured 0.33 max, 0.05 median)."""
+    and twist about the bones is guessed (measured 0.33 max, 0.05 median). Measured without the fill
+    of the fingers (``ck_mapping``), which a file on the checkpoint's own skeleton does not get."""
+    ck = ck_mapping
     opts, tol_max, tol_median = FIXTURES[case]
     m = _fingers_filled(walk, ck)
     style = style_from_bank("old", ck)

@@ -1,0 +1,87 @@
+"""``rig.fill``: the checkpoint's joints without a role (Xia's fingers), which a file from another
+skeleton cannot give, predicted from the rest of the pose for the model."""
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from msxfer.bvh import read_bvh
+from msxfer.checkpoint import load_checkpoint, save_checkpoint
+from msxfer.pipeline import prepare, style_from_motions
+from msxfer.rig.fill import RoleFill, fit_fill
+from msxfer.rig.reexpress import reexpress
+
+
+@pytest.fixture(scope="module")
+def ck():
+    return load_checkpoint(None)
+
+
+@pytest.fixture(scope="module")
+def no_fill(ck):
+    c = copy.copy(ck)
+    c.fill = None
+    return c
+
+
+def test_fit_recovers_a_linear_relation_and_skips_constant_channels():
+    rng = np.random.default_rng(0)
+    xn = rng.normal(size=(40, 12, 16))  # 3 joints of 4 channels; joint 2 has no role
+    xn[:, 8] = 0.5 * xn[:, 0] - 2.0 * xn[:, 5] + 0.3 + 1e-3 * rng.normal(size=(40, 16))
+    constant = np.zeros(12, dtype=bool)
+    constant[[3, 9]] = True  # an input and an output that never move in training
+    xn[:, [3, 9]] = 0.0
+    fill = fit_fill(xn, np.array([2]), constant)
+    assert fill.outputs.tolist() == [8, 10, 11] and fill.inputs.tolist() == [0, 1, 2, 4, 5, 6, 7]
+    w = dict(zip(fill.inputs.tolist(), fill.weight[0]))
+    assert w[0] == pytest.approx(0.5, abs=1e-2) and w[5] == pytest.approx(-2.0, abs=1e-2)
+    assert fill.bias[0] == pytest.approx(0.3, abs=1e-2)
+    new = rng.normal(size=(12, 5))
+    out = fill.apply(new)
+    assert np.allclose(out[8], 0.5 * new[0] - 2.0 * new[5] + 0.3, atol=2e-2)
+    untouched = [c for c in range(12) if c not in (8, 10, 11)]
+    assert np.array_equal(out[untouched], new[untouched])
+    assert fit_fill(xn, np.array([], dtype=np.int64), constant) is None  # nothing without a role
+
+
+def test_the_shipped_checkpoints_carry_a_fill_that_survives_saving(ck, tmp_path):
+    for name in ("xia", "xia-unseen-strutting"):
+        fill = load_checkpoint(name).fill
+        assert isinstance(fill, RoleFill) and len(fill.outputs) and len(fill.inputs)
+        fingers = {ck.skeleton.names[c // 4] for c in fill.outputs}
+        assert fingers <= {"LeftFingerBase", "RightFingerBase", "LeftHandIndex1", "RightHandIndex1", "LThumb", "RThumb"}
+    save_checkpoint(ck, tmp_path / "again.pt")
+    again = load_checkpoint(tmp_path / "again.pt").fill
+    assert np.array_equal(again.weight, ck.fill.weight) and np.array_equal(again.outputs, ck.fill.outputs)
+
+
+def test_a_mapped_file_reads_its_fingers_as_the_body_predicts_and_a_native_one_its_own(xia_dir, ck, no_fill):
+    """Re-expressed with other names, an A-pose and centimetres, a Xia clip has no fingers to give.
+    With the fill the model reads finger values near the clip's own (which the file lost); without
+    it, the training mean. A file on the checkpoint's skeleton is not touched."""
+    for name in ("old_01_000.bvh", "angry_13_000.bvh", "proud_05_000.bvh"):
+        walk = read_bvh(xia_dir / name)
+        own = prepare(walk, ck, "own").x.numpy()
+        assert np.array_equal(own, prepare(walk, no_fill, "own").x.numpy())
+        f = reexpress(walk, names="mixamo", axes="apose", scale=7.0)
+        filled, mean = prepare(f, ck, "f").x.numpy(), prepare(f, no_fill, "f").x.numpy()
+        rows = ck.fill.outputs
+        err_fill, err_mean = np.abs(filled[rows] - own[rows]).mean(), np.abs(mean[rows] - own[rows]).mean()
+        assert err_fill < 0.6 * err_mean, (name, err_fill, err_mean)  # measured 0.25-0.53
+        others = np.setdiff1d(np.arange(own.shape[0]), rows)
+        assert np.array_equal(filled[others], mean[others])  # only those channels change
+
+
+def test_style_clips_from_another_skeleton_give_nearly_their_own_statistics(xia_dir, ck, no_fill):
+    """The style clips' latent statistics are what moved most on another skeleton (up to 10 std in a
+    few channels): with the fill they stay nearer the native clips' (measured: the mean gap 0.55x)."""
+    gaps = {"fill": 0.0, "mean": 0.0}
+    for name in ("old_01_000.bvh", "angry_13_000.bvh", "proud_05_000.bvh", "neutral_01_000.bvh"):
+        clip = read_bvh(xia_dir / name)
+        own = style_from_motions([(clip, "own")], ck)
+        foreign = reexpress(clip, names="biped", up="Z", scale=2.54)
+        for label, c in (("fill", ck), ("mean", no_fill)):
+            gaps[label] += float(np.abs(style_from_motions([(foreign, "f")], c).mean - own.mean).mean())
+    assert gaps["fill"] < 0.7 * gaps["mean"], gaps
