@@ -12,8 +12,10 @@ whose body is not plausible against its content is refused (``ImplausibleError``
 
 A file on another humanoid skeleton is mapped onto the checkpoint's in ``prepare`` and the model's
 change mapped back onto its own joints in ``finish`` (``msxfer.rig``): everything between sees the
-checkpoint's skeleton only. Channels that never move in the training data are held at their
-training values inside the model (``hold_unseen``), and those joints keep the content's own motion.
+checkpoint's skeleton only; the checkpoint's joints that have no role (fingers), which such a file
+cannot give, are read by the model as the rest of its pose predicts them (``rig.fill``). Channels
+that never move in the training data are held at their training values inside the model
+(``hold_unseen``), and those joints keep the content's own motion.
 """
 from __future__ import annotations
 

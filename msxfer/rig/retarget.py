@@ -4,7 +4,8 @@ Onto: every checkpoint joint with a role takes the world orientation of the file
 role (``bone_frames`` matched, so rest poses, joint axes, up axes and units may differ; twist is
 kept since whole orientations are matched); a chain of another length (three spine joints for two)
 is interpolated along its length; joints the file lacks take the checkpoint's training mean local
-rotation. The trajectory is scaled by the ratio of leg lengths.
+rotation (and the model then reads the fingers among them as the body predicts them, ``rig.fill``).
+The trajectory is scaled by the ratio of leg lengths.
 
 Back: the model's change of each joint's world orientation, ``D = G_out G_in^-1``, is applied to the
 file joint of that role (an extra spine joint takes its share of the chain's change); every other
