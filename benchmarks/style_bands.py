@@ -41,8 +41,6 @@ from msxfer.evaluation.transfers import choose_style_clips  # noqa: E402
 from msxfer.judge import JudgeConfig, judge_path  # noqa: E402
 from msxfer.model.adain import style_stats  # noqa: E402
 from msxfer.style_offsets import fit_style_map  # noqa: E402
-from msxfer.rig import rest_roles  # noqa: E402
-from msxfer.rig.plausible import plausibility, problems  # noqa: E402
 
 TR = importlib.import_module("msxfer.pipeline")
 FOOT_LOCK = "--no-foot-lock" not in sys.argv
@@ -146,7 +144,7 @@ def main() -> None:
                 nf["ck"] = no_flow_checkpoint(ck, [it for it, _ in kept], [m for _, m in kept])
             base_ck, r = nf["ck"], r[3:]
         outs, rows = run_rule(r, base_ck, clips, split, read, pick, styles, args.strength)
-        score(rule, members, outs, rows, styles, time.time() - t1)
+        score(rule, members, outs, rows, styles, time.time() - t1, ck)
 
 
 def train_band_map(ck, split, read, sigmas):
@@ -315,17 +313,23 @@ def run_residual(ck, clips, split, read, pick, styles, strength, prepared):
     return outs, rows
 
 
-def refused_as_implausible(content, out) -> bool:
-    """Whether ``transfer`` would refuse ``out`` (``msxfer.rig.plausible``): a miss for every judge."""
-    roles, axes = rest_roles(content.skeleton)
-    return bool(problems(plausibility(content, out, roles, axes)))
+def refused_as_implausible(ck, rows, outs) -> list[bool]:
+    """Whether ``transfer`` would refuse each output: the pipeline's own check
+    (``pipeline.implausible_many``) on each content as the pipeline prepares it, so that a file on
+    another skeleton is measured in its own up axis and size as read from a frame that stands (its rest
+    pose may not: Bandai-Namco's lies along one axis); a miss for every judge."""
+    items: dict = {}
+    for c, _ in rows:
+        if c.name not in items:
+            items[c.name] = TR.prepare(c.motion, ck, c.name)
+    return [v is not None for v in TR.implausible_many([items[c.name] for c, _ in rows], outs)]
 
 
-def score(rule, members, outs, rows, styles, secs):
+def score(rule, members, outs, rows, styles, secs, ck):
     cells = []
     worst_s, worst_c = 1.0, 1.0
     per_style_worst = {s: 1.0 for s in styles}
-    refused = [refused_as_implausible(c.motion, o) for o, (c, _) in zip(outs, rows)]
+    refused = refused_as_implausible(ck, rows, outs)
     for m in members:
         ps, pc = m.judge.predict(outs)
         hit = np.array([p == s and not r for p, (c, s), r in zip(ps, rows, refused)])
