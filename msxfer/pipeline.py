@@ -315,7 +315,7 @@ def implausible_many(items: list[Prepared], outs: list[Motion]) -> list[Implausi
     one pass rather than one each)."""
     together: dict[tuple, list[int]] = {}
     sides = []
-    for k, (item, out) in enumerate(zip(items, outs)):
+    for k, item in enumerate(items):
         if item.rig is None:
             content, found = item.content, rest_roles(item.content.skeleton)
             roles, axes = found if found is not None else (None, None)
@@ -329,9 +329,8 @@ def implausible_many(items: list[Prepared], outs: list[Motion]) -> list[Implausi
     verdicts: list[ImplausibleError | None] = [None] * len(items)
     for members in together.values():
         _, roles, axes = sides[members[0]]  # one skeleton, roles and up axis; each its own height
-        heights = {k: sides[k][2] for k in members}
         figures = plausibility_many([(sides[k][0], outs[k]) for k in members], roles, axes,
-                                    [None if heights[k] is None else heights[k].height for k in members])
+                                    [None if sides[k][2] is None else sides[k][2].height for k in members])
         for k, f in zip(members, figures):
             wrong = problems(f)
             if wrong:

@@ -58,19 +58,18 @@ def plausibility_many(pairs: list[tuple[Motion, Motion]], roles: Roles | None, a
                       heights: list[float | None] | None = None) -> list[dict[str, float]]:
     """``plausibility`` of each ``(content, output)`` pair, all on one hierarchy with the same
     ``roles`` and ``axes`` (a folder of one rig's takes): the short clips' frames side by side in
-    one forward-kinematics pass of up to ``BLOCK`` content frames (a 140-frame clip's FK is mostly
-    numpy's per-call cost, which a pass of 30 clips pays once), each figure that clip's own (every
-    per-frame product is its row's alone; only ``change``'s sum may differ in its last bits). Each
-    pair's body height is ``heights[k]`` where given (each file's own, when one rig's files differ
-in size), else ``axes.height``, or its rest height without roles."""
+    one forward-kinematics pass of up to ``BLOCK`` content frames (fewer numpy calls per frame; see
+    ``BLOCK``), each figure that clip's own (every per-frame product is its row's alone; only
+    ``change``'s sum may differ in its last bits). Each pair's body height is ``heights[k]`` where
+    given (each file's own, when one rig's files differ in size), else ``axes.height``, or its rest
+    height without roles."""
     if not pairs:
         return []
     up = np.array([0.0, 1.0, 0.0]) if axes is None else np.asarray(axes.up, dtype=float)
     frames: list[dict[str, list[np.ndarray]]] = [{k: [] for k in ("tilt", "lean", "leg", "move", "low_c", "low_o",
                                                                   "moved")} for _ in pairs]
     for batch in _batches([c.n_frames for c, _ in pairs]):
-        cut = [(i, a, b) for i, a, b in batch]
-        joined = [_joined([(pairs[i][0], a, b) for i, a, b in cut]), _joined([(pairs[i][1], a, b) for i, a, b in cut])]
+        joined = [_joined([(pairs[i][side], a, b) for i, a, b in batch]) for side in (0, 1)]
         (_, wc), (_, wo) = chain_kinematics_many(joined, range(joined[0].skeleton.n_joints), [False, False])
         pc, po = wc.data, wo.data  # every joint, in order; the batch's frames one clip after another
         tilt, lean = (np.zeros(len(pc)), np.zeros(len(pc))) if roles is None else _tilt(pc, po, roles, up)
@@ -82,7 +81,7 @@ in size), else ``axes.height``, or its rest height without roles."""
         per = dict(tilt=tilt, lean=lean, leg=leg, move=move.max(axis=1, initial=0.0), low_c=low_c, low_o=low_o,
                    moved=move.sum(axis=1))
         at = 0
-        for i, a, b in cut:
+        for i, a, b in batch:
             for k, v in per.items():
                 frames[i][k].append(v[at:at + b - a])
             at += b - a
