@@ -83,6 +83,25 @@ def test_many_pairs_measured_together_give_each_pair_its_own_figures(walk, monke
     assert half[1]["sink"] == pytest.approx(2 * alone[1]["sink"]) and half[0] == pytest.approx(alone[0])
 
 
+def test_a_120_fps_take_is_read_every_second_frame_with_nearly_the_same_figures(walk, monkeypatch):
+    """``CHECK_FPS``: a 120 fps take is measured on every second frame (the odd frames are not read),
+    and a change as smooth as the model's gives the figures of every frame."""
+    from msxfer.rig import plausible
+
+    roles, axes = rest_roles(walk.skeleton)
+    assert walk.fps == pytest.approx(120.0) and plausible._step(walk) == 2
+    odd = _bent(walk, 40.0)
+    odd.rotations[1::2] = _bent(walk, 70.0).rotations[1::2]
+    smooth = _bent(walk, 40.0)
+    sampled = [plausibility(walk, o, roles, axes) for o in (odd, smooth)]
+    monkeypatch.setattr(plausible, "CHECK_FPS", float("inf"))  # every frame
+    every = [plausibility(walk, o, roles, axes) for o in (odd, smooth)]
+    assert sampled[0]["lean_max"] < every[0]["lean_max"] - 20.0  # the odd frames: read only now
+    for k in ("lean_max", "leg_max"):
+        assert sampled[1][k] == pytest.approx(every[1][k], abs=1.0)
+    assert sampled[1]["sink"] == pytest.approx(every[1]["sink"], abs=0.005)
+
+
 def test_a_group_is_checked_at_once_and_each_output_gets_its_own_verdict(walk):
     from msxfer.pipeline import implausible_many
 

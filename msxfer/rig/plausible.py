@@ -43,14 +43,18 @@ _WHAT = dict(lean_max="the torso leans {v:.1f} degrees further from upright than
 
 BLOCK = 1024  # content frames measured in one pass: short clips together, a long take in pieces (measured: a
 # pass of 1024 frames costs 0.8x one clip at a time, one of 4096 1.4x, its arrays no longer in cache)
+CHECK_FPS = 60.0  # frames per second measured, at least: a 120 fps take is read every second frame. The
+# model's change is smoothed over 33 ms and the foot lock eases over 0.1 s, so the figures hardly move:
+# on the validation split at strengths 1 / 1.5 / 2 (384 transfers each) no refusal changes and no
+# figure by more than 1.4 degrees or 0.004 body heights; it halves the check's cost
 _NAMES = ("tilt_median", "tilt_max", "lean_max", "leg_max", "move_median", "move_max", "sink", "change")
 
 
 def plausibility(content: Motion, output: Motion, roles: Roles | None, axes: Axes | None) -> dict[str, float]:
-    """The figures above for ``output`` against ``content`` (same skeleton and frames), measured
-    ``BLOCK`` frames at a time (the same figures). A skeleton with no roles (``roles`` and ``axes``
-    None) has no torso to tilt (0) and is taken as +Y up, at its rest height
-    (``motion.skeleton_height``)."""
+    """The figures above for ``output`` against ``content`` (same skeleton and frames), on at least
+    ``CHECK_FPS`` frames per second, measured ``BLOCK`` frames at a time (the same figures). A
+    skeleton with no roles (``roles`` and ``axes`` None) has no torso to tilt (0) and is taken as +Y
+    up, at its rest height (``motion.skeleton_height``)."""
     return plausibility_many([(content, output)], roles, axes)[0]
 
 
@@ -65,6 +69,7 @@ def plausibility_many(pairs: list[tuple[Motion, Motion]], roles: Roles | None, a
     height without roles."""
     if not pairs:
         return []
+    pairs = [(_every(c, _step(c)), _every(o, _step(c))) for c, o in pairs]
     up = np.array([0.0, 1.0, 0.0]) if axes is None else np.asarray(axes.up, dtype=float)
     frames: list[dict[str, list[np.ndarray]]] = [{k: [] for k in ("tilt", "lean", "leg", "move", "low_c", "low_o",
                                                                   "moved")} for _ in pairs]
@@ -87,6 +92,15 @@ def plausibility_many(pairs: list[tuple[Motion, Motion]], roles: Roles | None, a
             at += b - a
     heights = [None] * len(pairs) if heights is None else heights
     return [_figures(f, c, axes if h is None else h) for f, (c, _), h in zip(frames, pairs, heights)]
+
+
+def _step(m: Motion) -> int:
+    """Every how many frames ``m`` is measured: at least ``CHECK_FPS`` per second."""
+    return max(1, int(m.fps // CHECK_FPS + 1e-9))
+
+
+def _every(m: Motion, k: int) -> Motion:
+    return m if k == 1 else replace(m, rotations=m.rotations[::k], translations=m.translations[::k])
 
 
 def _batches(lengths: list[int]):
