@@ -15,7 +15,10 @@ Prints, in one run, each figure next to its baseline measured the same way:
     project's own BVH I/O, and checks that --jobs 1 and 2 write the same bytes.
     Linear scaling start-up included is out of reach by construction: with start-up ``S`` (paid by
     every process, in parallel) and work ``W`` (one process), it is at most ``(S + W) / (2 S + W)``,
-    84% for the 572 files' S = 1.9 s and W = 8.3 s on the project's machine.
+    84% for the 572 files' S = 1.9 s and W = 8.3 s on the project's machine (88% for S = 1.3 s and
+    W = 8 s in the tenth session). So the scaling of the work after start-up is printed too:
+    ``(T1 - S) / (2 (T2 - S))`` with ``S`` the bare ``import torch`` of (1), a lower bound of any
+    process's start-up (so the figure errs low).
 ``--compare SRC_DIR`` runs (1) and (3) with another source tree too (``PYTHONPATH=SRC_DIR``, a
 ``git worktree`` of an earlier commit, say), interleaved with this one. Long takes are made by
 concatenating Xia clips in memory and written to a temporary folder, never into the project.
@@ -202,8 +205,9 @@ def main() -> None:
                           + (f"  (median of {len(spread)}: {min(spread):.2f}-{max(spread):.2f} s)" if len(spread) > 1
                              else "") + f"; CPU {np.median(cpus[label, jobs]):.2f} s")
                 same = same_bytes(tmp / f"out_{label}_{len(files)}_1", tmp / f"out_{label}_{len(files)}_2")
-                print(f"    {label:>7} scaling 1 -> 2 jobs: {t[1] / t[2]:.2f}x ({100 * t[1] / (2 * t[2]):.0f}% of linear); "
-                      f"same bytes with 1 and 2 jobs: {same}")
+                after = (t[1] - base) / (2 * (t[2] - base))  # the work after each process's start-up
+                print(f"    {label:>7} scaling 1 -> 2 jobs: {t[1] / t[2]:.2f}x ({100 * t[1] / (2 * t[2]):.0f}% of linear; "
+                      f"{100 * after:.0f}% after start-up); same bytes with 1 and 2 jobs: {same}")
 
 
 
