@@ -39,7 +39,6 @@ from msxfer.evaluation.dataset import load_split  # noqa: E402
 from msxfer.evaluation.panel import build_panel  # noqa: E402
 from msxfer.evaluation.transfers import choose_style_clips  # noqa: E402
 from msxfer.judge import JudgeConfig, judge_path  # noqa: E402
-from msxfer.model.adain import style_stats  # noqa: E402
 from msxfer.style_offsets import fit_style_map  # noqa: E402
 
 TR = importlib.import_module("msxfer.pipeline")
@@ -167,7 +166,6 @@ def train_band_map(ck, split, read, sigmas):
 
 
 def map_target(smap, mean, std, weights):
-    from msxfer.style_offsets import _softmax  # noqa: F401
     f = np.concatenate([mean, np.log(std.T.reshape(-1))])
     q = smap.action_probabilities(f)
     move = np.einsum("k,s,skd->d", q, weights - smap.probabilities(f), smap.cells)

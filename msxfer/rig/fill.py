@@ -59,8 +59,7 @@ def fit_fill(xn: np.ndarray, joints: np.ndarray, constant: np.ndarray, alpha: fl
     move in training (not read, not predicted). None when there is nothing to predict."""
     c = xn.shape[1]
     roleless = np.zeros(c, dtype=bool)
-    for j in np.asarray(joints, dtype=np.int64):
-        roleless[4 * j:4 * j + 4] = True
+    roleless[(4 * np.asarray(joints, dtype=np.int64)[:, None] + np.arange(4)).ravel()] = True  # as hold_roleless
     outputs = np.flatnonzero(roleless & ~constant)
     inputs = np.flatnonzero(~roleless & ~constant)
     if len(outputs) == 0 or len(inputs) == 0 or xn.shape[0] == 0:
