@@ -2,7 +2,8 @@
 
     python benchmarks/stages.py [--style old] [--limit N]
 
-Reads, prepares, styles (the flow, in the CLI's groups), finishes, checks (a group at once) and writes every file as
+Reads, prepares, styles (the flow, in the CLI's groups), finishes, locks the feet and checks (each a group at
+once) and writes every file as
 ``msxfer transfer FOLDER --style old -o OUT --jobs 1`` does, timing each stage with
 ``time.process_time`` (CPU time, which time stolen by the host does not inflate); start-up (``import
 torch``, the checkpoint) is not in it. Outputs go to a temporary folder that is removed.
@@ -23,7 +24,6 @@ from msxfer.batch import Job, groups  # noqa: E402
 from msxfer.bvh import read_bvh  # noqa: E402
 from msxfer.bvh.writer import write_bvh  # noqa: E402
 from msxfer.checkpoint import load_checkpoint  # noqa: E402
-from msxfer.footlock import lock_feet  # noqa: E402
 
 XIA = Path(__file__).resolve().parents[2] / "shared" / "data" / "xia"
 
@@ -56,10 +56,9 @@ def measure(style_name: str = "old", limit: int | None = None) -> tuple[dict[str
             outs = []
             for (job, item), dec in zip(items, decoded):
                 delta = timed("change", P._change, item, dec, ck)
-                out = timed("apply", P._finish_on_checkpoint, item, delta, ck, False)
-                out, _ = timed("foot_lock", lock_feet, out, item.content, typical=ck.x_norm.mean.reshape(-1, 4),
-                               in_place=True)
-                outs.append(out)
+                outs.append(timed("apply", P._finish_on_checkpoint, item, delta, ck, False))
+            # the foot lock, on the group at once as the CLI does
+            timed("foot_lock", P.lock_outputs, [p for _, p in items], outs, ck)
             # the plausibility gate, on the group at once as the CLI does
             verdicts = timed("check", P.implausible_many, [p for _, p in items], outs)
             for (job, _), out, wrong in zip(items, outs, verdicts):

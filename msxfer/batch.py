@@ -230,7 +230,7 @@ def _run_group(group: list[Job], setup: tuple | None = None) -> list[Result]:
     """Style a group of files: each read and prepared alone, the flow on all at once, each finished
     and written alone. One bad file fails alone; its warnings stay with its own result. A worker's
     task carries its ``setup`` (``_configure``)."""
-    from .pipeline import TransferError, finish, implausible_many, prepare, stylize
+    from .pipeline import TransferError, implausible_many, lock_outputs, prepare, styled, stylize, warn_unlocked
 
     if setup is not None:
         _configure(setup)
@@ -261,10 +261,20 @@ def _run_group(group: list[Job], setup: tuple | None = None) -> list[Result]:
         try:
             with warnings.catch_warnings(record=True) as more:
                 warnings.simplefilter("always")
-                finished.append((k, job, item, finish(item, dec, ck, _WORKER["foot_lock"], check=False), t0,
-                                 caught + list(more)))
+                finished.append((k, job, item, styled(item, dec, ck), t0, caught + list(more)))
         except errors as e:
             results[k] = _failed(job, t0, e)
+    if _WORKER["foot_lock"] and finished:  # the group's feet locked in one pass; a file's error or warning its own
+        infos = lock_outputs([f[2] for f in finished], [f[3] for f in finished], ck, catch=errors)
+        for (k, job, item, _, t0, caught), info in zip(finished, infos):
+            if isinstance(info, BaseException):
+                results[k] = _failed(job, t0, info)
+                continue
+            with warnings.catch_warnings(record=True) as more:
+                warnings.simplefilter("always")
+                warn_unlocked(item, info)
+            caught += list(more)
+        finished = [f for f in finished if f[0] not in results]
     # the plausibility check of the whole group in one pass (``implausible_many``), then each written alone
     verdicts = implausible_many([f[2] for f in finished], [f[3] for f in finished])
     for (k, job, item, out, t0, caught), wrong in zip(finished, verdicts):

@@ -24,17 +24,51 @@ SETTLED = 1e-4  # an ankle or toe this close to its goal (in skeleton heights) i
 IK_BLOCK = 4096  # frames solved at a time (memory on long takes, not results)
 
 
-def contact_mask(pos: np.ndarray, fps: float, scale: float, height: float = 0.05,
-                 speed: float = 0.5, up: np.ndarray | None = None) -> np.ndarray:
+def contact_mask(pos: np.ndarray, fps: float, scale, height: float = 0.05,
+                 speed: float = 0.5, up: np.ndarray | None = None, clips: Clips | None = None) -> np.ndarray:
     """Contact frames ``(T, F)`` of foot joints with world positions ``pos (T, F, 3)``: lower than
     ``height`` x scale above that joint's lowest point in the clip, and slower than ``speed`` x scale
-    per second."""
+    per second. ``clips``: ``pos`` holds several clips one after another (each its own ground and
+    first frame), and ``scale`` may be per frame ``(T,)``."""
     elevation = pos[..., 1] if up is None else pos @ up  # up (3,): the file's up axis, default +Y
-    ground = elevation.min(axis=0)
+    if clips is None:
+        ground = elevation.min(axis=0)
+    else:
+        ground = np.repeat(np.minimum.reduceat(elevation, clips.starts, axis=0), clips.lengths, axis=0)
     v = rot.norm(np.diff(pos, axis=0, prepend=pos[:1])) * fps
-    if len(pos) > 1:
-        v[0] = v[1]
+    first = np.array([0]) if clips is None else clips.starts
+    more = (first + 1) < (len(pos) if clips is None else clips.ends)  # clips of more than one frame
+    v[first[more]] = v[first[more] + 1]
+    v[first[~more]] = 0.0
+    scale = np.asarray(scale, dtype=float)
+    scale = scale[:, None] if scale.ndim else scale
     return (elevation - ground < height * scale) & (v < speed * scale)
+
+
+@dataclass(frozen=True)
+class Clips:
+    """Clips laid one after another in one array of frames: where each starts and ends."""
+
+    starts: np.ndarray  # (n,) first frame of each clip
+    ends: np.ndarray  # (n,) one past its last
+
+    @classmethod
+    def of(cls, lengths) -> "Clips":
+        ends = np.cumsum(np.asarray(lengths, dtype=np.int64))
+        return cls(ends - np.asarray(lengths, dtype=np.int64), ends)
+
+    @property
+    def lengths(self) -> np.ndarray:
+        return self.ends - self.starts
+
+    def sums(self, mask: np.ndarray) -> np.ndarray:
+        """Per clip, how many frames of ``mask (T,)`` are set."""
+        c = np.concatenate([[0], np.cumsum(mask, dtype=np.int64)])
+        return c[self.ends] - c[self.starts]
+
+    def counts(self, frames: np.ndarray) -> np.ndarray:
+        """Per clip, how many of the sorted frame indices ``frames`` fall in it."""
+        return np.searchsorted(frames, self.ends) - np.searchsorted(frames, self.starts)
 
 
 @dataclass(frozen=True)
@@ -99,23 +133,24 @@ def _ancestors(parents: np.ndarray, j: int):
 
 
 def lock_weights(contact: np.ndarray, pos: np.ndarray, frame_time: float, blend: float,
-                 reach: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+                 reach: tuple[np.ndarray, np.ndarray] | None = None, clips: Clips | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """IK weight ``(T,)`` in [0, 1] and goal ``(T, 3)`` of a foot with contact frames ``contact (T,)``.
 
     Each contiguous contact segment's goal is the mean of ``pos (T, 3)`` over it, at weight 1;
     frames within ``blend`` seconds before and after it (and not in another segment) ramp from 0 to
     1 (smoothstep). Where ramps overlap the goals are averaged by weight. Weight 0 elsewhere.
     ``reach``: ``(d (T, 3), radius (T,))``: a segment's goal is shortened (``reachable_share``) so
-    that ``d + goal`` stays within ``radius`` on each of its frames where ``d`` is.
+    that ``d + goal`` stays within ``radius`` on each of its frames where ``d`` is. ``clips``: the
+    frames hold several clips one after another; no segment or ramp crosses from one to the next.
     """
     contact = np.asarray(contact, dtype=bool)
     t = len(contact)
     total = np.zeros(t)
     goal_sum = np.zeros((t, 3))
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], contact.astype(np.int8), [0]])))
     ramp = int(np.floor(blend / frame_time + 1e-9)) if blend > 0 else 0
-    for s, e in zip(edges[::2].tolist(), edges[1::2].tolist()):
-        lo, hi = max(0, s - ramp), min(t, e + ramp)
+    for s, e, c0, c1 in _segments(contact, clips):
+        lo, hi = max(c0, s - ramp), min(c1, e + ramp)
         idx = np.arange(lo, hi)
         dist = np.maximum(np.maximum(s - idx, idx - (e - 1)), 0) * frame_time
         x = np.clip(1.0 - dist / blend, 0.0, 1.0) if blend > 0 else (dist == 0).astype(float)
@@ -130,6 +165,19 @@ def lock_weights(contact: np.ndarray, pos: np.ndarray, frame_time: float, blend:
         goal_sum[lo:hi] += w[:, None] * mean
     goal = goal_sum / np.where(total > 0, total, 1.0)[:, None]
     return np.minimum(total, 1.0), goal
+
+
+def _segments(contact: np.ndarray, clips: Clips | None):
+    """``(start, end, clip start, clip end)`` of each run of contact frames ``(T,)``, a run cut where
+    a clip ends."""
+    t = len(contact)
+    starts, ends = (np.array([0]), np.array([t])) if clips is None else (clips.starts, clips.ends)
+    first, last = np.zeros(t, dtype=bool), np.zeros(t, dtype=bool)
+    first[starts[starts < t]], last[ends[ends > 0] - 1] = True, True
+    begin = np.flatnonzero(contact & (first | ~np.roll(contact, 1)))
+    end = np.flatnonzero(contact & (last | ~np.roll(contact, -1))) + 1
+    clip = np.searchsorted(starts, begin, side="right") - 1
+    return zip(begin.tolist(), end.tolist(), starts[clip].tolist(), ends[clip].tolist())
 
 
 def lock_feet(output: Motion, content: Motion, blend: float = 0.1, typical: np.ndarray | None = None,
@@ -163,63 +211,195 @@ def lock_feet(output: Motion, content: Motion, blend: float = 0.1, typical: np.n
     ``in_place``: the new rotations are written into ``output.rotations`` and ``output`` itself is
     returned (a 10-minute take is then not copied).
     """
-    if output.n_frames != content.n_frames or not output.skeleton.same_topology(content.skeleton):
-        return _result(output, None, in_place), {"legs": {}, "skipped": {},
-                                                 "reason": "output and content differ in frame count or skeleton"}
-    legs, skipped = find_legs(output) if legs is None else (legs, {})
-    info: dict = {"legs": {}, "skipped": skipped}
-    if not legs:
-        return _result(output, None, in_place), info | {"reason": "no leg found: " + "; ".join(skipped.values())}
-    scale = skeleton_height(content.skeleton) if height is None else height
+    return lock_feet_many([LockJob(output, content, typical, legs, up, height)], blend, in_place)[0]
+
+
+@dataclass
+class LockJob:
+    """One output to lock against its content: ``lock_feet``'s arguments but ``blend`` and ``in_place``."""
+
+    output: Motion
+    content: Motion
+    typical: np.ndarray | None = None
+    legs: list[Leg] | None = None
+    up: np.ndarray | None = None
+    height: float | None = None
+
+
+def lock_feet_many(jobs: list[LockJob], blend: float = 0.1, in_place: bool = False,
+                   catch: tuple[type[BaseException], ...] = ()) -> list:
+    """``lock_feet`` of each job, in job order. Short clips with one hierarchy, legs, up axis, frame
+    time and ``typical`` pose are locked in one pass of up to ``GROUP_FRAMES`` frames, one after
+    another (a folder's takes: each numpy step once per group, not once per clip). Every step is per
+    frame or per contact segment, and neither crosses from one clip to the next, so each output
+    gets the bits of its own call. ``catch``: an error of these types fails its job alone, whose
+    result is then the error (a pass of several clips writes nothing until it is done, so its clips
+    are tried again one by one)."""
+    results: list = [None] * len(jobs)
+    together: dict[tuple, list[tuple[int, list[Leg], dict, list, float]]] = {}
+    for k, job in enumerate(jobs):
+        output, content = job.output, job.content
+        if output.n_frames != content.n_frames or not output.skeleton.same_topology(content.skeleton):
+            results[k] = (_result(output, None, in_place), {
+                "legs": {}, "skipped": {}, "reason": "output and content differ in frame count or skeleton"})
+            continue
+        legs, skipped = find_legs(output) if job.legs is None else (list(job.legs), {})
+        if not legs:
+            results[k] = (_result(output, None, in_place), {
+                "legs": {}, "skipped": skipped, "reason": "no leg found: " + "; ".join(skipped.values())})
+            continue
+        hinges = [knee_hinge(job.typical[leg.knee][None], min_bend=1e-3) if job.typical is not None else
+                  knee_hinge(np.concatenate([content.rotations[:, leg.knee], output.rotations[:, leg.knee]]))
+                  for leg in legs]
+        scale = skeleton_height(content.skeleton) if job.height is None else job.height
+        sk = output.skeleton
+        alone = output.n_frames == 0 or (job.typical is None and any(h is None for h in hinges))
+        key = ((k,) if alone else
+               (sk.names, sk.parents.tobytes(), output.frame_time, tuple(legs), tuple(skipped.items()),
+                None if job.up is None else np.asarray(job.up, dtype=float).tobytes(),
+                None if job.typical is None else np.asarray(job.typical).tobytes()))
+        together.setdefault(key, []).append((k, legs, skipped, hinges, scale))
+    for members in together.values():
+        for chunk in _chunks(members, [jobs[m[0]].output.n_frames for m in members]):
+            try:
+                done = _lock_chunk([jobs[m[0]] for m in chunk], chunk, blend, in_place)
+            except catch as e:
+                done = [e] if len(chunk) == 1 else [_alone(jobs[m[0]], m, blend, in_place, catch) for m in chunk]
+            for k, out in zip([m[0] for m in chunk], done):
+                results[k] = out
+    return results
+
+
+def _alone(job: LockJob, member: tuple, blend: float, in_place: bool, catch: tuple):
+    """One job's lock in a pass of its own, or the error it raised (of the types ``catch``)."""
+    try:
+        return _lock_chunk([job], [member], blend, in_place)[0]
+    except catch as e:
+        return e
+
+
+GROUP_FRAMES = 8192  # frames locked in one pass at most: a folder's short takes together, a long one alone
+
+
+def _chunks(members: list, lengths: list[int]):
+    """``members`` in runs of at most ``GROUP_FRAMES`` frames in all (a longer clip alone)."""
+    run, n = [], 0
+    for m, t in zip(members, lengths):
+        if run and n + t > GROUP_FRAMES:
+            yield run
+            run, n = [], 0
+        run.append(m)
+        n += t
+    if run:
+        yield run
+
+
+def _lock_chunk(jobs: list[LockJob], members: list, blend: float, in_place: bool) -> list[tuple[Motion, dict]]:
+    """The lock of some clips with one hierarchy, legs and up axis, one after another in one pass."""
+    _, legs, skipped, _, _ = members[0]
+    up = jobs[0].up
+    if len(jobs) == 1:
+        job, (_, _, _, hinges, scale) = jobs[0], members[0]
+        rotations, infos = _lock(job.output, job.content, legs, skipped, hinges, up, scale, blend, in_place, None)
+        return [(_result(job.output, rotations, in_place), infos[0])]
+    clips = Clips.of([job.output.n_frames for job in jobs])
+    # each leg's hinge: one for all (from the typical pose) or each clip's own, frame by frame
+    hinges = [h if jobs[0].typical is not None else np.repeat(np.stack([m[3][i] for m in members]), clips.lengths,
+                                                              axis=0)
+              for i, h in enumerate(members[0][3])]
+    scale = np.repeat(np.array([m[4] for m in members], dtype=float), clips.lengths)
+    sk, ft = jobs[0].output.skeleton, jobs[0].output.frame_time
+
+    def joined(motions):
+        return Motion(sk, np.concatenate([m.rotations for m in motions]),
+                      np.concatenate([m.translations for m in motions]), ft)
+
+    rotations, infos = _lock(joined([j.output for j in jobs]), joined([j.content for j in jobs]), legs, skipped,
+                             hinges, up, scale, blend, True, clips)
+    out = []
+    for job, c0, c1, info in zip(jobs, clips.starts.tolist(), clips.ends.tolist(), infos):
+        if in_place:
+            job.output.rotations[...] = rotations[c0:c1]
+            out.append((job.output, info))
+        else:
+            out.append((job.output.copy(rotations=rotations[c0:c1].copy()), info))
+    return out
+
+
+def _lock(output: Motion, content: Motion, legs: list[Leg], skipped: dict, hinges: list, up, scale, blend: float,
+          in_place: bool, clips: Clips | None) -> tuple[np.ndarray, list[dict]]:
+    """``lock_feet``'s work on one clip, or on several one after another (``clips``; ``scale``, the
+    body height, then per frame). ``hinges``: per leg its knee's hinge, ``(3,)`` or per frame
+    ``(T, 3)``, or None (the leg is skipped). Returns the new rotations and each clip's info."""
     chains = [j for leg in legs for j in (leg.ankle, leg.toe) if j is not None]  # and their ancestors
     (_, content_pos), (world_rot, world_pos) = chain_kinematics_many([content, output], chains, [False, True])
     parents, names = output.skeleton.parents, output.skeleton.names
-    # the knees' own rotations, before any leg changes them (a hinge from this clip's knee)
-    knees = None if typical is not None else {leg.knee: output.rotations[:, leg.knee].copy() for leg in legs}
     rotations = output.rotations if in_place else output.rotations.copy()
     posed = _posed(output, rotations)
+    hinge_of = {leg.knee: h for leg, h in zip(legs, hinges)}
+    skipped = dict(skipped)
     # legs that share no joint with another's chain are solved together (row by row: the same bits)
     groups = [legs] if _independent(legs, parents) else [[leg] for leg in legs]
     changed: set[int] = set()  # joints changed since the tracks were computed
-    done = 0
+    done, solved = 0, []
     for group in groups:
         if done and _moved_by(legs[:done], group[0], parents):  # an earlier leg carries this one
             world_rot, world_pos = chain_kinematics(posed, chains)
             changed = set()
         plans = []
         for leg in group:
-            hinge = (knee_hinge(typical[leg.knee][None], min_bend=1e-3) if typical is not None else
-                     knee_hinge(np.concatenate([content.rotations[:, leg.knee], knees[leg.knee]])))
+            hinge = hinge_of[leg.knee]
             if hinge is None:
-                info["skipped"][leg.label] = (f"{names[leg.knee]}: the knee hardly bends, so its hinge axis is "
-                                              "unknown (the feet are left as they are)")
+                skipped[leg.label] = (f"{names[leg.knee]}: the knee hardly bends, so its hinge axis is "
+                                      "unknown (the feet are left as they are)")
                 continue
             feet = [leg.ankle] if leg.toe is None else [leg.ankle, leg.toe]
-            contact = contact_mask(content_pos[:, feet], content.fps, scale, up=up).any(axis=1)
+            contact = contact_mask(content_pos[:, feet], content.fps, scale, up=up, clips=clips).any(axis=1)
             # the ankle's goals kept within what the IK can reach from the hip (less a hair)
             reach = (world_pos[:, leg.hip], (1.0 - 1e-6) * leg_reach(
                 world_pos[:, leg.hip], world_pos[:, leg.knee], world_pos[:, leg.ankle], world_rot[:, leg.hip], hinge))
             target, f = _follow(contact, world_pos[:, leg.ankle], content_pos[:, leg.ankle], output.frame_time,
-                                blend, scale, reach)
-            entry = dict(hip=names[leg.hip], knee=names[leg.knee], ankle=names[leg.ankle],
-                         toe=None if leg.toe is None else names[leg.toe], contact_frames=int(contact.sum()),
-                         segments=int(np.sum(np.diff(np.concatenate([[0], contact.astype(np.int8)])) == 1)),
-                         changed_frames=int(len(f)), unreachable_frames=0)
-            info["legs"][leg.label] = entry
-            plans.append(_Plan(leg, hinge, target, f, entry))
+                                blend, scale, reach, clips)
+            plans.append(_Plan(leg, hinge, target, f, contact, np.zeros(len(f), dtype=bool)))
         _solve(rotations, world_rot, world_pos, parents, plans)
         # a toe's chain is the tracks' but for its leg's IK frames, unless an earlier leg moved a joint of it
         toes = [(p, _leg_pose(world_rot, world_pos, posed, p.leg, p.frames)
                  if not changed.intersection([p.leg.toe, *_ancestors(parents, p.leg.toe)]) else None)
                 for p in plans if p.leg.toe is not None]
-        _hold_toes(toes, posed, content_pos, scale, blend, rotations, up)
+        _hold_toes(toes, posed, content_pos, scale, blend, rotations, up, clips)
         changed |= {j for leg in group for j in (leg.hip, leg.knee, leg.ankle)}
         done += len(group)
-    if not info["legs"]:
-        info["reason"] = "no usable leg: " + "; ".join(info["skipped"].values())
-    elif not any(e["contact_frames"] for e in info["legs"].values()):
-        info["reason"] = "no foot contact in the content"
-    return _result(output, rotations, in_place), info
+        solved += plans
+    return rotations, _infos(solved, skipped, names, clips or Clips.of([output.n_frames]))
+
+
+def _infos(plans: list, skipped: dict, names, clips: Clips) -> list[dict]:
+    """Each clip's info (``lock_feet``) from the plans of its pass."""
+    counts = {}
+    for p in plans:
+        begin = p.contact & ~np.roll(p.contact, 1)
+        begin[clips.starts[clips.starts < len(begin)]] = p.contact[clips.starts[clips.starts < len(begin)]]
+        counts[p.leg.label] = (clips.sums(p.contact), clips.sums(begin), clips.counts(p.frames),
+                               clips.counts(p.frames[p.unreachable]),
+                               None if p.toe_frames is None else clips.counts(p.toe_frames))
+    infos = []
+    for i in range(len(clips.starts)):
+        legs = {}
+        for p in plans:
+            contact, segments, changed, unreachable, toes = (None if c is None else int(c[i])
+                                                           for c in counts[p.leg.label])
+            legs[p.leg.label] = dict(hip=names[p.leg.hip], knee=names[p.leg.knee], ankle=names[p.leg.ankle],
+                                     toe=None if p.leg.toe is None else names[p.leg.toe], contact_frames=contact,
+                                     segments=segments, changed_frames=changed, unreachable_frames=unreachable)
+            if toes is not None:
+                legs[p.leg.label]["toe_frames"] = toes
+        info: dict = {"legs": legs, "skipped": dict(skipped)}
+        if not legs:
+            info["reason"] = "no usable leg: " + "; ".join(skipped.values())
+        elif not any(e["contact_frames"] for e in legs.values()):
+            info["reason"] = "no foot contact in the content"
+        infos.append(info)
+    return infos
 
 
 def _result(output: Motion, rotations: np.ndarray | None, in_place: bool) -> Motion:
@@ -237,13 +417,17 @@ def _posed(motion: Motion, rotations: np.ndarray) -> Motion:
 
 @dataclass
 class _Plan:
-    """One leg's lock: its knee's hinge, its ankle's targets ``(T, 3)``, the frames to solve and its info."""
+    """One leg's lock: its knee's hinge, its ankle's targets ``(T, 3)``, the frames to solve, the
+    content's contact frames ``(T,)``, which of the frames solved were out of reach, and the frames
+    its foot was turned (``_hold_toes``; None without a toe)."""
 
     leg: Leg
     hinge: np.ndarray
     target: np.ndarray
     frames: np.ndarray
-    entry: dict
+    contact: np.ndarray
+    unreachable: np.ndarray
+    toe_frames: np.ndarray | None = None
 
 
 def _independent(legs: list[Leg], parents: np.ndarray) -> bool:
@@ -274,7 +458,7 @@ def _batches(pieces: list[tuple]):
 def _solve(rotations: np.ndarray, world_rot, world_pos, parents: np.ndarray, plans: list[_Plan]) -> None:
     """Two-bone IK (``legik.solve_legs``) on every plan's frames, the rows of all legs together in
     batches of about ``IK_BLOCK`` frames (each row is solved alone, so the bits are those of a leg's
-    one call), written into ``rotations``; counts the frames out of reach in each plan's entry."""
+    one call), written into ``rotations``; marks the frames out of reach in each plan."""
     for batch in _batches([(p, p.frames) for p in plans if len(p.frames)]):
         def rows(tracks, joint):
             return np.concatenate([tracks[fb, joint(p.leg)] for p, fb, _, _ in batch])
@@ -284,11 +468,12 @@ def _solve(rotations: np.ndarray, world_rot, world_pos, parents: np.ndarray, pla
             rows(world_pos, lambda leg: leg.ankle), rows(world_rot, lambda leg: parents[leg.hip]),
             rows(world_rot, lambda leg: leg.hip), rows(world_rot, lambda leg: leg.knee),
             rows(world_rot, lambda leg: leg.ankle), np.concatenate([p.target[fb] for p, fb, _, _ in batch]),
-            np.concatenate([np.broadcast_to(p.hinge, (len(fb), 3)) for p, fb, _, _ in batch]))
-        for p, fb, _, at in batch:
+            np.concatenate([np.broadcast_to(p.hinge, (len(fb), 3)) if p.hinge.ndim == 1 else p.hinge[fb]
+                            for p, fb, _, _ in batch]))
+        for p, fb, run, at in batch:
             for j, q in zip((p.leg.hip, p.leg.knee, p.leg.ankle), new):
                 rotations[fb, j] = q[at]
-            p.entry["unreachable_frames"] += int(unreachable[at].sum())
+            p.unreachable[run] = unreachable[at]
 
 
 def _leg_pose(world_rot, world_pos, posed: Motion, leg: Leg, f: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -327,7 +512,8 @@ def reachable_share(d: np.ndarray, m: np.ndarray, radius: np.ndarray) -> float:
 
 
 def _follow(contact: np.ndarray, out: np.ndarray, content: np.ndarray, frame_time: float, blend: float,
-            scale: float, reach: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+            scale, reach: tuple[np.ndarray, np.ndarray] | None = None, clips: Clips | None = None
+            ) -> tuple[np.ndarray, np.ndarray]:
     """Where a joint at ``out (T, 3)`` should be: during each contact segment, ``content (T, 3)``
     shifted by the segment's mean ``out - content``, eased in and out (``lock_weights``); elsewhere
     where it is. With ``reach`` (``(hip (T, 3), radius (T,))``), a segment's shift is shortened toward
@@ -335,16 +521,17 @@ def _follow(contact: np.ndarray, out: np.ndarray, content: np.ndarray, frame_tim
     cannot stay where the output put it without stretching the leg would slide. Returns the targets
     and the frames that need moving. A joint already within ``SETTLED`` heights of its target (an
     output equal to the content up to float error) is left as it is: near a straight knee, solving
-    for such a step would bend the knee by its square root."""
+    for such a step would bend the knee by its square root. ``clips`` and ``scale`` per frame: as
+    ``contact_mask``'s."""
     limit = None if reach is None else (content - reach[0], reach[1])
-    shift, offset = lock_weights(contact, out - content, frame_time, blend, limit)
+    shift, offset = lock_weights(contact, out - content, frame_time, blend, limit, clips)
     target = out + shift[:, None] * (content + offset - out)
     moved = (shift > 0) & (rot.norm(target - out) > SETTLED * scale)
     return target, np.flatnonzero(moved)
 
 
-def _hold_toes(toes: list[tuple[_Plan, tuple | None]], output: Motion, content_pos: np.ndarray, scale: float,
-               blend: float, rotations: np.ndarray, up: np.ndarray | None = None) -> None:
+def _hold_toes(toes: list[tuple[_Plan, tuple | None]], output: Motion, content_pos: np.ndarray, scale,
+               blend: float, rotations: np.ndarray, up: np.ndarray | None = None, clips: Clips | None = None) -> None:
     """While the content's toe is planted, turn the output's foot (its ankle's world rotation, by
     the shortest arc about the ankle) so that its toe follows the content's toe as the ankle follows
     the content's ankle (``legik.turn_feet``, all legs' rows together); writes the ankles' new local
@@ -358,9 +545,9 @@ def _hold_toes(toes: list[tuple[_Plan, tuple | None]], output: Motion, content_p
             world_rot, world_pos = chain_kinematics(output, [leg.toe])
             pose = world_rot[:, leg.knee], world_rot[:, leg.ankle], world_pos[:, leg.ankle], world_pos[:, leg.toe]
         r_knee, r_ankle, pa, pt = pose
-        contact = contact_mask(content_pos[:, [leg.toe]], output.fps, scale, up=up)[:, 0]
-        target, f = _follow(contact, pt, content_pos[:, leg.toe], output.frame_time, blend, scale)
-        plan.entry["toe_frames"] = int(len(f))
+        contact = contact_mask(content_pos[:, [leg.toe]], output.fps, scale, up=up, clips=clips)[:, 0]
+        target, f = _follow(contact, pt, content_pos[:, leg.toe], output.frame_time, blend, scale, clips=clips)
+        plan.toe_frames = f
         if len(f):
             pieces.append(((leg.ankle, pa[f], pt[f], target[f], r_knee[f], r_ankle[f]), f))
     for batch in _batches(pieces):

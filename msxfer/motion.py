@@ -106,14 +106,16 @@ class JointTracks:
         return self.data[frames, col]
 
 
-FK_BLOCK = 8192  # frames per step of ``chain_kinematics``: small temporaries on long takes, the same bits
+FK_BLOCK = 32768  # joint-frames (frames x joints, all motions together) per step of ``chain_kinematics``: the
+# planes stay in cache (measured: two 5806-frame legs 11 ms a pass in steps of 4096 frames, 17 ms in one), a long
+# take needs no temporaries of its length, and every row gets the same bits
 
 
 def chain_kinematics(motion: Motion, joints, rotations: bool = True) -> tuple[JointTracks | None, JointTracks]:
     """World rotations and positions of ``joints`` (indices) and their ancestors only, stored compactly.
 
-    Computed ``FK_BLOCK`` frames at a time (every product is per frame, so the bits are those of one
-    pass), so a 10-minute take needs no temporaries of its full length. ``rotations=False`` keeps
+    Computed ``FK_BLOCK`` joint-frames at a time (every product is per frame, so the bits are those
+    of one pass), so a 10-minute take needs no temporaries of its full length. ``rotations=False`` keeps
     only the positions (the rotations come back as None)."""
     return chain_kinematics_many([motion], joints, [rotations])[0]
 
@@ -134,59 +136,45 @@ def chain_kinematics_many(motions: list[Motion], joints, rotations: list[bool] |
     column = np.full(sk.n_joints, -1)
     column[need] = np.arange(int(need.sum()))
     t, n = motions[0].n_frames, int(need.sum())
-    steps = [(js, column[js], sk.parents[js]) for js in (level[need[level]] for level in
-                                                       _levels(tuple(int(p) for p in sk.parents))) if len(js)]
-    step = max(1, FK_BLOCK // k)
-    if 1 < k and t <= step:  # one block: each motion's tracks are views of it
-        block_rot = np.empty((k * t, n, 4)) if any(keep) else None
-        block_pos = np.empty((k * t, n, 3))
-        _chain_block(block_rot, block_pos, np.concatenate([m.rotations for m in motions]),
-                     np.concatenate([m.translations for m in motions]), steps, column)
-        return [(JointTracks(block_rot[i * t:(i + 1) * t], column) if keep[i] else None,
-                 JointTracks(block_pos[i * t:(i + 1) * t], column)) for i in range(k)]
+    joint_of = np.flatnonzero(need)  # the joint in each column
+    steps = [(column[js], sk.parents[js]) for js in (level[need[level]] for level in
+                                                   _levels(tuple(int(p) for p in sk.parents))) if len(js)]
+    step = max(1, FK_BLOCK // (k * n))
     world_pos = [np.empty((t, n, 3)) for _ in motions]
     world_rot = [np.empty((t, n, 4)) if kept else None for kept in keep]
     for a in range(0, t, step):
         b = min(t, a + step)
-        if k == 1:
-            _chain_block(world_rot[0][a:b] if keep[0] else None, world_pos[0][a:b], motions[0].rotations[a:b],
-                         motions[0].translations[a:b], steps, column)
-            continue
-        block_rot = np.empty((k * (b - a), n, 4)) if any(keep) else None
-        block_pos = np.empty((k * (b - a), n, 3))
-        _chain_block(block_rot, block_pos, np.concatenate([m.rotations[a:b] for m in motions]),
-                     np.concatenate([m.translations[a:b] for m in motions]), steps, column)
-        for i in range(k):
-            world_pos[i][a:b] = block_pos[i * (b - a):(i + 1) * (b - a)]
+        wr, wp = _chain_block(motions, a, b, joint_of, steps, column)
+        for i in range(k):  # motion i's frames [a, b) are columns [i (b - a), (i + 1) (b - a)) of the block
+            world_pos[i][a:b] = wp[:, :, i * (b - a):(i + 1) * (b - a)].transpose(2, 1, 0)
             if keep[i]:
-                world_rot[i][a:b] = block_rot[i * (b - a):(i + 1) * (b - a)]
+                world_rot[i][a:b] = wr[:, :, i * (b - a):(i + 1) * (b - a)].transpose(2, 1, 0)
     return [(None if r is None else JointTracks(r, column), JointTracks(p, column)) for r, p in zip(world_rot, world_pos)]
 
 
-def _chain_block(world_rot: np.ndarray | None, world_pos: np.ndarray, rotations: np.ndarray, translations: np.ndarray,
-                 steps: list, column: np.ndarray) -> None:
-    """Forward kinematics of some frames, level by level, written into ``world_rot`` (None: not
-    kept) and ``world_pos``.
+def _chain_block(motions: list[Motion], a: int, b: int, joint_of: np.ndarray, steps: list, column: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Forward kinematics of frames ``[a, b)`` of the joints ``joint_of`` of each motion, side by side,
+    level by level: planar world rotations ``(4, n, frames)`` and positions ``(3, n, frames)``.
 
     Computed on planar arrays (``msxfer.planar``: one contiguous plane per component, about twice
     as fast as the strided components of ``(..., 4)`` arrays), whose arithmetic is
-    ``msxfer.rotations``' term for term: the same bits."""
-    joint_of = np.empty(world_pos.shape[1], dtype=np.int64)
-    for js, cs, _ in steps:
-        joint_of[cs] = js
-    q = np.ascontiguousarray(rotations[:, joint_of].transpose(2, 1, 0))  # (4, n, frames)
-    v = np.ascontiguousarray(translations[:, joint_of].transpose(2, 1, 0))  # (3, n, frames)
+    ``msxfer.rotations``' term for term: the same bits. Only the joints needed are gathered, each
+    motion's straight into its place in the planes."""
+    f, n = b - a, len(joint_of)
+    q, v = np.empty((4, n, len(motions) * f)), np.empty((3, n, len(motions) * f))
+    for i, m in enumerate(motions):
+        q[:, :, i * f:(i + 1) * f] = m.rotations[a:b, joint_of].transpose(2, 1, 0)
+        v[:, :, i * f:(i + 1) * f] = m.translations[a:b, joint_of].transpose(2, 1, 0)
     wr, wp = np.empty_like(q), np.empty_like(v)
-    for _, cs, ps in steps:
+    for cs, ps in steps:
         if ps[0] < 0:  # the roots (depth 0)
             wr[:, cs], wp[:, cs] = q[:, cs], v[:, cs]
             continue
         parent = pq.pick(wr, column[ps])
         wr[:, cs] = pq.multiply(parent, pq.pick(q, cs))
         wp[:, cs] = pq.pick(wp, column[ps]) + pq.rotate(parent, pq.pick(v, cs))
-    if world_rot is not None:
-        world_rot[:] = wr.transpose(2, 1, 0)
-    world_pos[:] = wp.transpose(2, 1, 0)
+    return wr, wp
 
 
 def forward_kinematics(motion: Motion, joints=None) -> tuple[np.ndarray, np.ndarray]:

@@ -28,10 +28,10 @@ import torch
 from . import features as feat
 from . import rotations as rot
 from .checkpoint import Checkpoint
-from .footlock import lock_feet
+from .footlock import LockJob, lock_feet, lock_feet_many
 from .model import adain, style_stats
 from .motion import Motion, Skeleton
-from .rig import Rig, body_joints, checkpoint_rig, lock_feet_by_role, roleless_joints, rest_roles
+from .rig import Rig, body_joints, checkpoint_rig, role_lock_job, roleless_joints, rest_roles
 from .rig.plausible import plausibility_many, problems
 from .smoothing import sample_rotations_cubic, smooth_rotations
 
@@ -283,22 +283,49 @@ def encoded_features(item: Prepared, ck: Checkpoint) -> np.ndarray:
 def finish(item: Prepared, decoded: np.ndarray, ck: Checkpoint, foot_lock: bool = True, check: bool = True) -> Motion:
     """The content with the change from its encoded features to the decoded styled ones applied at
     its own frames, its heading kept, and its feet locked during its contacts; mapped back onto the
-    file's own skeleton when ``prepare`` mapped it.
+    file's own skeleton when ``prepare`` mapped it (``styled``, then ``lock_outputs``).
 
     ``check``: an output whose body is not plausible against the content (``rig.plausible.LIMITS``:
     the torso tipped over, a leg lifted far past the content's, the body pushed into the floor) raises
     ``ImplausibleError`` instead of being returned, whatever the checkpoint or strength. Off only
     for measuring the model itself."""
-    delta = _change(item, decoded, ck)
-    del decoded  # freed here unless the caller keeps it (the decodings of a 10-minute take: 65 MB)
-    out = _finish_on_checkpoint(item, delta, ck, foot_lock and item.rig is None)
-    if item.rig is not None:
-        out = item.rig.back(item.original, item.content, out)
-        if foot_lock:
-            out, _ = lock_feet_by_role(out, item.original, item.rig, in_place=True)
+    out = styled(item, decoded, ck)
+    if foot_lock:
+        warn_unlocked(item, lock_outputs([item], [out], ck)[0])
     if check:
         refuse_implausible(item, out)
     return out
+
+
+def styled(item: Prepared, decoded: np.ndarray, ck: Checkpoint) -> Motion:
+    """``finish`` up to the foot lock: the model's change applied to the content at its own frames,
+    its heading kept, mapped back onto the file's own skeleton when ``prepare`` mapped it."""
+    delta = _change(item, decoded, ck)
+    del decoded  # freed here unless the caller keeps it (the decodings of a 10-minute take: 65 MB)
+    out = _finish_on_checkpoint(item, delta, ck, False)
+    if item.rig is not None:
+        out = item.rig.back(item.original, item.content, out)
+    return out
+
+
+def lock_outputs(items: list[Prepared], outs: list[Motion], ck: Checkpoint,
+                 catch: tuple[type[BaseException], ...] = ()) -> list:
+    """The foot lock of outputs of ``styled``, in place, a group at once (``footlock.lock_feet_many``:
+    a folder's short takes in one pass, each with the bits of its own): on the checkpoint's skeleton
+    the knees turn about the hinge of the training data's mean knee rotation; on a mapped file's own
+    skeleton the legs are found by role. Returns each output's info (``lock_feet``), or with
+    ``catch`` the error of that type that failed it alone."""
+    typical = ck.x_norm.mean.reshape(-1, 4)
+    jobs = [LockJob(out, item.content, typical) if item.rig is None else role_lock_job(out, item.original, item.rig)
+            for item, out in zip(items, outs)]
+    return [r if isinstance(r, BaseException) else r[1] for r in lock_feet_many(jobs, in_place=True, catch=catch)]
+
+
+def warn_unlocked(item: Prepared, info: dict) -> None:
+    """A ``FootLockWarning`` when the lock found no leg of a file on the checkpoint's skeleton."""
+    if item.rig is None and not info["legs"]:
+        warnings.warn(f"{item.name}: feet not locked: {info.get('reason', 'no leg found')}", FootLockWarning,
+                      stacklevel=3)
 
 
 def refuse_implausible(item: Prepared, out: Motion) -> None:

@@ -331,7 +331,8 @@ def test_a_skeleton_whose_legs_are_not_found_is_warned_about(clips, style_stats,
     import importlib
 
     T = importlib.import_module("msxfer.pipeline")  # the module behind msxfer.transfer
-    monkeypatch.setattr(T, "lock_feet", lambda out, content, **kw: (out, {"legs": {}, "reason": "no leg found: test"}))
+    monkeypatch.setattr(T, "lock_feet_many", lambda jobs, **kw: [(j.output, {"legs": {}, "reason": "no leg found: test"})
+                                                                 for j in jobs])
     _, s, m = clips[0]
     with pytest.warns(T.FootLockWarning, match="feet not locked: no leg found"):
         out = transfer(m, style_stats["old" if s != "old" else "sexy"], ck, 1.0, "walk.bvh")

@@ -13,7 +13,7 @@ from .retarget import Rig, fit_rig, is_native
 from .roles import ROLES, RigError, Roles, find_roles, load_joint_map
 
 __all__ = ["Axes", "Rig", "RigError", "Roles", "ROLES", "checkpoint_rig", "find_axes", "find_roles", "fit_rig",
-           "is_native", "load_joint_map", "lock_feet_by_role", "body_joints", "rest_roles", "stand_up", "describe_files"]
+           "is_native", "load_joint_map", "lock_feet_by_role", "role_lock_job", "body_joints", "rest_roles", "stand_up", "describe_files"]
 
 
 def checkpoint_rig(motion, ck, joint_map: dict[str, str] | None = None, name: str = "file") -> Rig | None:
@@ -52,14 +52,20 @@ def roleless_joints(skeleton) -> np.ndarray:
 
 def lock_feet_by_role(output, content, rig: Rig, in_place: bool = False):
     """``footlock.lock_feet`` with the legs found by role and the file's own up axis and size."""
-    from ..footlock import Leg, lock_feet
+    from ..footlock import lock_feet_many
 
-    legs = []
-    for side in ("left", "right"):
-        j = rig.roles.joints
-        legs.append(Leg(side, j[f"{side}_upper_leg"], j[f"{side}_lower_leg"], j[f"{side}_foot"],
-                        j.get(f"{side}_toe")))
-    return lock_feet(output, content, legs=legs, up=np.asarray(rig.up), height=rig.axes.height, in_place=in_place)
+    return lock_feet_many([role_lock_job(output, content, rig)], in_place=in_place)[0]
+
+
+def role_lock_job(output, content, rig: Rig):
+    """A ``footlock.LockJob`` of ``output`` against ``content`` on a mapped file's own skeleton: its
+    legs found by role, its own up axis and body height."""
+    from ..footlock import Leg, LockJob
+
+    j = rig.roles.joints
+    legs = [Leg(side, j[f"{side}_upper_leg"], j[f"{side}_lower_leg"], j[f"{side}_foot"], j.get(f"{side}_toe"))
+            for side in ("left", "right")]
+    return LockJob(output, content, legs=legs, up=np.asarray(rig.up), height=rig.axes.height)
 
 
 def describe_files(paths: list[str], checkpoint=None, joint_map_path=None) -> list[dict]:
