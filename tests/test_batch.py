@@ -372,3 +372,31 @@ def test_the_thread_count_does_not_change_a_byte(work, monkeypatch):
     for f in files:
         assert (work / "batch" / f.name).read_bytes() == (work / "api1" / f.name).read_bytes() \
             == (work / "api3" / f.name).read_bytes(), f.name
+
+
+def test_a_file_whose_foot_lock_fails_fails_alone(work, monkeypatch):
+    """The group's feet are locked in one pass; an error there fails only its own file, and the
+    others are written as they would be alone."""
+    from msxfer import footlock
+
+    r = _run("in", "--style", "old", "-o", "alone", "--json")
+    assert r.exit_code == 0, r.output
+    real = footlock._lock
+    sexy = read_bvh(work / "in" / "b" / "sexy_18_000.bvh").n_frames
+
+    def failing(output, *a):
+        clips = a[-1]
+        lengths = [output.n_frames] if clips is None else clips.lengths.tolist()
+        if sexy in lengths:
+            raise ValueError("this take's foot lock fails")
+        return real(output, *a)
+
+    monkeypatch.setattr(footlock, "_lock", failing)
+    r = _run("in", "--style", "old", "-o", "out", "--json")
+    assert r.exit_code == 1
+    rows = {Path(f["input"]).name: f for f in _report(r)["files"]}
+    assert rows["sexy_18_000.bvh"]["status"] == "failed" and "foot lock fails" in rows["sexy_18_000.bvh"]["error"]
+    assert sum(f["status"] == "done" for f in rows.values()) == 3
+    assert sorted(_tree(work / "out")) == sorted(p for p in _tree(work / "alone") if not p.endswith("sexy_18_000.bvh"))
+    for p in _tree(work / "out"):
+        assert (work / "out" / p).read_bytes() == (work / "alone" / p).read_bytes()

@@ -584,3 +584,81 @@ def test_a_placement_the_leg_cannot_reach_moves_toward_the_contents_and_the_foot
     pc, pr = world_positions(content), world_positions(result)
     slide_content, slide_result, _ = M.foot_sliding(pc, pr, ankle, content.fps, scale)
     assert slide_result < 1.05 * slide_content, (slide_content, slide_result)  # was 1.7x
+
+
+# ------------------------------------------------------------------ a group of clips in one pass
+
+def _cuts() -> list[tuple[Motion, Motion]]:
+    """Pieces of the synthetic walk, some starting or ending inside a contact, one on longer legs."""
+    content, output = _content_and_output()
+    pieces = []
+    for k, (a, b) in enumerate([(0, 45), (40, 90), (5, 90), (12, 20), (0, 90), (55, 56)]):
+        c = content.copy(rotations=content.rotations[a:b].copy(), translations=content.translations[a:b].copy())
+        o = output.copy(rotations=output.rotations[a:b].copy(), translations=output.translations[a:b].copy())
+        if k == 2:  # other bone lengths: another body height
+            sk = _skeleton(tuple((n, p, tuple(1.3 * np.array(off))) for n, p, off in JOINTS))
+            c, o = (Motion(sk, m.rotations, 1.3 * m.translations, m.frame_time) for m in (c, o))
+        pieces.append((c, o))
+    return pieces
+
+
+@pytest.mark.parametrize("typical", ["mean pose", None])
+@pytest.mark.parametrize("group_frames", [8192, 100])
+def test_clips_locked_in_one_pass_get_the_bits_and_info_of_each_alone(typical, group_frames, monkeypatch):
+    pieces = _cuts()
+    left = [_contacts(c, "left") for c, _ in pieces]
+    assert left[0][-1] and left[1][0], "a clip ending in a contact before one starting in one"
+    pose = None if typical is None else np.tile([np.cos(0.3), np.sin(0.3), 0.0, 0.0], (len(JOINTS), 1))
+    alone = [FL.lock_feet(o, c, typical=pose) for c, o in pieces]
+    assert sum(e["changed_frames"] for _, info in alone for e in info["legs"].values()) > 20
+    monkeypatch.setattr(FL, "GROUP_FRAMES", group_frames)
+    calls = []
+    real = FL._lock
+    monkeypatch.setattr(FL, "_lock", lambda *a: calls.append(a[-1]) or real(*a))
+    together = FL.lock_feet_many([FL.LockJob(o, c, pose) for c, o in pieces])
+    assert any(clips is not None and len(clips.starts) > 1 for clips in calls), "some clips went in one pass"
+    for (one, info_one), (many, info_many) in zip(alone, together):
+        assert np.array_equal(one.rotations, many.rotations)
+        assert info_one == info_many
+    # in place: the outputs themselves, with the same bits
+    outs = [o.copy() for _, o in pieces]
+    done = FL.lock_feet_many([FL.LockJob(o, c, pose) for o, (c, _) in zip(outs, pieces)], in_place=True)
+    assert all(m is o and np.array_equal(o.rotations, a.rotations) for (m, _), o, (a, _) in zip(done, outs, alone))
+
+
+def test_a_clip_whose_lock_fails_fails_alone(monkeypatch):
+    pieces = _cuts()
+    alone = [FL.lock_feet(o, c) for c, o in pieces]
+    bad = pieces[1][1]
+    bad.translations[0, 0, 0] = 12345.0  # the mark of the clip whose lock raises
+    real = FL._lock
+
+    def failing(output, *a):
+        if (output.translations[:, 0, 0] == 12345.0).any():
+            raise ValueError("this clip's lock fails")
+        return real(output, *a)
+
+    monkeypatch.setattr(FL, "_lock", failing)
+    done = FL.lock_feet_many([FL.LockJob(o, c) for c, o in pieces], catch=(ValueError,))
+    assert isinstance(done[1], ValueError)
+    assert all(np.array_equal(d[0].rotations, a[0].rotations) for k, (d, a) in enumerate(zip(done, alone)) if k != 1)
+    with pytest.raises(ValueError):
+        FL.lock_feet_many([FL.LockJob(o, c) for c, o in pieces])  # without catch the error is the caller's
+
+
+def test_real_walks_locked_in_one_pass_get_the_bits_of_each_alone(xia_dir):
+    files = sorted(xia_dir.glob("*.bvh"))[:6]
+    pairs = []
+    for k, f in enumerate(files):
+        content = read_bvh(f)
+        q = content.rotations.copy()
+        legs, _ = FL.find_legs(content)
+        wobble = rot.from_axis_angle(np.tile(X, (content.n_frames, 1)), 0.2 * np.sin(np.arange(content.n_frames) / 9.0 + k))
+        for leg in legs:
+            q[:, leg.hip] = rot.multiply(q[:, leg.hip], wobble)
+        pairs.append((content, content.copy(rotations=q)))
+    alone = [FL.lock_feet(o, c) for c, o in pairs]
+    together = FL.lock_feet_many([FL.LockJob(o, c) for c, o in pairs])
+    assert sum(e["changed_frames"] for _, info in alone for e in info["legs"].values()) > 100
+    for (one, info_one), (many, info_many) in zip(alone, together):
+        assert np.array_equal(one.rotations, many.rotations) and info_one == info_many
