@@ -286,20 +286,26 @@ def _chain_world(sk: Skeleton, frames_f: dict[int, np.ndarray], rotations: np.nd
 def _world_positions(world: np.ndarray, translations: np.ndarray, parents: np.ndarray, joints) -> np.ndarray:
     """World positions ``(T, J, 3)`` of ``joints`` and their ancestors (the others unset), from the
     world rotations ``world (4, J, T)`` (planar) of those ancestors and the local ``translations
-    (T, J, 3)``: ``chain_kinematics``'s sums of rotated offsets, one depth at a time (the same bits)."""
+    (T, J, 3)``: ``chain_kinematics``'s sums of rotated offsets, one depth at a time, on planes
+    (the same bits)."""
     need = _ancestry(parents, joints)
-    pos = np.empty(translations.shape)
+    at = np.flatnonzero(need)
+    column = np.full(len(parents), -1)
+    column[at] = np.arange(len(at))
+    v = np.ascontiguousarray(translations[:, at].transpose(2, 1, 0))  # (3, n, T)
+    pos = np.empty_like(v)
     for level in _levels(tuple(int(p) for p in parents)):
         js = level[need[level]]
         if not len(js):
             continue
         ps = parents[js]
         if ps[0] < 0:  # the roots
-            pos[:, js] = translations[:, js]
+            pos[:, column[js]] = v[:, column[js]]
         else:
-            parent = pq.interleaved(pq.pick(world, ps)).transpose(1, 0, 2)
-            pos[:, js] = pos[:, ps] + rot.rotate(parent, translations[:, js])
-    return pos
+            pos[:, column[js]] = pq.pick(pos, column[ps]) + pq.rotate(pq.pick(world, ps), pq.pick(v, column[js]))
+    out = np.empty(translations.shape)
+    out[:, at] = pos.transpose(2, 1, 0)
+    return out
 
 
 def _positions(motion: Motion, j: int) -> np.ndarray:
