@@ -18,7 +18,8 @@ Prints, in one run, each figure next to its baseline measured the same way:
     84% for the 572 files' S = 1.9 s and W = 8.3 s on the project's machine (88% for S = 1.3 s and
     W = 8 s in the tenth session). So the scaling of the work after start-up is printed too:
     ``(T1 - S) / (2 (T2 - S))`` with ``S`` the bare ``import torch`` of (1), a lower bound of any
-    process's start-up (so the figure errs low).
+    process's start-up (so the figure errs low), and with ``S`` the time of the ``--jobs 1`` run
+    outside its files' own seconds (``--json``): its start-up, the style, the table and the exit.
 ``--compare SRC_DIR`` runs (1) and (3) with another source tree too (``PYTHONPATH=SRC_DIR``, a
 ``git worktree`` of an earlier commit, say), interleaved with this one. Long takes are made by
 concatenating Xia clips in memory and written to a temporary folder, never into the project.
@@ -77,10 +78,12 @@ def env_for(src: Path | None) -> dict:
     return env
 
 
-def timed(cmd: list[str], env: dict, repeat: int, ok=(0,), cpu: list | None = None) -> float:
+def timed(cmd: list[str], env: dict, repeat: int, ok=(0,), cpu: list | None = None,
+          stdout: list | None = None) -> float:
     """Best wall time of ``repeat`` runs; exit statuses other than ``ok`` stop the benchmark. With
     ``cpu``, the CPU seconds (user + system) of each run, its worker processes included, are
-    appended to it: a figure that time stolen by a busy host does not inflate."""
+    appended to it: a figure that time stolen by a busy host does not inflate. With ``stdout``, each
+    run's output is appended to it."""
     best = float("inf")
     for _ in range(repeat):
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -89,6 +92,8 @@ def timed(cmd: list[str], env: dict, repeat: int, ok=(0,), cpu: list | None = No
         if run.returncode not in ok:
             raise SystemExit(f"{' '.join(cmd)} exited {run.returncode}: {run.stderr.decode()[-500:]}")
         best = min(best, time.perf_counter() - t0)
+        if stdout is not None:
+            stdout.append(run.stdout.decode())
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
         if cpu is not None:
             cpu.append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
@@ -141,6 +146,11 @@ def folder(files: list[Path], dest: Path) -> tuple[Path, int]:
     return dest, frames
 
 
+def files_seconds(report: str) -> float:
+    """The files' own seconds summed, from a ``--json`` report: the work of the run, less its start-up."""
+    return float(sum(f["seconds"] for f in json.loads(report)["files"]))
+
+
 def same_bytes(a: Path, b: Path) -> bool:
     fa, fb = sorted(a.rglob("*.bvh")), sorted(b.rglob("*.bvh"))
     return [p.name for p in fa] == [p.name for p in fb] and all(x.read_bytes() == y.read_bytes() for x, y in zip(fa, fb))
@@ -188,15 +198,19 @@ def main() -> None:
             print(f"    read + write with msxfer.bvh only: {t_io:6.2f} s  {frames / t_io:8.0f} frames/s")
             times: dict = {}  # (label, jobs) -> seconds of each round
             cpus: dict = {}  # (label, jobs) -> CPU seconds of each round
+            work: dict = {}  # label -> the files' own seconds summed (--json) in each --jobs 1 round
             for _ in range(args.folder_repeat):  # rounds interleave the trees, so a busy spell slows both
                 for label, src in trees:
                     for jobs in (1, 2):
                         out = tmp / f"out_{label}_{len(files)}_{jobs}"
+                        report: list = []
                         times.setdefault((label, jobs), []).append(timed(
                             [sys.executable, "-m", "msxfer", "transfer", str(inp), "--style", "old", "-o", str(out),
-                             "--force", "--jobs", str(jobs)] + ck_args, env_for(src), 1,
+                             "--force", "--jobs", str(jobs), "--json"] + ck_args, env_for(src), 1,
                             ok=(0, 1),  # 1: three Xia clips are too short for the model, and say so
-                            cpu=cpus.setdefault((label, jobs), [])))
+                            cpu=cpus.setdefault((label, jobs), []), stdout=report))
+                        if jobs == 1:
+                            work.setdefault(label, []).append(files_seconds(report[0]))
             for label, _ in trees:
                 t = {jobs: float(np.median(times[label, jobs])) for jobs in (1, 2)}
                 for jobs in (1, 2):
@@ -206,8 +220,11 @@ def main() -> None:
                              else "") + f"; CPU {np.median(cpus[label, jobs]):.2f} s")
                 same = same_bytes(tmp / f"out_{label}_{len(files)}_1", tmp / f"out_{label}_{len(files)}_2")
                 after = (t[1] - base) / (2 * (t[2] - base))  # the work after each process's start-up
+                start = t[1] - float(np.median(work[label]))  # --jobs 1's wall time less its files' own seconds
+                measured = (t[1] - start) / (2 * (t[2] - start))
                 print(f"    {label:>7} scaling 1 -> 2 jobs: {t[1] / t[2]:.2f}x ({100 * t[1] / (2 * t[2]):.0f}% of linear; "
-                      f"{100 * after:.0f}% after start-up); same bytes with 1 and 2 jobs: {same}")
+                      f"after start-up {100 * after:.0f}% with S = import torch, {100 * measured:.0f}% with S = "
+                      f"{start:.2f} s, --jobs 1's time outside its files); same bytes with 1 and 2 jobs: {same}")
 
 
 
