@@ -222,53 +222,66 @@ def groups(jobs: list[Job], workers: int = 1) -> list[list[Job]]:
     return out
 
 
-def _failed(job: Job, t0: float, e: BaseException) -> Result:
-    return Result(job.input, job.output, "failed", seconds=round(time.time() - t0, 3), error=" ".join(str(e).split()))
+def _failed(job: Job, seconds: float, e: BaseException) -> Result:
+    return Result(job.input, job.output, "failed", seconds=round(seconds, 3), error=" ".join(str(e).split()))
 
 
 def _run_group(group: list[Job], setup: tuple | None = None) -> list[Result]:
-    """Style a group of files: each read and prepared alone, the flow on all at once, each finished
-    and written alone. One bad file fails alone; its warnings stay with its own result. A worker's
-    task carries its ``setup`` (``_configure``)."""
+    """Style a group of files: each read and prepared alone, the flow, the foot lock and the
+    plausibility check on all at once, each finished and written alone. One bad file fails alone;
+    its warnings stay with its own result, and its seconds are its own: its reading, preparing,
+    finishing and writing, and its share of each pass over the group (they add up to the group's
+    time). A worker's task carries its ``setup`` (``_configure``)."""
     from .pipeline import TransferError, implausible_many, lock_outputs, prepare, styled, stylize, warn_unlocked
 
     if setup is not None:
         _configure(setup)
     ck, errors = _WORKER["ck"], (BvhError, TransferError, OSError, ValueError)
     results: dict[int, Result] = {}
-    ready = []  # (index, job, prepared, seconds so far, warnings)
+    spent = dict.fromkeys(range(len(group)), 0.0)  # each file's own seconds so far
+
+    def shared(members: list[int], t0: float) -> None:  # a pass over ``members`` begun at t0, in equal parts
+        for k in members:
+            spent[k] += (time.time() - t0) / len(members)
+
+    ready = []  # (index, job, prepared, warnings)
     for k, job in enumerate(group):
         t0 = time.time()
         try:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
                 item = prepare(read_bvh(job.input), ck, job.input, _WORKER.get("joint_map"))
-            ready.append((k, job, item, time.time() - t0, list(caught)))
+            ready.append((k, job, item, list(caught)))
         except errors as e:
-            results[k] = _failed(job, t0, e)
-    t_flow = time.time()
+            results[k] = _failed(job, time.time() - t0, e)
+        spent[k] = time.time() - t0
+    t0 = time.time()
     try:
         decoded = stylize([r[2] for r in ready], _WORKER["style"], ck, _WORKER["strength"]) if ready else []
     except errors as e:  # the whole batch failed: every file in it says why
-        for k, job, _, _, _ in ready:
-            results[k] = _failed(job, t_flow, e)
+        shared([r[0] for r in ready], t0)
+        for k, job, _, _ in ready:
+            results[k] = _failed(job, spent[k], e)
         ready, decoded = [], []
-    share = (time.time() - t_flow) / max(1, len(ready))  # each file's part of the batched flow
-    finished = []  # (index, job, item, output, start, warnings)
-    for n, (k, job, item, spent, caught) in enumerate(ready):
-        t0 = time.time() - spent - share  # its seconds: its own reading, preparing and finishing, and its share
+    shared([r[0] for r in ready], t0)
+    finished = []  # (index, job, item, output, warnings)
+    for n, (k, job, item, caught) in enumerate(ready):
+        t0 = time.time()
         dec, decoded[n] = decoded[n], None  # each decoding freed once finished (a long take's: 65 MB)
         try:
             with warnings.catch_warnings(record=True) as more:
                 warnings.simplefilter("always")
-                finished.append((k, job, item, styled(item, dec, ck), t0, caught + list(more)))
+                finished.append((k, job, item, styled(item, dec, ck), caught + list(more)))
         except errors as e:
-            results[k] = _failed(job, t0, e)
+            results[k] = _failed(job, spent[k] + time.time() - t0, e)
+        spent[k] += time.time() - t0
     if _WORKER["foot_lock"] and finished:  # the group's feet locked in one pass; a file's error or warning its own
+        t0 = time.time()
         infos = lock_outputs([f[2] for f in finished], [f[3] for f in finished], ck, catch=errors)
-        for (k, job, item, _, t0, caught), info in zip(finished, infos):
+        shared([f[0] for f in finished], t0)
+        for (k, job, item, _, caught), info in zip(finished, infos):
             if isinstance(info, BaseException):
-                results[k] = _failed(job, t0, info)
+                results[k] = _failed(job, spent[k], info)
                 continue
             with warnings.catch_warnings(record=True) as more:
                 warnings.simplefilter("always")
@@ -276,20 +289,25 @@ def _run_group(group: list[Job], setup: tuple | None = None) -> list[Result]:
             caught += list(more)
         finished = [f for f in finished if f[0] not in results]
     # the plausibility check of the whole group in one pass (``implausible_many``), then each written alone
+    t0 = time.time()
     verdicts = implausible_many([f[2] for f in finished], [f[3] for f in finished])
-    for (k, job, item, out, t0, caught), wrong in zip(finished, verdicts):
-        results[k] = _failed(job, t0, wrong) if wrong is not None else _write_one(job, out, caught, t0)
+    if finished:
+        shared([f[0] for f in finished], t0)
+    for (k, job, item, out, caught), wrong in zip(finished, verdicts):
+        results[k] = _failed(job, spent[k], wrong) if wrong is not None else _write_one(job, out, caught, spent[k])
     return [results[k] for k in range(len(group))]
 
 
-def _write_one(job: Job, out, caught: list, t0: float) -> Result:
+def _write_one(job: Job, out, caught: list, spent: float) -> Result:
+    """Write one output; its result's seconds are ``spent`` and the writing's."""
+    t0 = time.time()
     try:
         Path(job.output).parent.mkdir(parents=True, exist_ok=True)
         write_bvh(job.output, out)
     except (BvhError, OSError, ValueError) as e:
-        return _failed(job, t0, e)
+        return _failed(job, spent + time.time() - t0, e)
     note = " ".join(str(w.message) for w in caught)
-    return Result(job.input, job.output, "done", out.n_frames, round(time.time() - t0, 3), warning=note)
+    return Result(job.input, job.output, "done", out.n_frames, round(spent + time.time() - t0, 3), warning=note)
 
 
 def run_jobs(jobs: list[Job], ck, stats, strength: float, workers: int = 1,

@@ -400,3 +400,27 @@ def test_a_file_whose_foot_lock_fails_fails_alone(work, monkeypatch):
     assert sorted(_tree(work / "out")) == sorted(p for p in _tree(work / "alone") if not p.endswith("sexy_18_000.bvh"))
     for p in _tree(work / "out"):
         assert (work / "out" / p).read_bytes() == (work / "alone" / p).read_bytes()
+
+
+def test_each_files_seconds_are_its_own(work, monkeypatch):
+    """A file's seconds in the report are its own share of its group's work: summed over the group
+    they are the time the group took, not a multiple of it (each file's used to run from its own
+    finishing to its writing, across the rest of the group's)."""
+    import time
+
+    monkeypatch.setattr(batch, "GROUP_FILES", 4)  # one group of all four
+    took = []
+    run_group = batch._run_group
+
+    def timed(*a):
+        t0 = time.perf_counter()
+        out = run_group(*a)
+        took.append(time.perf_counter() - t0)
+        return out
+
+    monkeypatch.setattr(batch, "_run_group", timed)
+    r = _run("in", "--style", "old", "-o", "out", "--json")
+    assert r.exit_code == 0, r.output
+    seconds = [f["seconds"] for f in _report(r)["files"]]
+    assert len(took) == 1 and all(s > 0 for s in seconds)
+    assert 0.9 * took[0] - 0.01 <= sum(seconds) <= took[0] + 0.01, (seconds, took)
