@@ -2,7 +2,8 @@
 (two-bone leg IK), so a transfer adds almost no foot sliding.
 
 ``lock_feet(output, content)`` is a post-process for a transfer's output (which keeps the content's
-frame count, root path and bone lengths but not its joint rotations, so planted feet slide). Also
+frame count, root path and bone lengths but not its joint rotations, so planted feet slide);
+``lock_feet_many`` does the same for many outputs, short clips of one skeleton in one pass. Also
 here, the project's one definition of a foot contact, ``contact_mask`` (``evaluation.metrics``
 measures sliding with it). Legs are found by joint name: an ankle (a name with "foot" or "ankle",
 not "toe"), its parent the knee and grandparent the hip. Positions are in file units, +Y up.
