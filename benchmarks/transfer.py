@@ -221,10 +221,12 @@ def main() -> None:
                 same = same_bytes(tmp / f"out_{label}_{len(files)}_1", tmp / f"out_{label}_{len(files)}_2")
                 after = (t[1] - base) / (2 * (t[2] - base))  # the work after each process's start-up
                 start = t[1] - float(np.median(work[label]))  # --jobs 1's wall time less its files' own seconds
-                measured = (t[1] - start) / (2 * (t[2] - start))
+                measured = (f"{100 * (t[1] - start) / (2 * (t[2] - start)):.0f}% with S = {start:.2f} s, --jobs 1's "
+                            "time outside its files" if start > 0 else  # a release whose files' seconds overlapped
+                            "no measured S: this tree's per-file seconds overlap")
                 print(f"    {label:>7} scaling 1 -> 2 jobs: {t[1] / t[2]:.2f}x ({100 * t[1] / (2 * t[2]):.0f}% of linear; "
-                      f"after start-up {100 * after:.0f}% with S = import torch, {100 * measured:.0f}% with S = "
-                      f"{start:.2f} s, --jobs 1's time outside its files); same bytes with 1 and 2 jobs: {same}")
+                      f"after start-up {100 * after:.0f}% with S = import torch, {measured}); "
+                      f"same bytes with 1 and 2 jobs: {same}")
 
 
 
