@@ -8,6 +8,8 @@ style from a clip of another content, foot lock on) and the panel's four judges 
 worst judge is the figure that counts. Rules:
 
   checkpoint      what ``msxfer transfer`` does today (whole-clip mean and std, style offsets)
+  checkpoint-sK   the checkpoint's target with the offset of the log std from the content's own taken K
+                  times (checkpoint-mK: of the mean)
   plain           the paper's AdaIN: the style clip's own whole-clip mean and std (no offsets; what
                   a style the checkpoint never saw could be carried by)
   bands-K         the latent cut into K frequency bands (``model.bands``); each band's per-channel
@@ -195,13 +197,23 @@ def run_rule(rule, ck, clips, split, read, pick, styles, strength):
                 elif rule.startswith("checkpoint-t"):  # temperature: w ** (1/t), renormalised
                     t = float(rule[len("checkpoint-t"):])
                     st.weights = w ** (1 / t) / (w ** (1 / t)).sum()
+        # checkpoint-sK / checkpoint-mK: the offset of the log std (of the mean) from the content's
+        # own statistics taken K times, the other as the checkpoint gives it
+        gain = {"s": 1.0, "m": 1.0}
+        if rule[len("checkpoint-"):len("checkpoint-") + 1] in gain and rule[len("checkpoint-") + 1:][:1].isdigit():
+            gain[rule[len("checkpoint-")]] = float(rule[len("checkpoint-") + 1:])
         for i, c in enumerate(clips):
             p, z = prepared[i]
             zs = []
             for s in styles:
                 st = stats[pick[(i, s)]]
-                zs.append(TR.adain(z[None], *TR.target_stats(z[None], st, ck), strength,
-                                   channels=TR.style_channel_mask(ck))[0])
+                mean_t, std_t = TR.target_stats(z[None], st, ck)
+                if gain != {"s": 1.0, "m": 1.0}:
+                    mean_c, std_c = TR.style_stats(z[None])
+                    mean_c, std_c = mean_c[0, :, 0], std_c[0, :, 0]
+                    std_t = std_c * (std_t / std_c) ** gain["s"]
+                    mean_t = mean_c + gain["m"] * (mean_t - mean_c)
+                zs.append(TR.adain(z[None], mean_t, std_t, strength, channels=TR.style_channel_mask(ck))[0])
             dec = TR.decode_many(ck, [(zz, p.r, p.x.shape[-1]) for zz in zs])
             for s, d in zip(styles, dec):
                 outs.append(TR.finish(p, d, ck, FOOT_LOCK, check=False))
