@@ -56,7 +56,7 @@ def measure(style_name: str = "old", limit: int | None = None) -> tuple[dict[str
             outs = []
             for (job, item), dec in zip(items, decoded):
                 delta = timed("change", P._change, item, dec, ck)
-                outs.append(timed("apply", P._finish_on_checkpoint, item, delta, ck, False))
+                outs.append(timed("apply", P._finish_on_checkpoint, item, delta, ck))
             # the foot lock, on the group at once as the CLI does
             timed("foot_lock", P.lock_outputs, [p for _, p in items], outs, ck)
             # the plausibility gate, on the group at once as the CLI does

@@ -28,7 +28,7 @@ import torch
 from . import features as feat
 from . import rotations as rot
 from .checkpoint import Checkpoint
-from .footlock import LockJob, lock_feet, lock_feet_many
+from .footlock import LockJob, lock_feet_many
 from .model import adain, style_stats
 from .motion import Motion, Skeleton
 from .rig import Rig, body_joints, checkpoint_rig, role_lock_job, roleless_joints, rest_roles
@@ -302,7 +302,7 @@ def styled(item: Prepared, decoded: np.ndarray, ck: Checkpoint) -> Motion:
     its heading kept, mapped back onto the file's own skeleton when ``prepare`` mapped it."""
     delta = _change(item, decoded, ck)
     del decoded  # freed here unless the caller keeps it (the decodings of a 10-minute take: 65 MB)
-    out = _finish_on_checkpoint(item, delta, ck, False)
+    out = _finish_on_checkpoint(item, delta, ck)
     if item.rig is not None:
         out = item.rig.back(item.original, item.content, out)
     return out
@@ -382,7 +382,9 @@ def _change(item: Prepared, decoded: np.ndarray, ck: Checkpoint) -> np.ndarray:
     return delta
 
 
-def _finish_on_checkpoint(item: Prepared, delta: np.ndarray, ck: Checkpoint, foot_lock: bool) -> Motion:
+def _finish_on_checkpoint(item: Prepared, delta: np.ndarray, ck: Checkpoint) -> Motion:
+    """The content on the checkpoint's skeleton with the change ``delta`` applied at its own frames
+    (``_apply_change``, in blocks of frames)."""
     content, name, m = item.content, item.name, item.resampled
     parents = content.skeleton.parents
     rotations = np.empty_like(content.rotations)
@@ -392,13 +394,7 @@ def _finish_on_checkpoint(item: Prepared, delta: np.ndarray, ck: Checkpoint, foo
                                        np.arange(a, b) * content.frame_time, parents, ck.tj)
     if not np.all(np.isfinite(rotations)):
         raise TransferError(f"{name}: the model produced non-finite rotations; nothing was written")
-    out = content.copy(rotations=rotations)
-    if foot_lock:  # the knees turn about the hinge of the training data's mean knee rotation
-        out, info = lock_feet(out, content, typical=ck.x_norm.mean.reshape(-1, 4), in_place=True)
-        if not info["legs"]:
-            warnings.warn(f"{name}: feet not locked: {info.get('reason', 'no leg found')}", FootLockWarning,
-                          stacklevel=2)
-    return out
+    return content.copy(rotations=rotations)
 
 
 def _apply_change(delta: np.ndarray, model_frame_time: float, q: np.ndarray, times: np.ndarray,

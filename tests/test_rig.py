@@ -11,6 +11,7 @@ from msxfer.checkpoint import load_checkpoint
 from msxfer.motion import world_positions
 from msxfer.rig import RigError, checkpoint_rig, find_roles, load_joint_map
 from msxfer.rig.names import parse
+from msxfer.footlock import lock_feet
 from msxfer.pipeline import _change, _finish_on_checkpoint, hold_unseen, prepare, style_from_bank, stylize, transfer
 from msxfer.rig.reexpress import reexpress, to_file
 
@@ -167,7 +168,8 @@ def test_file_on_the_checkpoint_skeleton_goes_through_as_before(xia_dir, ck):
         assert item.rig is None and item.held.size == 0
     m = read_bvh(test_files[0])
     item = prepare(m, ck, "m")
-    direct = _finish_on_checkpoint(item, _change(item, stylize([item], style, ck)[0], ck), ck, True)
+    direct = _finish_on_checkpoint(item, _change(item, stylize([item], style, ck)[0], ck), ck)
+    direct, _ = lock_feet(direct, item.content, typical=ck.x_norm.mean.reshape(-1, 4), in_place=True)
     assert np.array_equal(transfer(m, style, ck).rotations, direct.rotations)
 
 
