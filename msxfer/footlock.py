@@ -230,7 +230,7 @@ class LockJob:
 def lock_feet_many(jobs: list[LockJob], blend: float = 0.1, in_place: bool = False,
                    catch: tuple[type[BaseException], ...] = ()) -> list:
     """``lock_feet`` of each job, in job order. Short clips with one hierarchy, legs, up axis, frame
-    time and ``typical`` pose are locked in one pass of up to ``GROUP_FRAMES`` frames, one after
+    time and ``typical`` pose are locked in one pass of up to ``GROUP_CELLS`` joint-frames, one after
     another (a folder's takes: each numpy step once per group, not once per clip). Every step is per
     frame or per contact segment, and neither crosses from one clip to the next, so each output
     gets the bits of its own call. ``catch``: an error of these types fails its job alone, whose
@@ -261,7 +261,8 @@ def lock_feet_many(jobs: list[LockJob], blend: float = 0.1, in_place: bool = Fal
                 None if job.typical is None else np.asarray(job.typical).tobytes()))
         together.setdefault(key, []).append((k, legs, skipped, hinges, scale))
     for members in together.values():
-        for chunk in _chunks(members, [jobs[m[0]].output.n_frames for m in members]):
+        for chunk in _chunks(members, [jobs[m[0]].output.n_frames for m in members],
+                             jobs[members[0][0]].output.skeleton.n_joints):
             try:
                 done = _lock_chunk([jobs[m[0]] for m in chunk], chunk, blend, in_place)
             except catch as e:
@@ -279,14 +280,15 @@ def _alone(job: LockJob, member: tuple, blend: float, in_place: bool, catch: tup
         return e
 
 
-GROUP_FRAMES = 8192  # frames locked in one pass at most: a folder's short takes together, a long one alone
+GROUP_CELLS = 1 << 18  # joint-frames locked in one pass at most (8192 frames of a 32-joint skeleton): a
+# folder's short takes together, a long one alone; its copies are bounded on skeletons of many joints too
 
 
-def _chunks(members: list, lengths: list[int]):
-    """``members`` in runs of at most ``GROUP_FRAMES`` frames in all (a longer clip alone)."""
+def _chunks(members: list, lengths: list[int], joints: int):
+    """``members`` in runs of at most ``GROUP_CELLS`` joint-frames in all (a longer clip alone)."""
     run, n = [], 0
     for m, t in zip(members, lengths):
-        if run and n + t > GROUP_FRAMES:
+        if run and (n + t) * joints > GROUP_CELLS:
             yield run
             run, n = [], 0
         run.append(m)

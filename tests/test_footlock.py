@@ -611,7 +611,7 @@ def test_clips_locked_in_one_pass_get_the_bits_and_info_of_each_alone(typical, g
     pose = None if typical is None else np.tile([np.cos(0.3), np.sin(0.3), 0.0, 0.0], (len(JOINTS), 1))
     alone = [FL.lock_feet(o, c, typical=pose) for c, o in pieces]
     assert sum(e["changed_frames"] for _, info in alone for e in info["legs"].values()) > 20
-    monkeypatch.setattr(FL, "GROUP_FRAMES", group_frames)
+    monkeypatch.setattr(FL, "GROUP_CELLS", group_frames * len(JOINTS))
     calls = []
     real = FL._lock
     monkeypatch.setattr(FL, "_lock", lambda *a: calls.append(a[-1]) or real(*a))
