@@ -168,17 +168,23 @@ def lock_weights(contact: np.ndarray, pos: np.ndarray, frame_time: float, blend:
     return np.minimum(total, 1.0), goal
 
 
-def _segments(contact: np.ndarray, clips: Clips | None):
-    """``(start, end, clip start, clip end)`` of each run of contact frames ``(T,)``, a run cut where
-    a clip ends."""
+def _runs(contact: np.ndarray, clips: Clips) -> tuple[np.ndarray, np.ndarray]:
+    """First frames and ends (one past the last) of the runs of contact frames ``(T,)``, a run cut
+    where a clip ends."""
     t = len(contact)
-    starts, ends = (np.array([0]), np.array([t])) if clips is None else (clips.starts, clips.ends)
     first, last = np.zeros(t, dtype=bool), np.zeros(t, dtype=bool)
-    first[starts[starts < t]], last[ends[ends > 0] - 1] = True, True
+    first[clips.starts[clips.starts < t]], last[clips.ends[clips.ends > 0] - 1] = True, True
     begin = np.flatnonzero(contact & (first | ~np.roll(contact, 1)))
     end = np.flatnonzero(contact & (last | ~np.roll(contact, -1))) + 1
-    clip = np.searchsorted(starts, begin, side="right") - 1
-    return zip(begin.tolist(), end.tolist(), starts[clip].tolist(), ends[clip].tolist())
+    return begin, end
+
+
+def _segments(contact: np.ndarray, clips: Clips | None):
+    """``(start, end, clip start, clip end)`` of each run of contact frames ``(T,)`` (``_runs``)."""
+    clips = Clips.of([len(contact)]) if clips is None else clips
+    begin, end = _runs(contact, clips)
+    clip = np.searchsorted(clips.starts, begin, side="right") - 1
+    return zip(begin.tolist(), end.tolist(), clips.starts[clip].tolist(), clips.ends[clip].tolist())
 
 
 def lock_feet(output: Motion, content: Motion, blend: float = 0.1, typical: np.ndarray | None = None,
@@ -380,9 +386,7 @@ def _infos(plans: list, skipped: dict, names, clips: Clips) -> list[dict]:
     """Each clip's info (``lock_feet``) from the plans of its pass."""
     counts = {}
     for p in plans:
-        begin = p.contact & ~np.roll(p.contact, 1)
-        begin[clips.starts[clips.starts < len(begin)]] = p.contact[clips.starts[clips.starts < len(begin)]]
-        counts[p.leg.label] = (clips.sums(p.contact), clips.sums(begin), clips.counts(p.frames),
+        counts[p.leg.label] = (clips.sums(p.contact), clips.counts(_runs(p.contact, clips)[0]), clips.counts(p.frames),
                                clips.counts(p.frames[p.unreachable]),
                                None if p.toe_frames is None else clips.counts(p.toe_frames))
     infos = []
