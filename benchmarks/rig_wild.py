@@ -31,7 +31,7 @@ def run_file(path: Path, ck, styles) -> dict:
     except (BvhError, RigError) as e:
         return row | {"status": "refused", "error": " ".join(str(e).split())}
     roles = rig.roles if rig else find_roles(content.skeleton, None, path.name)
-    axes = rig.axes if rig else find_axes(roles, None, path.name)
+    axes = rig.world_axes if rig else find_axes(roles, None, path.name)
     row |= {"native": rig is None, "roles": len(roles.joints), "unmapped": len(roles.unmapped()),
             "up": axes.up_name(), "units": axes.units(), "frames": content.n_frames}
     for label, style in styles.items():

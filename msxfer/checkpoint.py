@@ -103,7 +103,7 @@ class Checkpoint:
     extra: dict = field(default_factory=dict)
     path: str = ""
     style_map: StyleMap | None = None  # style offsets (msxfer preset); None: plain AdaIN (the paper)
-    fill: RoleFill | None = None  # the roleless joints' channels of a mapped file, predicted (``rig.fill``)
+    fill: RoleFill | None = None  # the roleless joints' channels, predicted from the body for every file (``rig.fill``)
 
 
 def to_payload(ck: Checkpoint) -> dict:

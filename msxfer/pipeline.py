@@ -12,8 +12,9 @@ whose body is not plausible against its content is refused (``ImplausibleError``
 
 A file on another humanoid skeleton is mapped onto the checkpoint's in ``prepare`` and the model's
 change mapped back onto its own joints in ``finish`` (``msxfer.rig``): everything between sees the
-checkpoint's skeleton only; the checkpoint's joints that have no role (fingers), which such a file
-cannot give, are read by the model as the rest of its pose predicts them (``rig.fill``). Channels
+checkpoint's skeleton only. The checkpoint's joints that have no role (fingers), which such a file
+cannot give, are read by the model as the rest of its pose predicts them (``rig.fill``), on every
+file, the checkpoint's own skeleton included, so a clip reads the same on any skeleton. Channels
 that never move in the training data are held at their training values inside the model
 (``hold_unseen``), and those joints keep the content's own motion.
 """
@@ -122,7 +123,7 @@ def prepare(motion: Motion, ck: Checkpoint, name: str, joint_map: dict[str, str]
     x, r, h = feat.motion_to_features(m, ck.tj)
     dtype = next(ck.model.parameters()).dtype
     xn = ck.x_norm.transform(x)
-    if rig is not None and ck.fill is not None:  # the joints a mapped file has no role for (rig.fill)
+    if ck.fill is not None:  # the joints no role holds, as the body predicts them (rig.fill)
         xn = ck.fill.apply(xn)
     xn, held = hold_unseen(xn, ck)
     _refuse_if_mostly_held(held, ck, name)
@@ -347,7 +348,7 @@ def implausible_many(items: list[Prepared], outs: list[Motion]) -> list[Implausi
             content, found = item.content, rest_roles(item.content.skeleton)
             roles, axes = found if found is not None else (None, None)
         else:
-            content, roles, axes = item.original, item.rig.roles, item.rig.axes
+            content, roles, axes = item.original, item.rig.roles, item.rig.world_axes
         sides.append((content, roles, axes))
         sk = content.skeleton
         key = (sk.names, sk.parents.tobytes(), None if roles is None else tuple(sorted(roles.joints.items())),

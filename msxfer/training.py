@@ -332,19 +332,19 @@ def make_checkpoint(model: MPFN, ds: ClipDataset, train_config: dict, step: int,
     per-channel mean and std; with ``offsets`` also the fitted ``StyleMap`` that transfers use."""
     model.eval()
     train = ds.split == TRAIN
-    mean, std = encode_stats(model, ds, train)
+    fill = None  # the roleless joints, as every transfer reads them: predicted from the body (rig.fill)
+    if not train_config.get("hold_roleless", False):
+        from .rig import roleless_joints
+        from .rig.fill import fit_fill
+
+        fill = fit_fill(ds.x_norm.transform(ds.x[train]), roleless_joints(ds.skeleton), np.asarray(ds.x_norm.std) == 1.0)
+    mean, std = encode_stats(model, ds, train, fill=fill)  # the clips' statistics as a transfer computes them
     bank = style_bank(mean, std, ds.style[train], ds.style_names)
     style_map = None
     if offsets:  # fitted on whole-file statistics, like those a transfer computes
         fm, fs, first = pool_by_file(mean, std, ds.clip_file[train])
         style_map = fit_style_map(fm, fs, ds.style[train][first], ds.content[train][first], list(ds.style_names),
                                   list(ds.content_names))
-    fill = None  # the roleless joints of files from other skeletons, predicted from the body (rig.fill)
-    if not train_config.get("hold_roleless", False):
-        from .rig import roleless_joints
-        from .rig.fill import fit_fill
-
-        fill = fit_fill(ds.x_norm.transform(ds.x[train]), roleless_joints(ds.skeleton), np.asarray(ds.x_norm.std) == 1.0)
     return Checkpoint(model, model.cfg, ds.x_norm, ds.r_norm, ds.skeleton, float(ds.meta["fps"]),
                       int(ds.meta["window"]), int(ds.meta["tj"]), list(ds.style_names), bank,
                       train_config, step, ds.meta.get("fingerprint", ""),
@@ -355,10 +355,15 @@ def make_checkpoint(model: MPFN, ds: ClipDataset, train_config: dict, step: int,
 
 
 @torch.no_grad()
-def encode_stats(model: MPFN, ds: ClipDataset, mask: np.ndarray, batch: int = 256) -> tuple[np.ndarray, np.ndarray]:
-    """Latent per-channel mean and std ``(N, C')`` of the clips selected by ``mask``."""
+def encode_stats(model: MPFN, ds: ClipDataset, mask: np.ndarray, batch: int = 256,
+                 fill=None) -> tuple[np.ndarray, np.ndarray]:
+    """Latent per-channel mean and std ``(N, C')`` of the clips selected by ``mask``; with ``fill``
+    (``rig.fill.RoleFill``) their roleless joints read as it predicts them, as ``pipeline.prepare`` does."""
     dev = next(model.parameters()).device
-    x = torch.from_numpy(ds.x_norm.transform(ds.x[mask]).astype(np.float32))
+    xn = ds.x_norm.transform(ds.x[mask])
+    if fill is not None:
+        xn = np.stack([fill.apply(c) for c in xn]) if len(xn) else xn
+    x = torch.from_numpy(xn.astype(np.float32))
     r = torch.from_numpy(ds.r_norm.transform(ds.r[mask]).astype(np.float32))
     means, stds = [], []
     for i in range(0, len(x), batch):

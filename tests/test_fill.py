@@ -1,5 +1,5 @@
 """``rig.fill``: the checkpoint's joints without a role (Xia's fingers), which a file from another
-skeleton cannot give, predicted from the rest of the pose for the model."""
+skeleton cannot give, predicted from the rest of the pose for the model, whatever the file."""
 from __future__ import annotations
 
 import copy
@@ -57,31 +57,37 @@ def test_the_shipped_checkpoints_carry_a_fill_that_survives_saving(ck, tmp_path)
     assert np.array_equal(again.weight, ck.fill.weight) and np.array_equal(again.outputs, ck.fill.outputs)
 
 
-def test_a_mapped_file_reads_its_fingers_as_the_body_predicts_and_a_native_one_its_own(xia_dir, ck, no_fill):
-    """Re-expressed with other names, an A-pose and centimetres, a Xia clip has no fingers to give.
-    With the fill the model reads finger values near the clip's own (which the file lost); without
-    it, the training mean. A file on the checkpoint's skeleton is not touched."""
+def test_every_file_reads_its_fingers_as_the_body_predicts_them(xia_dir, ck, no_fill):
+    """The model reads the joints without a role as the rest of the pose predicts them, on the
+    checkpoint's own skeleton as on any other: only those channels differ from the file's own, and a
+    Xia clip re-expressed with other names, an A-pose and centimetres (no fingers to give) reads the
+    same as the clip itself, to float32 rounding (measured 2.6e-5 at most; without the fill the
+    fingers differ by 0.1-0.4 on average)."""
+    rows = ck.fill.outputs
     for name in ("old_01_000.bvh", "angry_13_000.bvh", "proud_05_000.bvh"):
         walk = read_bvh(xia_dir / name)
-        own = prepare(walk, ck, "own").x.numpy()
-        assert np.array_equal(own, prepare(walk, no_fill, "own").x.numpy())
+        own, raw = prepare(walk, ck, "own").x.numpy(), prepare(walk, no_fill, "own").x.numpy()
+        others = np.setdiff1d(np.arange(own.shape[0]), rows)
+        assert np.array_equal(own[others], raw[others])  # only those channels change
+        assert np.abs(own[rows] - raw[rows]).mean() > 0.05  # and they do change (measured 0.10-0.38)
+        assert np.allclose(own, ck.fill.apply(raw.astype(float)), atol=1e-5)
         f = reexpress(walk, names="mixamo", axes="apose", scale=7.0)
         filled, mean = prepare(f, ck, "f").x.numpy(), prepare(f, no_fill, "f").x.numpy()
-        rows = ck.fill.outputs
-        err_fill, err_mean = np.abs(filled[rows] - own[rows]).mean(), np.abs(mean[rows] - own[rows]).mean()
-        assert err_fill < 0.6 * err_mean, (name, err_fill, err_mean)  # measured 0.25-0.53
-        others = np.setdiff1d(np.arange(own.shape[0]), rows)
-        assert np.array_equal(filled[others], mean[others])  # only those channels change
+        assert np.abs(filled - own).max() < 1e-4, name
+        assert np.abs(mean[rows] - raw[rows]).mean() > 0.05  # what the fill takes away
 
 
-def test_style_clips_from_another_skeleton_give_nearly_their_own_statistics(xia_dir, ck, no_fill):
+def test_style_clips_from_another_skeleton_give_their_own_statistics(xia_dir, ck, no_fill):
     """The style clips' latent statistics are what moved most on another skeleton (up to 10 std in a
-    few channels): with the fill they stay nearer the native clips' (measured: the mean gap 0.55x)."""
+    few channels): with every file's fingers read as the body predicts them, a clip re-expressed in
+    3ds Max Biped names, Z-up and inches gives the clip's own statistics (measured: a mean gap of
+    9e-6 per channel, against 0.11 without the fill)."""
     gaps = {"fill": 0.0, "mean": 0.0}
-    for name in ("old_01_000.bvh", "angry_13_000.bvh", "proud_05_000.bvh", "neutral_01_000.bvh"):
+    names = ("old_01_000.bvh", "angry_13_000.bvh", "proud_05_000.bvh", "neutral_01_000.bvh")
+    for name in names:
         clip = read_bvh(xia_dir / name)
-        own = style_from_motions([(clip, "own")], ck)
         foreign = reexpress(clip, names="biped", up="Z", scale=2.54)
         for label, c in (("fill", ck), ("mean", no_fill)):
-            gaps[label] += float(np.abs(style_from_motions([(foreign, "f")], c).mean - own.mean).mean())
-    assert gaps["fill"] < 0.7 * gaps["mean"], gaps
+            own = style_from_motions([(clip, "own")], c)
+            gaps[label] += float(np.abs(style_from_motions([(foreign, "f")], c).mean - own.mean).mean()) / len(names)
+    assert gaps["fill"] < 1e-3 and gaps["mean"] > 0.05, gaps

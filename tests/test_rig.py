@@ -12,7 +12,8 @@ from msxfer.motion import world_positions
 from msxfer.rig import RigError, checkpoint_rig, find_roles, load_joint_map
 from msxfer.rig.names import parse
 from msxfer.footlock import lock_feet
-from msxfer.pipeline import _change, _finish_on_checkpoint, hold_unseen, prepare, style_from_bank, stylize, transfer
+from msxfer.pipeline import (_change, _finish_on_checkpoint, hold_unseen, prepare, style_from_bank, style_from_motions,
+                             stylize, transfer)
 from msxfer.rig.reexpress import reexpress, to_file
 
 HEIGHT = 23.88  # the Xia skeleton's rest height (checkpoint units)
@@ -354,3 +355,45 @@ def test_a_clip_changed_between_onto_and_back_is_read_afresh(walk, ck):
         retarget.SPAN = spans
     assert np.array_equal(short[0].rotations, rig.onto(m).rotations)
     assert np.array_equal(short[1].rotations, changed.rotations)
+
+
+@pytest.mark.parametrize("content,style_clip", [("angry_13_000.bvh", "childlike_01_000.bvh"),
+                                                ("old_01_000.bvh", "proud_05_000.bvh")])
+def test_a_reexpressed_clip_is_styled_as_the_clip_itself(xia_dir, ck, content, style_clip):
+    """The whole transfer, fill, foot lock and plausibility check included, of a Xia clip and of its
+    re-expressions (Mixamo names, A-pose, centimetres; Biped names, a Z-up world, inches), the style
+    clip re-expressed too: the joints with roles land where the clip's own transfer puts them to
+    float error (measured 2e-6 body heights), the fingers within 3e-4 (measured 1.9e-4: a mapped
+    file keeps its fingers as they are, and the clip's own transfer gives them the model's small
+    change). Before, the lock turned a mapped file's knees about its clip's own hinge (0.15 body
+    heights apart on a validation transfer) and the check read a Z-up world's up from its Y-up
+    rest pose (the first case refused: "sinks 0.105 body heights below the content's floor")."""
+    m, s = read_bvh(xia_dir / content), read_bvh(xia_dir / style_clip)
+    ref = world_positions(transfer(m, style_from_motions([(s, "s")], ck), ck))
+    for opts in (dict(names="mixamo", axes="apose", scale=7.0), dict(names="biped", up="Z", scale=2.54)):
+        f = reexpress(m, **opts)
+        style = style_from_motions([(reexpress(s, names="biped", up="Z", scale=2.54), "s")], ck)
+        out = world_positions(transfer(f, style, ck))
+        d = np.linalg.norm(out - to_file(ref, opts.get("up", "Y"), opts["scale"]), axis=-1) / (HEIGHT * opts["scale"])
+        roles = sorted(checkpoint_rig(f, ck).roles.mapped())
+        assert d[:, roles].max() < 1e-5 and d.max() < 3e-4, (opts, d[:, roles].max(), d.max())
+
+
+def test_the_check_reads_a_mapped_file_up_its_world_up(xia_dir, ck):
+    """A Biped-named clip in a Z-up world whose rest pose stands along +Y: the plausibility figures
+    (lean, legs, sink: all measured against up) are the native clip's, read against its world up
+    (``Rig.world_axes``), not its rest pose's (read against that, this pair's sink was 0 for 0.089 and
+    its legs 15.7 degrees for 43.4)."""
+    from msxfer.rig import rest_roles
+    from msxfer.rig.plausible import plausibility
+
+    m = read_bvh(xia_dir / "angry_13_000.bvh")
+    out = m.copy(rotations=m.rotations[::-1].copy())  # another pose on every frame: figures of some size
+    f, f_out = (reexpress(x, names="biped", up="Z", scale=2.54) for x in (m, out))
+    rig = checkpoint_rig(f, ck)
+    assert rig.axes.up_name() == "+Y" and rig.world_axes.up_name() == "+Z"
+    native = plausibility(m, out, *rest_roles(m.skeleton))
+    mapped = plausibility(f, f_out, rig.roles, rig.world_axes)
+    for k in ("lean_max", "leg_max", "sink", "tilt_max", "move_max"):
+        assert mapped[k] == pytest.approx(native[k], abs=1e-6), k
+    assert native["sink"] > 0.01 and native["leg_max"] > 5.0  # the figures compared are not all zero

@@ -59,13 +59,14 @@ def lock_feet_by_role(output, content, rig: Rig, in_place: bool = False):
 
 def role_lock_job(output, content, rig: Rig):
     """A ``footlock.LockJob`` of ``output`` against ``content`` on a mapped file's own skeleton: its
-    legs found by role, its own up axis and body height."""
+    legs found by role, its own up axis and body height, and its knees turning about the training
+    data's hinge as the checkpoint's do (``Rig.typical_knees``)."""
     from ..footlock import Leg, LockJob
 
     j = rig.roles.joints
     legs = [Leg(side, j[f"{side}_upper_leg"], j[f"{side}_lower_leg"], j[f"{side}_foot"], j.get(f"{side}_toe"))
             for side in ("left", "right")]
-    return LockJob(output, content, legs=legs, up=np.asarray(rig.up), height=rig.axes.height)
+    return LockJob(output, content, rig.typical_knees(), legs, np.asarray(rig.up), rig.axes.height)
 
 
 def describe_files(paths: list[str], checkpoint=None, joint_map_path=None) -> list[dict]:

@@ -11,7 +11,10 @@ That motion is not free: on the Xia training frames it is a near-linear function
 channels (validation R^2 0.68-0.97 per channel). So ``RoleFill`` predicts those channels from the
 rest of the pose, frame by frame, with a ridge regression fitted on the training frames when the
 checkpoint is made (``fit_fill``), and ``pipeline.prepare`` puts the prediction in, for the model
-only, wherever a file was mapped. A file on the checkpoint's own skeleton keeps its own values.
+only, on every file: a file on the checkpoint's own skeleton too, so that a clip reads the same
+whatever skeleton it comes on (a Xia clip and its re-expression on another rig give the model the
+same input to float32 rounding), and no imperceptible finger motion steers its style. The file's
+own finger rotations are kept (the model's change is applied to them).
 """
 from __future__ import annotations
 

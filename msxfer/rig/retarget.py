@@ -62,6 +62,12 @@ class Rig:
     def skeleton(self) -> Skeleton:
         return self.roles.skeleton
 
+    @property
+    def world_axes(self) -> Axes:
+        """``axes`` with ``up`` the file's world up (``up``), as its motion stands: a rest pose may
+        stand along another axis than the takes do (a Y-up rest under a Z-up world)."""
+        return replace(self.axes, up=np.asarray(self.up, dtype=float))
+
     def onto(self, motion: Motion) -> Motion:
         """``motion`` (on the file's skeleton) on the checkpoint's skeleton, ``SPAN`` frames at a time."""
         hips = self.roles.joints["hips"]
@@ -239,6 +245,21 @@ class Rig:
         q = rot.multiply(g, m)
         twist = np.concatenate([q[:, :1], (q[:, 1:] @ self.up)[:, None] * self.up], axis=-1)
         return rot.normalize(twist * np.where(twist[:, :1] < 0, -1.0, 1.0))
+
+    def typical_knees(self) -> np.ndarray:
+        """``(J, 4)`` local rotations on the file's skeleton, the identity but at the knees: the
+        checkpoint's training-mean knee rotation (``fill``) carried into each of the file's thighs'
+        frames (``frames_f`` and ``frames_c`` of the thighs), so that its hinge axis is where the
+        checkpoint's knee bends, in the file's joint coordinates. The foot lock turns the knees about
+        it, as it turns the checkpoint's own about the training data's (``pipeline.lock_outputs``):
+        the same motion is locked alike on any skeleton."""
+        out = np.tile(_IDENT, (self.skeleton.n_joints, 1))
+        for side in SIDES:
+            c_thigh, c_knee = (self.ck_roles.joints[f"{side}_{r}"] for r in ("upper_leg", "lower_leg"))
+            f_thigh, f_knee = (self.roles.joints[f"{side}_{r}"] for r in ("upper_leg", "lower_leg"))
+            m = rot.multiply(self.frames_f[f_thigh], rot.conjugate(self.frames_c[c_thigh]))
+            out[f_knee] = rot.multiply(rot.multiply(m, self.fill[c_knee]), rot.conjugate(m))
+        return out
 
     def _file_deltas(self, d_c: dict[int, np.ndarray], pairs: list[tuple[str, str]]) -> dict[int, np.ndarray]:
         """World change, planar ``(4, T)``, per file chain joint, from the checkpoint's ``d_c``
