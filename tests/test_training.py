@@ -387,3 +387,23 @@ def test_hold_roleless_is_recorded_in_the_checkpoint(dataset, tmp_path):
     assert json.loads((tmp_path / "held" / "config.json").read_text())["train"]["hold_roleless"] is True
     run_training(dataset, tmp_path / "plain", _cfg(2), TINY, progress=False)
     assert load_checkpoint(tmp_path / "plain" / "model.pt").extra["hold_roleless"] is False
+
+
+def test_the_style_bank_is_fitted_on_the_clips_as_transfers_read_them(dataset, six_steps, monkeypatch):
+    """Transfers read every file's roleless joints through the checkpoint's fill (``rig.fill``), so
+    the style bank is fitted on the training clips read that way. The tiny skeleton has no roleless
+    joint; its head is made one here, so that a fill exists to read it."""
+    import msxfer.rig as rig
+
+    monkeypatch.setattr(rig, "roleless_joints", lambda sk: np.array([2], dtype=np.int64))
+    ds = ClipDataset.load(dataset)
+    model = load_checkpoint(six_steps / "model.pt").model
+    ck = training.make_checkpoint(model, ds, {}, 6)
+    assert ck.fill is not None and set(ck.fill.outputs.tolist()) <= {8, 9, 10, 11}
+    train = ds.split == TRAIN
+    filled = training.style_bank(*training.encode_stats(model, ds, train, fill=ck.fill), ds.style[train],
+                                 ds.style_names)
+    raw = training.style_bank(*training.encode_stats(model, ds, train), ds.style[train], ds.style_names)
+    for name, (mean, std) in ck.style_bank.items():
+        assert np.allclose(mean, filled[name][0]) and np.allclose(std, filled[name][1])
+    assert any(not np.allclose(ck.style_bank[n][0], raw[n][0]) for n in raw)  # the fill is read
