@@ -118,7 +118,9 @@ def test_transfer_on_a_reexpressed_clip_matches_the_original(walk, ck_mapping, c
     with the shipped checkpoint, whose style is stronger than its predecessor's, which gave 0.02).
     A rest pose with every bone turned gives no twist reference: the first frame stands in for it,
     and twist about the bones is guessed (measured 0.33 max, 0.05 median). Measured without the fill
-    of the fingers (``ck_mapping``), which a file on the checkpoint's own skeleton does not get."""
+    of the fingers (``ck_mapping``), so that both sides read the same finger values and what is left
+    is the mapping's own (with the fill, which every file now gets, see
+    ``test_a_reexpressed_clip_is_styled_as_the_clip_itself``)."""
     ck = ck_mapping
     opts, tol_max, tol_median = FIXTURES[case]
     m = _fingers_filled(walk, ck)
