@@ -96,3 +96,30 @@ def slerp(q0: np.ndarray, q1: np.ndarray, t: float) -> np.ndarray:
     """``rotations.slerp`` of planar ``(4, ...)`` arrays at one ``t`` (a chain's few rows: in
     the other layout, by ``rotations.slerp`` itself)."""
     return planar(rot.slerp(interleaved(q0), interleaved(q1), np.full(q0.shape[1:], t)))
+
+
+# the matrices of the products by a quaternion q on the left and on the right: entry (i, j) is
+# sign * q[index], the coefficient of p_j in component i of q * p (or p * q)
+_INDEX = np.array([[0, 1, 2, 3], [1, 0, 3, 2], [2, 3, 0, 1], [3, 2, 1, 0]])
+_LEFT = np.array([[1, -1, -1, -1], [1, 1, -1, 1], [1, 1, 1, -1], [1, -1, 1, 1]], dtype=float)
+_RIGHT = np.array([[1, -1, -1, -1], [1, 1, 1, -1], [1, -1, 1, 1], [1, 1, -1, 1]], dtype=float)
+
+
+def left_matrices(q: np.ndarray) -> np.ndarray:
+    """``(..., 4, 4)``: the matrices of ``p -> q * p`` for quaternions ``q (..., 4)`` (interleaved),
+    so that a constant product over a clip is one matrix product (``transform``)."""
+    return np.asarray(q, dtype=float)[..., _INDEX] * _LEFT
+
+
+def right_matrices(q: np.ndarray) -> np.ndarray:
+    """``(..., 4, 4)``: the matrices of ``p -> p * q`` for quaternions ``q (..., 4)`` (interleaved)."""
+    return np.asarray(q, dtype=float)[..., _INDEX] * _RIGHT
+
+
+def transform(m: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Planar ``(4, n, T)``: per joint ``k`` the matrix ``m[k] (4, 4)`` times each frame's quaternion
+    of ``p (4, n, T)``: a chain of constant products (``left_matrices``, ``right_matrices``) on a
+    whole clip in one pass (a tenth of their cost as ``multiply``s; the bits are those of a sum of
+    four products, not of each product in turn). Laid out joint by joint (each plane's rows a
+    frame apart), as the matrix product leaves it."""
+    return np.matmul(m, p.transpose(1, 0, 2)).transpose(1, 0, 2)

@@ -91,7 +91,7 @@ class Rig:
         the file's world rotations ``world`` (``_file_world``, or some frames of it); of ``chains``
         only when given."""
         cols, posed = self._posed(world, chains)
-        return cols, pq.multiply(posed, pq.conjugate(_constants(self.frames_c, cols)))
+        return cols, pq.transform(_rest_turns(self.frames_c, cols), posed)
 
     def _untwist(self, cols: np.ndarray, target: np.ndarray) -> None:
         """``target`` (``_targets``) with the ``untwist`` joints given the training data's twist, in place."""
@@ -118,14 +118,15 @@ class Rig:
         arithmetic is the one-joint-at-a-time product's, so the bits are the same."""
         pairs = self._pairs(chains)
         joints = sorted(self.frames_f) if chains is None else sorted(self._read(pairs))
-        bones = pq.multiply(pq.pick(world, joints), _constants(self.frames_f, joints))  # posed frames
+        turn = pq.left_matrices(self.u) @ pq.right_matrices(np.stack([self.frames_f[j] for j in joints]))
+        bones = pq.transform(turn, pq.pick(world, joints))  # posed frames, in the checkpoint's axes
         values = {j: bones[:, k] for k, j in enumerate(joints)}
         cols, frames = [], []
         for chain, kind in pairs:
             c_joints, f_joints = self.ck_roles.chains[chain], self.roles.chains[chain]
             cols += c_joints
             frames += _along(f_joints, values, _base(self.roles, chain, values), len(c_joints), kind)
-        return np.array(cols, dtype=np.int64), pq.multiply(self.u[:, None, None], np.stack(frames, axis=1))
+        return np.array(cols, dtype=np.int64), np.stack(frames, axis=1)
 
     def _pairs(self, chains: tuple[str, ...] | None = None) -> list[tuple[str, str]]:
         """(chain, kind) of the chains (of ``chains`` when given) both skeletons have."""
@@ -177,51 +178,92 @@ class Rig:
         return world
 
     def back(self, content: Motion, ck_in: Motion, ck_out: Motion) -> Motion:
-        """``content`` with the change from ``ck_in`` to ``ck_out`` (both on the checkpoint's skeleton,
-        frame by frame) applied to its own joints.
+        """``content`` with the change from ``ck_in`` (``onto(content)``) to ``ck_out`` (both on the
+        checkpoint's skeleton, frame by frame) applied to its own joints.
 
-        Planar throughout, ``SPAN`` frames at a time, and only the joints that are read: the
-        checkpoint's chain joints and the joints they hang from, the file's chain joints and their
-        ancestors (``_file_world``, as ``onto`` left them for this clip; this is its last reader,
-        so they are let go). Joints below no chain joint keep their local rotation."""
-        pairs = self._pairs()
+        A file joint paired one to one with a checkpoint joint (``paired``) takes that joint's world
+        rotation in ``ck_out`` turned back by the constants ``onto`` turned it by: the change
+        ``G_out G_in^-1`` applied to the file's own world rotation, with ``G_in`` what ``onto``
+        gave (the same to rounding, without the forward kinematics of ``ck_in`` or the file). The
+        others (an extra spine joint, a twist joint, a forearm given the training data's twist)
+        take the change itself, shared along their chain (``_file_deltas``).
+
+        Planar throughout, ``SPAN`` frames at a time, and only the joints that are read; the file's
+        world rotations (``_file_world``, as ``onto`` left them for this clip) are let go here, its
+        last reader. Joints below no chain joint keep their local rotation."""
+        pairs, paired = self._pairs(), self.paired()
         sk = self.ck_skeleton
-        read = {c for chain, _ in pairs for c in self.ck_roles.chains[chain]}
-        read |= {int(sk.parents[self.ck_roles.chains[chain][0]]) for chain, _ in pairs} - {-1}
-        need = _ancestry(sk.parents, read)
+        shared = [(chain, kind) for chain, kind in pairs if any(f not in paired for f in self.roles.chains[chain])]
+        read = {c for chain, _ in shared for c in self.ck_roles.chains[chain]}
+        read |= {int(sk.parents[self.ck_roles.chains[chain][0]]) for chain, _ in shared} - {-1}
+        need_in = _ancestry(sk.parents, read)
+        need_out = need_in | _ancestry(sk.parents, paired.values())
         world = self._file_world(content.rotations, keep=False)
         self._pose = None
+        files = sorted(paired)
+        turns = self._back_turns(files)
         out = content.rotations.copy()
         for span in _spans(content.n_frames):
-            d_c = self._world_change(ck_in.rotations[span], ck_out.rotations[span], need)
-            self._changed_locals(self._file_deltas(d_c, pairs), world[..., span], out[span])
+            g_out = world_by_joint(ck_out.rotations[span], sk.parents, need_out)
+            moved = pq.transform(turns, pq.pick(g_out, [paired[f] for f in files]))
+            new = {f: moved[:, k] for k, f in enumerate(files)}
+            if shared:
+                g_in = world_by_joint(ck_in.rotations[span], sk.parents, need_in)
+                js = np.flatnonzero(need_in)
+                d = self._in_file_axes(pq.multiply(pq.pick(g_out, js), pq.conjugate(pq.pick(g_in, js))))
+                d_c = {j: d[:, k] for k, j in enumerate(js.tolist())}
+                rest = {f: dd for f, dd in self._file_deltas(d_c, shared).items() if f not in paired}
+                fs = sorted(rest)
+                moved = pq.multiply(np.stack([rest[f] for f in fs], axis=1), pq.pick(world[..., span], fs))
+                new.update({f: moved[:, k] for k, f in enumerate(fs)})
+            self._changed_locals(new, world[..., span], out[span])
         return content.copy(rotations=out)
 
-    def _world_change(self, q_in: np.ndarray, q_out: np.ndarray, need: np.ndarray) -> dict[int, np.ndarray]:
-        """The model's change of world rotation ``G_out G_in^-1``, planar ``(4, T)``, in the file's
-        axes, per checkpoint joint of ``need (Jc,)`` (the joints ``_file_deltas`` reads and the
-        joints above them), from local rotations ``q_in`` and ``q_out (T, Jc, 4)`` (the forward
-        kinematics of both in one pass)."""
-        js, t = np.flatnonzero(need), len(q_out)
-        world = pq.pick(world_by_joint([q_out, q_in], self.ck_skeleton.parents, need), js)
-        d_c = self._in_file_axes(pq.multiply(world[..., :t], pq.conjugate(world[..., t:])))
-        return {j: d_c[:, k] for k, j in enumerate(js.tolist())}
+    def paired(self) -> dict[int, int]:
+        """File chain joint -> checkpoint joint, for the joints mapped one to one both ways: ``onto``
+        gives the checkpoint joint the world rotation of that file joint alone, ``back`` gives the
+        file joint the change of that checkpoint joint alone (``_along`` reads one joint, not two
+        slerped), and ``onto`` kept it (not given the training twist, ``untwist``)."""
+        onto_from, back_from = {}, {}
+        for chain, kind in self._pairs():
+            c_joints, f_joints = self.ck_roles.chains[chain], self.roles.chains[chain]
+            onto_from.update(zip(c_joints, _single(f_joints, len(c_joints), kind, self._has_base(chain))))
+            back_from.update(zip(f_joints, _single(c_joints, len(f_joints), kind, True)))
+        return {f: c for f, c in back_from.items()
+                if c is not None and onto_from.get(c) == f and c not in self.untwist}
 
-    def _changed_locals(self, deltas: dict[int, np.ndarray], world: np.ndarray, out: np.ndarray) -> None:
-        """The file's chain joints' local rotations once their world rotations ``world (4, J, T)``
-        change by ``deltas`` (joint -> planar ``(4, T)``, ``_file_deltas``), written into ``out
-        (T, J, 4)``. Chains are unbroken paths from the hips, so the other joints a chain needs are
-        the hips' ancestors (a root above them), whose world rotation does not change."""
+    def _has_base(self, chain: str) -> bool:
+        """Whether ``onto`` reads a value at the joint the file's ``chain`` hangs from (``_base``):
+        a chain joint's, which ``_posed`` computes."""
+        joints = self.roles.chains[chain]
+        return bool(joints) and int(self.skeleton.parents[joints[0]]) in self.frames_f
+
+    def _back_turns(self, files: list[int]) -> np.ndarray:
+        """``(n, 4, 4)`` per file joint ``f`` of ``files`` (``paired``): the matrix of ``G -> u^-1 G
+        Fc Ff^-1``, its checkpoint joint's world rotation ``G`` turned back into the file joint's,
+        the inverse of ``onto``'s ``u W Ff Fc^-1``."""
+        paired = self.paired()
+        fc = np.stack([self.frames_c[paired[f]] for f in files]) if files else np.zeros((0, 4))
+        ff = np.stack([self.frames_f[f] for f in files]) if files else np.zeros((0, 4))
+        return pq.left_matrices(rot.conjugate(self.u)) @ pq.right_matrices(rot.conjugate(ff)) @ pq.right_matrices(fc)
+
+    def _changed_locals(self, new: dict[int, np.ndarray], world: np.ndarray, out: np.ndarray) -> None:
+        """The file's chain joints' local rotations for their new world rotations ``new`` (joint ->
+        planar ``(4, T)``), written into ``out (T, J, 4)``. Chains are unbroken paths from the hips,
+        so the other joints a chain needs are the hips' ancestors (a root above them), whose world
+        rotation ``world (4, J, T)`` (``_file_world``) does not change."""
         sk = self.skeleton
-        chain = np.array(sorted(deltas), dtype=np.int64)
-        new = pq.multiply(np.stack([deltas[j] for j in chain], axis=1), pq.pick(world, chain))
+        chain = np.array(sorted(new), dtype=np.int64)
+        new = np.stack([new[j] for j in chain], axis=1)
         parents = sk.parents[chain]
-        # the parents' world rotations, changed where they are chain joints
-        above = pq.pick(world, np.maximum(parents, 0))
         in_chain = np.zeros(sk.n_joints, dtype=bool)
         in_chain[chain] = True
-        moved = np.flatnonzero((parents >= 0) & in_chain[parents])
+        moved = (parents >= 0) & in_chain[np.maximum(parents, 0)]
+        outside = np.flatnonzero((parents >= 0) & ~moved)
+        above = np.empty_like(new)
         above[:, moved] = new[:, np.searchsorted(chain, parents[moved])]
+        if len(outside):
+            above[:, outside] = pq.pick(world, parents[outside])
         out[:, chain] = pq.normalize(_below(above, new, parents < 0)).transpose(2, 1, 0)
 
     def _in_file_axes(self, d: np.ndarray) -> np.ndarray:
@@ -337,10 +379,10 @@ def _positions(motion: Motion, j: int) -> np.ndarray:
     return chain_kinematics(motion, [j], rotations=False)[1][:, j]
 
 
-def _constants(values: dict[int, np.ndarray], joints) -> np.ndarray:
-    """``(4, n, 1)``: the quaternions ``values[j] (4,)`` of ``joints``, planar, one per joint for
-    every frame."""
-    return np.stack([values[j] for j in joints], axis=1)[:, :, None]
+def _rest_turns(frames_c: dict[int, np.ndarray], joints) -> np.ndarray:
+    """``(n, 4, 4)``: per joint of ``joints`` the matrix (``planar.transform``) of the product by
+    the inverse of its checkpoint rest bone frame ``frames_c[j]``, on the right."""
+    return pq.right_matrices(rot.conjugate(np.stack([frames_c[j] for j in joints])))
 
 
 def _ancestry(parents: np.ndarray, joints) -> np.ndarray:
@@ -381,6 +423,20 @@ def _along(src: tuple[int, ...], values: dict[int, np.ndarray], base: np.ndarray
             out.append(values[src[hi - 1]])
         else:
             out.append(pq.slerp(lo_value, values[src[hi - 1]], w))
+    return out
+
+
+def _single(src: tuple[int, ...], m: int, kind: str, has_base: bool) -> list[int | None]:
+    """Per rotation ``_along`` spreads over ``m`` from a chain ``src``: the one joint it reads, or
+    None where it slerps two (``has_base``: whether a value is given at the chain's base)."""
+    if kind == "segment":
+        return [src[0]] * m
+    n, out = len(src), []
+    for k in range(m):
+        num = (k + 1) * n
+        hi = -(-num // m)
+        w = (num - (hi - 1) * m) / m
+        out.append(src[hi - 1] if w >= 1.0 or (hi < 2 and not has_base) else None)
     return out
 
 
@@ -602,7 +658,7 @@ def forearm_locals(rig: Rig, arms: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
     at = {int(c): k for k, c in enumerate(cols)}
     fore = [rig.ck_roles.joints[f"{s}_forearm"] for s in SIDES]
     joints = [int(rig.ck_skeleton.parents[j]) for j in fore] + fore
-    t = pq.multiply(pq.pick(posed, [at[j] for j in joints]), pq.conjugate(_constants(rig.frames_c, joints)))
+    t = pq.transform(_rest_turns(rig.frames_c, joints), pq.pick(posed, [at[j] for j in joints]))
     return pq.interleaved(pq.normalize(pq.multiply(pq.conjugate(t[:, :2]), t[:, 2:])))
 
 
