@@ -20,6 +20,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .. import rotations as rot
+from ..legik import knee_hinge
 from ..motion import Motion, Skeleton, _levels, chain_kinematics, forward_kinematics
 from .. import planar as pq
 from .axes import Axes, axes_step, find_axes, leg_joints, rest_positions, world_axes
@@ -57,6 +58,7 @@ class Rig:
     ck_skeleton: Skeleton
     untwist: tuple[int, ...] = ()  # checkpoint joints given the training data's twist (``untwist_forearms``)
     _pose: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
+    _paired: tuple[tuple[int, ...], dict[int, int]] | None = field(default=None, repr=False, compare=False)
 
     @property
     def skeleton(self) -> Skeleton:
@@ -223,14 +225,18 @@ class Rig:
         """File chain joint -> checkpoint joint, for the joints mapped one to one both ways: ``onto``
         gives the checkpoint joint the world rotation of that file joint alone, ``back`` gives the
         file joint the change of that checkpoint joint alone (``_along`` reads one joint, not two
-        slerped), and ``onto`` kept it (not given the training twist, ``untwist``)."""
+        slerped), and ``onto`` kept it (not given the training twist, ``untwist``). Computed once
+        per ``untwist``."""
+        if self._paired is not None and self._paired[0] == self.untwist:
+            return self._paired[1]
         onto_from, back_from = {}, {}
         for chain, kind in self._pairs():
             c_joints, f_joints = self.ck_roles.chains[chain], self.roles.chains[chain]
             onto_from.update(zip(c_joints, _single(f_joints, len(c_joints), kind, self._has_base(chain))))
             back_from.update(zip(f_joints, _single(c_joints, len(f_joints), kind, True)))
-        return {f: c for f, c in back_from.items()
-                if c is not None and onto_from.get(c) == f and c not in self.untwist}
+        paired = {f: c for f, c in back_from.items() if c is not None and onto_from.get(c) == f and c not in self.untwist}
+        self._paired = (self.untwist, paired)
+        return paired
 
     def _has_base(self, chain: str) -> bool:
         """Whether ``onto`` reads a value at the joint the file's ``chain`` hangs from (``_base``):
@@ -681,11 +687,27 @@ def untwist_forearms(rig: Rig, local: np.ndarray) -> None:
     out = []
     for k, side in enumerate(SIDES):
         j = rig.ck_roles.joints[f"{side}_forearm"]
-        axis = rig._twist_axis(j)
-        d = rot.multiply(twist_about(local[k], axis), rot.conjugate(twist_about(rig.fill[j], axis)))
-        if np.any(2.0 * np.arccos(np.clip(np.abs(d[:, 0]), 0.0, 1.0)) > TWIST_SLACK):
+        if np.any(_twist_cosines(local[k], rig.fill[j], rig._twist_axis(j)) < np.cos(TWIST_SLACK / 2)):
             out.append(j)
     rig.untwist = tuple(out)
+
+
+def _twist_cosines(q: np.ndarray, ref: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """``(T,)``: per rotation of ``q (T, 4)`` the cosine of half the angle between its twist about
+    ``axis (3,)`` and that of ``ref (4,)`` (``twist_about``), made positive: two twists about one axis
+    differ by a twist whose w is ``w1 w2 + s1 s2`` (their half-angles' cosines and sines)."""
+    def half(r):  # the twist's cos and sin of half its angle, w >= 0
+        w, s = r[..., 0], r[..., 1:] @ axis
+        n = np.maximum(np.sqrt(w * w + s * s), 1e-12)
+        sign = np.where(w < 0, -1.0, 1.0)
+        return sign * w / n, sign * s / n
+    (w1, s1), (w2, s2) = half(q), half(np.asarray(ref, dtype=float))
+    return np.abs(w1 * w2 + s1 * s2)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a x b`` of two 3-vectors (``np.cross`` costs more than the product on one pair)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 HINGE_SLACK = np.radians(20.0)  # elbows and knees whose hinge is this close to the training data's are left
@@ -701,8 +723,6 @@ def align_hinges(rig: Rig, local: np.ndarray) -> bool:
     30 degrees away, which the network has never seen (measured: 33 sd). Bone directions do not
     change (the turn is about the bone), only which way the joint's rotation reads as a hinge.
     ``local``: as for ``untwist_forearms``. Returns whether any arm was turned."""
-    from ..footlock import knee_hinge
-
     sk = rig.ck_skeleton
     turned = False
     for k, side in enumerate(SIDES):
@@ -713,7 +733,7 @@ def align_hinges(rig: Rig, local: np.ndarray) -> bool:
             if h is None or h0 is None:
                 continue
             h, h0 = h - (h @ b) * b, h0 - (h0 @ b) * b
-            angle = float(np.arctan2(np.cross(h0, h) @ b, h0 @ h))
+            angle = float(np.arctan2(_cross(h0, h) @ b, h0 @ h))
             if abs(angle) > HINGE_SLACK:
                 turn = rot.conjugate(rot.from_axis_angle(b, angle))
                 for j in (u, low):
