@@ -59,6 +59,7 @@ class Rig:
     untwist: tuple[int, ...] = ()  # checkpoint joints given the training data's twist (``untwist_forearms``)
     _pose: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
     _paired: tuple[tuple[int, ...], dict[int, int]] | None = field(default=None, repr=False, compare=False)
+    _plan: tuple | None = field(default=None, repr=False, compare=False)
 
     @property
     def skeleton(self) -> Skeleton:
@@ -71,20 +72,59 @@ class Rig:
         return replace(self.axes, up=np.asarray(self.up, dtype=float))
 
     def onto(self, motion: Motion) -> Motion:
-        """``motion`` (on the file's skeleton) on the checkpoint's skeleton, ``SPAN`` frames at a time."""
+        """``motion`` (on the file's skeleton) on the checkpoint's skeleton, ``SPAN`` frames at a time.
+
+        A joint whose target and its parent's come from a file joint and that joint's parent alone
+        (``_onto_plan``) has the local rotation of the file joint between the constants of both:
+        ``Fc_p Ff_p^-1 q Ff Fc^-1``, one matrix product, the same to rounding as from the world
+        rotations (``_targets``, then ``_locals``), which the other joints take."""
         hips = self.roles.joints["hips"]
         ck_sk = self.ck_skeleton
-        world = self._file_world(motion.rotations)
+        direct, files, turns, chains, write = self._onto_plan()
+        world = self._file_world(motion.rotations, joints=self._read(self._pairs(chains)))
         rotations = np.empty((motion.n_frames, ck_sk.n_joints, 4))
+        roles = np.zeros(ck_sk.n_joints, dtype=bool)  # the joints both skeletons have (the others filled)
+        roles[np.concatenate([direct, write])] = True
         for span in _spans(motion.n_frames):
-            cols, target = self._targets(world[..., span])
+            cols, target = self._targets(world[..., span], chains)
             self._untwist(cols, target)
-            _locals(ck_sk, cols, target, self.fill, rotations[span])
+            _locals(ck_sk, cols, target, self.fill, rotations[span], write, roles)
+            if len(direct):
+                local = np.matmul(turns, np.take(motion.rotations[span], files, axis=1).transpose(1, 2, 0))
+                rotations[span, direct] = pq.normalize(local.transpose(1, 0, 2)).transpose(2, 1, 0)
         trans = np.tile(ck_sk.offsets, (motion.n_frames, 1, 1))
         # the file's origin is its floor, as the training data's is
         u = np.broadcast_to(self.u, (motion.n_frames, 4))
         trans[:, 0] = self.scale * rot.rotate(u, _positions(motion, hips))
         return Motion(ck_sk, rotations, trans, motion.frame_time)
+
+    def _onto_plan(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...], np.ndarray]:
+        """How ``onto`` maps: the checkpoint joints ``direct (n,)`` whose local rotation is that of one
+        file joint ``files (n,)`` between constants (``turns (n, 4, 4)``): they and their parents
+        each take the world rotation of one file joint (``_along`` slerps none), the file joint's
+        parent's for the parent, and neither is given the training twist; then the chains whose
+        world rotations the others need (theirs and their parents') and those others ``write``.
+        Computed once per ``untwist``, after the fit (whose ``align_hinges`` turns ``frames_c``)."""
+        if self._plan is not None and self._plan[0] == self.untwist:
+            return self._plan[1]
+        onto_from, _ = self._sources()
+        sk_c, sk_f = self.ck_skeleton, self.skeleton
+        direct, files, turns = [], [], []
+        for c, f in sorted(onto_from.items()):
+            p = int(sk_c.parents[c])
+            fp = onto_from.get(p)
+            if f is None or fp is None or c in self.untwist or p in self.untwist or int(sk_f.parents[f]) != fp:
+                continue
+            a = rot.multiply(self.frames_c[p], rot.conjugate(self.frames_f[fp]))
+            b = rot.multiply(self.frames_f[f], rot.conjugate(self.frames_c[c]))
+            direct.append(c), files.append(f), turns.append(pq.left_matrices(a) @ pq.right_matrices(b))
+        write = sorted(set(onto_from) - set(direct))
+        need = set(write) | {int(sk_c.parents[c]) for c in write}
+        chains = tuple(chain for chain, _ in self._pairs() if need & set(self.ck_roles.chains[chain]))
+        plan = (np.array(direct, dtype=np.int64), np.array(files, dtype=np.int64),
+                np.array(turns).reshape(-1, 4, 4), chains, np.array(write, dtype=np.int64))
+        self._plan = (self.untwist, plan)
+        return plan
 
     def _targets(self, world: np.ndarray, chains: tuple[str, ...] | None = None
                  ) -> tuple[np.ndarray, np.ndarray]:
@@ -162,22 +202,38 @@ class Rig:
         swing = rot.multiply(local, rot.conjugate(twist_about(local, axis)))
         return rot.multiply(parent, rot.multiply(swing, twist_about(self.fill[j], axis)))
 
-    def _file_world(self, rotations: np.ndarray, keep: bool = True) -> np.ndarray:
+    def _file_world(self, rotations: np.ndarray, keep: bool = True, joints=None) -> np.ndarray:
         """World rotations ``(4, J, T)`` (planar) of the file's chain joints and their ancestors
-        (not the fingers and face; the other joints unset) for its local ``rotations (T, J, 4)``;
-        not to be written to.
+        (not the fingers and face; the other joints unset), or of ``joints`` and theirs only, for its
+        local ``rotations (T, J, 4)``; not to be written to.
 
         A transfer reads them three times, all of one clip: the fit (when it reads every frame;
         ``fit_rig`` leaves its own here), ``onto`` and ``back``. So the last ones are kept
         (``keep``) with a copy of the rotations they are of, and given again only for rotations
         equal to those: a clip changed in between is computed afresh."""
+        need = _ancestry(self.skeleton.parents, self.frames_f if joints is None else joints)
         kept = self._pose
         if kept is not None and kept[0].shape == rotations.shape and np.array_equal(kept[0], rotations):
-            return kept[1]
-        world = _chain_world(self.skeleton, self.frames_f, rotations)
+            if not np.any(need & ~kept[2]):
+                return kept[1]
+            need |= kept[2]
+        if not need.any():  # nothing to compute (``back`` of a clip whose chain joints are all paired)
+            return np.empty((4, self.skeleton.n_joints, len(rotations)))
+        world = world_by_joint(rotations, self.skeleton.parents, need)
+        world.flags.writeable = False
         if keep:
-            self._pose = (rotations.copy(), world)
+            self._pose = (rotations.copy(), world, need)
         return world
+
+    def _sources(self) -> tuple[dict[int, int | None], dict[int, int | None]]:
+        """Per checkpoint chain joint the one file joint ``onto`` reads for it, and per file chain
+        joint the one checkpoint joint ``back`` reads for it; None where ``_along`` slerps two."""
+        onto_from, back_from = {}, {}
+        for chain, kind in self._pairs():
+            c_joints, f_joints = self.ck_roles.chains[chain], self.roles.chains[chain]
+            onto_from.update(zip(c_joints, _single(f_joints, len(c_joints), kind, self._has_base(chain))))
+            back_from.update(zip(f_joints, _single(c_joints, len(f_joints), kind, True)))
+        return onto_from, back_from
 
     def back(self, content: Motion, ck_in: Motion, ck_out: Motion) -> Motion:
         """``content`` with the change from ``ck_in`` (``onto(content)``) to ``ck_out`` (both on the
@@ -186,7 +242,9 @@ class Rig:
         A file joint paired one to one with a checkpoint joint (``paired``) takes that joint's world
         rotation in ``ck_out`` turned back by the constants ``onto`` turned it by: the change
         ``G_out G_in^-1`` applied to the file's own world rotation, with ``G_in`` what ``onto``
-        gave (the same to rounding, without the forward kinematics of ``ck_in`` or the file). The
+        gave (the same to rounding, without the forward kinematics of ``ck_in`` or the file). Where
+        its parent is paired with the checkpoint joint's parent too (``onto``'s direct joints), that
+        is its local rotation from the checkpoint joint's by the inverse of ``onto``'s matrix. The
         others (an extra spine joint, a twist joint, a forearm given the training data's twist)
         take the change itself, shared along their chain (``_file_deltas``).
 
@@ -194,31 +252,44 @@ class Rig:
         world rotations (``_file_world``, as ``onto`` left them for this clip) are let go here, its
         last reader. Joints below no chain joint keep their local rotation."""
         pairs, paired = self._pairs(), self.paired()
-        sk = self.ck_skeleton
-        shared = [(chain, kind) for chain, kind in pairs if any(f not in paired for f in self.roles.chains[chain])]
+        sk, sk_f = self.ck_skeleton, self.skeleton
+        direct, files, turns, _, _ = self._onto_plan()
+        both = np.array([paired.get(f) == c and paired.get(int(sk_f.parents[f])) == int(sk.parents[c])
+                         for c, f in zip(direct, files)], dtype=bool)
+        direct, files, inverse = direct[both], files[both], turns[both].transpose(0, 2, 1)  # orthogonal
+        chain_f = {f for chain, _ in pairs for f in self.roles.chains[chain]}
+        others = sorted(chain_f - set(files.tolist()))  # the joints mapped by world rotations
+        new_f = set(others) | ({int(sk_f.parents[f]) for f in others} & chain_f)  # and the parents they read
+        outside = {int(sk_f.parents[f]) for f in others} - chain_f - {-1}  # a root above the hips
+        moved_f = sorted(f for f in new_f if f in paired)
+        rest_f = sorted(new_f - set(moved_f))
+        shared = [(chain, kind) for chain, kind in pairs if set(rest_f) & set(self.roles.chains[chain])]
         read = {c for chain, _ in shared for c in self.ck_roles.chains[chain]}
         read |= {int(sk.parents[self.ck_roles.chains[chain][0]]) for chain, _ in shared} - {-1}
         need_in = _ancestry(sk.parents, read)
-        need_out = need_in | _ancestry(sk.parents, paired.values())
-        world = self._file_world(content.rotations, keep=False)
+        need_out = need_in | _ancestry(sk.parents, [paired[f] for f in moved_f])
+        world = self._file_world(content.rotations, keep=False, joints=set(rest_f) | outside)
         self._pose = None
-        files = sorted(paired)
-        turns = self._back_turns(files)
+        turns_back = self._back_turns(moved_f)
         out = content.rotations.copy()
         for span in _spans(content.n_frames):
+            if len(direct):
+                local = np.matmul(inverse, np.take(ck_out.rotations[span], direct, axis=1).transpose(1, 2, 0))
+                out[span, files] = pq.normalize(local.transpose(1, 0, 2)).transpose(2, 1, 0)
+            if not others:
+                continue
             g_out = world_by_joint(ck_out.rotations[span], sk.parents, need_out)
-            moved = pq.transform(turns, pq.pick(g_out, [paired[f] for f in files]))
-            new = {f: moved[:, k] for k, f in enumerate(files)}
+            moved = pq.transform(turns_back, pq.pick(g_out, [paired[f] for f in moved_f]))
+            new = {f: moved[:, k] for k, f in enumerate(moved_f)}
             if shared:
                 g_in = world_by_joint(ck_in.rotations[span], sk.parents, need_in)
                 js = np.flatnonzero(need_in)
                 d = self._in_file_axes(pq.multiply(pq.pick(g_out, js), pq.conjugate(pq.pick(g_in, js))))
                 d_c = {j: d[:, k] for k, j in enumerate(js.tolist())}
-                rest = {f: dd for f, dd in self._file_deltas(d_c, shared).items() if f not in paired}
-                fs = sorted(rest)
-                moved = pq.multiply(np.stack([rest[f] for f in fs], axis=1), pq.pick(world[..., span], fs))
-                new.update({f: moved[:, k] for k, f in enumerate(fs)})
-            self._changed_locals(new, world[..., span], out[span])
+                rest = self._file_deltas(d_c, shared)
+                moved = pq.multiply(np.stack([rest[f] for f in rest_f], axis=1), pq.pick(world[..., span], rest_f))
+                new.update({f: moved[:, k] for k, f in enumerate(rest_f)})
+            self._changed_locals(new, world[..., span], out[span], others)
         return content.copy(rotations=out)
 
     def paired(self) -> dict[int, int]:
@@ -229,11 +300,7 @@ class Rig:
         per ``untwist``."""
         if self._paired is not None and self._paired[0] == self.untwist:
             return self._paired[1]
-        onto_from, back_from = {}, {}
-        for chain, kind in self._pairs():
-            c_joints, f_joints = self.ck_roles.chains[chain], self.roles.chains[chain]
-            onto_from.update(zip(c_joints, _single(f_joints, len(c_joints), kind, self._has_base(chain))))
-            back_from.update(zip(f_joints, _single(c_joints, len(f_joints), kind, True)))
+        onto_from, back_from = self._sources()
         paired = {f: c for f, c in back_from.items() if c is not None and onto_from.get(c) == f and c not in self.untwist}
         self._paired = (self.untwist, paired)
         return paired
@@ -253,24 +320,20 @@ class Rig:
         ff = np.stack([self.frames_f[f] for f in files]) if files else np.zeros((0, 4))
         return pq.left_matrices(rot.conjugate(self.u)) @ pq.right_matrices(rot.conjugate(ff)) @ pq.right_matrices(fc)
 
-    def _changed_locals(self, new: dict[int, np.ndarray], world: np.ndarray, out: np.ndarray) -> None:
-        """The file's chain joints' local rotations for their new world rotations ``new`` (joint ->
-        planar ``(4, T)``), written into ``out (T, J, 4)``. Chains are unbroken paths from the hips,
-        so the other joints a chain needs are the hips' ancestors (a root above them), whose world
-        rotation ``world (4, J, T)`` (``_file_world``) does not change."""
-        sk = self.skeleton
-        chain = np.array(sorted(new), dtype=np.int64)
-        new = np.stack([new[j] for j in chain], axis=1)
-        parents = sk.parents[chain]
-        in_chain = np.zeros(sk.n_joints, dtype=bool)
-        in_chain[chain] = True
-        moved = (parents >= 0) & in_chain[np.maximum(parents, 0)]
-        outside = np.flatnonzero((parents >= 0) & ~moved)
-        above = np.empty_like(new)
-        above[:, moved] = new[:, np.searchsorted(chain, parents[moved])]
-        if len(outside):
-            above[:, outside] = pq.pick(world, parents[outside])
-        out[:, chain] = pq.normalize(_below(above, new, parents < 0)).transpose(2, 1, 0)
+    def _changed_locals(self, new: dict[int, np.ndarray], world: np.ndarray, out: np.ndarray, write) -> None:
+        """The local rotations of the file's chain joints ``write`` for their new world rotations
+        ``new`` (joint -> planar ``(4, T)``, theirs and those of their parents that are chain
+        joints), written into ``out (T, J, 4)``. Chains are unbroken paths from the hips, so the other
+        joints a chain needs are the hips' ancestors (a root above them), whose world rotation
+        ``world (4, J, T)`` (``_file_world``) does not change."""
+        write = np.asarray(write, dtype=np.int64)
+        parents = self.skeleton.parents[write]
+        ours = np.stack([new[int(j)] for j in write], axis=1)
+        above = np.empty_like(ours)
+        for k, p in enumerate(parents.tolist()):
+            if p >= 0:
+                above[:, k] = new[p] if p in new else world[:, p]
+        out[:, write] = pq.normalize(_below(above, ours, parents < 0)).transpose(2, 1, 0)
 
     def _in_file_axes(self, d: np.ndarray) -> np.ndarray:
         """``u^-1 d u`` of planar world changes ``d (4, n, T)``: the checkpoint's axes turned into
@@ -341,14 +404,6 @@ def world_by_joint(rotations, parents: np.ndarray, need: np.ndarray | None = Non
         ps = parents[js]
         # the roots first
         world[:, js] = pq.pick(local, js) if ps[0] < 0 else pq.multiply(pq.pick(world, ps), pq.pick(local, js))
-    return world
-
-
-def _chain_world(sk: Skeleton, frames_f: dict[int, np.ndarray], rotations: np.ndarray) -> np.ndarray:
-    """``Rig._file_world`` of a file skeleton ``sk`` whose chain joints are ``frames_f``'s keys
-    (read-only)."""
-    world = world_by_joint(rotations, sk.parents, _ancestry(sk.parents, frames_f))
-    world.flags.writeable = False
     return world
 
 
@@ -446,17 +501,21 @@ def _single(src: tuple[int, ...], m: int, kind: str, has_base: bool) -> list[int
     return out
 
 
-def _locals(sk: Skeleton, cols: np.ndarray, target: np.ndarray, fill: np.ndarray, out: np.ndarray) -> None:
-    """Local rotations giving the joints ``cols (n,)`` the world rotations ``target (4, n, T)``
-    (planar) and the others the local rotations ``fill (J, 4)``, normalised, written into ``out
-    (T, J, 4)``.
+def _locals(sk: Skeleton, cols: np.ndarray, target: np.ndarray, fill: np.ndarray, out: np.ndarray,
+            write: np.ndarray | None = None, roles: np.ndarray | None = None) -> None:
+    """Local rotations giving the joints ``write (m,)`` of ``cols (n,)`` (all of them by default) the
+    world rotations ``target (4, n, T)`` (planar) of theirs, and the joints no role holds (``roles
+    (J,)`` bool, by default ``cols``) the local rotations ``fill (J, 4)``, normalised, written into
+    ``out (T, J, 4)``.
 
-    The world rotations of the filled joints that a given joint hangs from come one depth at a
-    time (a child of a filled joint needs its parent's); then every given joint's local rotation is
-    one product. A filled joint's rotation is the same on every frame: normalised once."""
+    The world rotations of the filled joints that a written joint hangs from come one depth at a
+    time (a child of a filled joint needs its parent's); then every written joint's local rotation
+    is one product. A filled joint's rotation is the same on every frame: normalised once."""
+    write = cols if write is None else write
     given = np.zeros(sk.n_joints, dtype=bool)
     given[cols] = True
-    ps = sk.parents[cols]
+    filled = ~given if roles is None else ~roles
+    ps = sk.parents[write]
     above = _ancestry(sk.parents, ps[ps >= 0]) & ~given  # the filled joints whose world rotation is read
     fill = pq.planar(fill)[:, :, None]  # (4, J, 1)
     world = np.empty((4, sk.n_joints, len(out)))
@@ -466,8 +525,10 @@ def _locals(sk: Skeleton, cols: np.ndarray, target: np.ndarray, fill: np.ndarray
         if len(rest):
             pr = sk.parents[rest]
             world[:, rest] = fill[:, rest] if pr[0] < 0 else pq.multiply(pq.pick(world, pr), pq.pick(fill, rest))
-    out[:, ~given] = pq.interleaved(pq.normalize(fill[:, ~given, 0]))
-    out[:, cols] = pq.normalize(_below(pq.pick(world, np.maximum(ps, 0)), target, ps < 0)).transpose(2, 1, 0)
+    out[:, filled] = pq.interleaved(pq.normalize(fill[:, filled, 0]))
+    if len(write):
+        out[:, write] = pq.normalize(_below(pq.pick(world, np.maximum(ps, 0)), pq.pick(world, write),
+                                            ps < 0)).transpose(2, 1, 0)
 
 
 def _below(parent: np.ndarray, world: np.ndarray, roots: np.ndarray) -> np.ndarray:
@@ -632,40 +693,52 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
     else:
         roles = find_roles(motion.skeleton, joint_map, name)
         roles, axes, frames_f, ref = _file_frames(motion, roles, name, check_upright=not joint_map)
-    # the frames ``world_axes`` reads tell how the elbows bend and twist too: their forward
-    # kinematics serves both (and ``onto``, when they are every frame)
+    # the frames ``world_axes`` reads tell how the elbows bend and twist too; the legs' forward
+    # kinematics is kept for ``onto`` (``_file_world``), which reads the hips and upper legs
     frames = slice(None, None, axes_step(motion.n_frames))
     q = motion.rotations[frames]
-    world = _chain_world(motion.skeleton, frames_f, q)
+    chain = _ancestry(motion.skeleton.parents, leg_joints(roles))
+    world = world_by_joint(q, motion.skeleton.parents, chain)
+    world.flags.writeable = False
     legs = _world_positions(world, motion.translations[frames], motion.skeleton.parents, leg_joints(roles))
     up, left = world_axes(motion, roles, axes, legs)
     u = _axes_turn(ck_axes.frame().tobytes(), np.asarray(left, float).tobytes(), np.asarray(up, float).tobytes())
     fill = rot.normalize(np.asarray(fill, dtype=float))
     rig = Rig(roles, ck_roles, axes, ck_axes, u, ck_axes.leg / axes.leg, frames_f, dict(frames_c), fill, ref, up,
-              ck_skeleton, _pose=(q.copy(), world))
-    arms = rig.posed(q, ARMS)
-    local = forearm_locals(rig, arms)
+              ck_skeleton, _pose=(q.copy(), world, chain))
+    local = forearm_locals(rig, q)
     if align_hinges(rig, local):  # the arms' checkpoint frames turned: the forearms read anew
-        local = forearm_locals(rig, arms)
+        local = forearm_locals(rig, q)
     untwist_forearms(rig, local)
     return rig
 
 
-ARMS = tuple(f"{s}_{r}" for s in SIDES for r in ("upper_arm", "forearm"))  # the chains the fit reads
-
-
-def forearm_locals(rig: Rig, arms: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+def forearm_locals(rig: Rig, rotations: np.ndarray) -> np.ndarray:
     """``(2, T, 4)``: the left and right checkpoint forearms' local rotations as ``onto`` gives them
-    (before ``untwist``), from the arms' ``Rig.posed`` frames ``arms``: the upper arm's target
-    inverted times the forearm's, normalised as ``_locals`` does (the same bits). The fit reads
-    only these, so it maps the arms alone, not the whole body (twice). A forearm's parent is its
-    upper arm chain's last joint: chains are unbroken paths and both are required roles."""
-    cols, posed = arms
-    at = {int(c): k for k, c in enumerate(cols)}
-    fore = [rig.ck_roles.joints[f"{s}_forearm"] for s in SIDES]
-    joints = [int(rig.ck_skeleton.parents[j]) for j in fore] + fore
-    t = pq.transform(_rest_turns(rig.frames_c, joints), pq.pick(posed, [at[j] for j in joints]))
-    return pq.interleaved(pq.normalize(pq.multiply(pq.conjugate(t[:, :2]), t[:, 2:])))
+    (before ``untwist``), from the file's local ``rotations (T, J, 4)``: where the forearm and its
+    upper arm each take one file joint, the forearm's and its parent's, the constants' product
+    with the file forearm's local rotation (``Rig._onto_plan``); else the upper arm's target
+    inverted times the forearm's (``Rig.posed`` of the arms alone), normalised as ``_locals`` does.
+    The fit reads only these, so it maps the arms alone, not the whole body (twice). A forearm's
+    parent is its upper arm chain's last joint: chains are unbroken paths and both are required
+    roles. Read afresh after ``align_hinges`` turns the arms' ``frames_c``."""
+    onto_from, _ = rig._sources()
+    out = []
+    for side in SIDES:
+        c = rig.ck_roles.joints[f"{side}_forearm"]
+        p = int(rig.ck_skeleton.parents[c])
+        f, fp = onto_from.get(c), onto_from.get(p)
+        if f is not None and fp is not None and int(rig.skeleton.parents[f]) == fp:
+            a = rot.multiply(rig.frames_c[p], rot.conjugate(rig.frames_f[fp]))
+            b = rot.multiply(rig.frames_f[f], rot.conjugate(rig.frames_c[c]))
+            local = (pq.left_matrices(a) @ pq.right_matrices(b)) @ rotations[:, f].T
+        else:
+            cols, posed = rig.posed(rotations, (f"{side}_upper_arm", f"{side}_forearm"))
+            at = {int(j): k for k, j in enumerate(cols)}
+            t = pq.transform(_rest_turns(rig.frames_c, [p, c]), pq.pick(posed, [at[p], at[c]]))
+            local = pq.multiply(pq.conjugate(t[:, 0]), t[:, 1])
+        out.append(pq.interleaved(pq.normalize(local)))
+    return np.stack(out)
 
 
 TWIST_SLACK = np.radians(10.0)  # a forearm twisting this far from the training data's is given its twist
