@@ -60,6 +60,7 @@ class Rig:
     _pose: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
     _paired: tuple[tuple[int, ...], dict[int, int]] | None = field(default=None, repr=False, compare=False)
     _plan: tuple | None = field(default=None, repr=False, compare=False)
+    _from: tuple[dict, dict] | None = field(default=None, repr=False, compare=False)
 
     @property
     def skeleton(self) -> Skeleton:
@@ -109,20 +110,19 @@ class Rig:
             return self._plan[1]
         onto_from, _ = self._sources()
         sk_c, sk_f = self.ck_skeleton, self.skeleton
-        direct, files, turns = [], [], []
+        direct, files = [], []
         for c, f in sorted(onto_from.items()):
             p = int(sk_c.parents[c])
             fp = onto_from.get(p)
             if f is None or fp is None or c in self.untwist or p in self.untwist or int(sk_f.parents[f]) != fp:
                 continue
-            a = rot.multiply(self.frames_c[p], rot.conjugate(self.frames_f[fp]))
-            b = rot.multiply(self.frames_f[f], rot.conjugate(self.frames_c[c]))
-            direct.append(c), files.append(f), turns.append(pq.left_matrices(a) @ pq.right_matrices(b))
+            direct.append(c), files.append(f)
+        turns = _local_turns(self, direct, files)
         write = sorted(set(onto_from) - set(direct))
         need = set(write) | {int(sk_c.parents[c]) for c in write}
         chains = tuple(chain for chain, _ in self._pairs() if need & set(self.ck_roles.chains[chain]))
-        plan = (np.array(direct, dtype=np.int64), np.array(files, dtype=np.int64),
-                np.array(turns).reshape(-1, 4, 4), chains, np.array(write, dtype=np.int64))
+        plan = (np.array(direct, dtype=np.int64), np.array(files, dtype=np.int64), turns, chains,
+                np.array(write, dtype=np.int64))
         self._plan = (self.untwist, plan)
         return plan
 
@@ -214,26 +214,30 @@ class Rig:
         need = _ancestry(self.skeleton.parents, self.frames_f if joints is None else joints)
         kept = self._pose
         if kept is not None and kept[0].shape == rotations.shape and np.array_equal(kept[0], rotations):
-            if not np.any(need & ~kept[2]):
-                return kept[1]
-            need |= kept[2]
+            if np.any(need & ~kept[2]):  # the joints not yet computed, into the kept array
+                world_by_joint(rotations, self.skeleton.parents, need, world=kept[1], known=kept[2])
+                self._pose = kept = (kept[0], kept[1], need | kept[2])
+            return _read_only(kept[1])
         if not need.any():  # nothing to compute (``back`` of a clip whose chain joints are all paired)
             return np.empty((4, self.skeleton.n_joints, len(rotations)))
         world = world_by_joint(rotations, self.skeleton.parents, need)
-        world.flags.writeable = False
         if keep:
             self._pose = (rotations.copy(), world, need)
-        return world
+        return _read_only(world)
 
     def _sources(self) -> tuple[dict[int, int | None], dict[int, int | None]]:
         """Per checkpoint chain joint the one file joint ``onto`` reads for it, and per file chain
-        joint the one checkpoint joint ``back`` reads for it; None where ``_along`` slerps two."""
+        joint the one checkpoint joint ``back`` reads for it; None where ``_along`` slerps two.
+        They depend on the roles alone: computed once."""
+        if self._from is not None:
+            return self._from
         onto_from, back_from = {}, {}
         for chain, kind in self._pairs():
             c_joints, f_joints = self.ck_roles.chains[chain], self.roles.chains[chain]
             onto_from.update(zip(c_joints, _single(f_joints, len(c_joints), kind, self._has_base(chain))))
             back_from.update(zip(f_joints, _single(c_joints, len(f_joints), kind, True)))
-        return onto_from, back_from
+        self._from = (onto_from, back_from)
+        return self._from
 
     def back(self, content: Motion, ck_in: Motion, ck_out: Motion) -> Motion:
         """``content`` with the change from ``ck_in`` (``onto(content)``) to ``ck_out`` (both on the
@@ -385,26 +389,39 @@ class Rig:
         return out
 
 
-def world_by_joint(rotations, parents: np.ndarray, need: np.ndarray | None = None) -> np.ndarray:
+def world_by_joint(rotations: np.ndarray, parents: np.ndarray, need: np.ndarray | None = None,
+                   world: np.ndarray | None = None, known: np.ndarray | None = None) -> np.ndarray:
     """World rotations ``(4, J, T)``, planar (``msxfer.planar``), of local ``rotations (T, J, 4)``
-    (parents before children), or of a list of such clips of one skeleton side by side in time (T
-    their frames together); with ``need (J,)`` bool, of those joints only (the others are left
-    unset). One product per depth (the same bits as one per joint)."""
-    clips = [rotations] if isinstance(rotations, np.ndarray) else list(rotations)
-    local = np.empty((4, clips[0].shape[1], sum(len(c) for c in clips)), dtype=clips[0].dtype)
-    at = 0
-    for c in clips:  # one pass each: picking joints then copies rows
-        local[..., at:at + len(c)] = c.transpose(2, 1, 0)
-        at += len(c)
-    world = np.empty_like(local)
+    (parents before children); with ``need (J,)`` bool (a joint's ancestors with it), of those
+    joints only (the others are left unset); with ``world`` whose rows ``known (J,)`` (ancestors
+    too) hold theirs already, the others computed into it. One product per depth (the same bits
+    as one per joint)."""
+    n, t = rotations.shape[1], len(rotations)
+    todo = np.ones(n, dtype=bool) if need is None else need.copy()
+    if known is not None:
+        todo &= ~known
+    rows = np.flatnonzero(todo)
+    local = np.empty((4, n, t), dtype=rotations.dtype)
+    if len(rows) == n:  # one pass: picking joints then copies rows
+        local[:] = rotations.transpose(2, 1, 0)
+    else:
+        local[:, rows] = np.take(rotations, rows, axis=1).transpose(2, 1, 0)
+    world = np.empty_like(local) if world is None else world
     for level in _levels(tuple(int(p) for p in parents)):
-        js = level if need is None else level[need[level]]
+        js = level[todo[level]]
         if not len(js):
             continue
         ps = parents[js]
         # the roots first
         world[:, js] = pq.pick(local, js) if ps[0] < 0 else pq.multiply(pq.pick(world, ps), pq.pick(local, js))
     return world
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """A view of ``a`` that cannot be written to."""
+    v = a.view()
+    v.flags.writeable = False
+    return v
 
 
 def _world_positions(world: np.ndarray, translations: np.ndarray, parents: np.ndarray, joints) -> np.ndarray:
@@ -438,6 +455,20 @@ def _positions(motion: Motion, j: int) -> np.ndarray:
     if motion.skeleton.parents[j] < 0:
         return motion.translations[:, j]
     return chain_kinematics(motion, [j], rotations=False)[1][:, j]
+
+
+def _local_turns(rig: Rig, cols: list[int], files: list[int]) -> np.ndarray:
+    """``(n, 4, 4)``: per checkpoint joint ``c`` of ``cols`` (parent ``p``) and the file joint ``f`` of
+    ``files`` whose world rotation it takes (parent ``fp``, whose ``p`` takes), the matrix of its
+    local rotation from ``f``'s: ``q -> Fc_p Ff_fp^-1 q Ff_f Fc_c^-1`` (``Rig._onto_plan``)."""
+    if not len(cols):
+        return np.zeros((0, 4, 4))
+    ps = rig.ck_skeleton.parents[cols]
+    fps = rig.skeleton.parents[files]
+    stack = lambda frames, js: np.stack([frames[int(j)] for j in js])  # noqa: E731
+    a = rot.multiply(stack(rig.frames_c, ps), rot.conjugate(stack(rig.frames_f, fps)))
+    b = rot.multiply(stack(rig.frames_f, files), rot.conjugate(stack(rig.frames_c, cols)))
+    return pq.left_matrices(a) @ pq.right_matrices(b)
 
 
 def _rest_turns(frames_c: dict[int, np.ndarray], joints) -> np.ndarray:
@@ -699,7 +730,6 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
     q = motion.rotations[frames]
     chain = _ancestry(motion.skeleton.parents, leg_joints(roles))
     world = world_by_joint(q, motion.skeleton.parents, chain)
-    world.flags.writeable = False
     legs = _world_positions(world, motion.translations[frames], motion.skeleton.parents, leg_joints(roles))
     up, left = world_axes(motion, roles, axes, legs)
     u = _axes_turn(ck_axes.frame().tobytes(), np.asarray(left, float).tobytes(), np.asarray(up, float).tobytes())
@@ -729,9 +759,7 @@ def forearm_locals(rig: Rig, rotations: np.ndarray) -> np.ndarray:
         p = int(rig.ck_skeleton.parents[c])
         f, fp = onto_from.get(c), onto_from.get(p)
         if f is not None and fp is not None and int(rig.skeleton.parents[f]) == fp:
-            a = rot.multiply(rig.frames_c[p], rot.conjugate(rig.frames_f[fp]))
-            b = rot.multiply(rig.frames_f[f], rot.conjugate(rig.frames_c[c]))
-            local = (pq.left_matrices(a) @ pq.right_matrices(b)) @ rotations[:, f].T
+            local = _local_turns(rig, [c], [f])[0] @ rotations[:, f].T
         else:
             cols, posed = rig.posed(rotations, (f"{side}_upper_arm", f"{side}_forearm"))
             at = {int(j): k for k, j in enumerate(cols)}
