@@ -7,11 +7,21 @@ The parts are timed as a transfer runs them, each on a rig fitted afresh: the fi
 fit is computed once per skeleton (a folder of one rig's takes shares it); "first file" is a
 transfer with those caches cleared, as the first file of a new skeleton meets them.
 
-    python benchmarks/rig_timing.py [--repeat N]
+With ``--folder N`` it also styles a folder of the first N Xia clips, written as they are and
+re-expressed, by the command line (``msxfer transfer DIR --style old --jobs 1 --json``, into a
+temporary folder, never into the project), the two runs interleaved ``--folder-repeat`` times:
+the files' own seconds summed (the report's ``seconds``: reading, mapping, preparing, finishing,
+writing and each file's share of the group's passes), and the wall time.
+
+    python benchmarks/rig_timing.py [--repeat N] [--folder N [--folder-repeat K]]
 """
 from __future__ import annotations
 
+import json
+import resource
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -81,9 +91,55 @@ def measure(repeat: int = 15) -> list[dict]:
     return rows
 
 
+def folder(n_files: int, repeat: int = 2) -> dict:
+    """Seconds of the command line on a folder of ``n_files`` Xia clips as they are and re-expressed
+    (medians of ``repeat`` interleaved runs): the files' own, summed, and the wall time."""
+    from msxfer.bvh import write_bvh
+
+    clips = sorted(WALK.parent.glob("*.bvh"))[:n_files]
+    with tempfile.TemporaryDirectory() as tmp:
+        dirs = {"native": Path(tmp) / "native", "mapped": Path(tmp) / "mapped"}
+        for d in dirs.values():
+            d.mkdir()
+        for path in clips:
+            m = read_bvh(path)
+            write_bvh(dirs["native"] / path.name, m)
+            write_bvh(dirs["mapped"] / path.name, reexpress(m, names="mixamo", axes="apose", scale=7.0))
+        runs, statuses = {k: [] for k in dirs}, {}
+        for r in range(repeat):
+            for kind, d in dirs.items():
+                out = Path(tmp) / f"out-{kind}-{r}"
+                t0, c0 = time.perf_counter(), _children_cpu()
+                done = subprocess.run([sys.executable, "-m", "msxfer", "transfer", str(d), "--style", "old", "-o",
+                                       str(out), "--jobs", "1", "--json"], capture_output=True, text=True)
+                wall, cpu = time.perf_counter() - t0, _children_cpu() - c0
+                files = json.loads(done.stdout)["files"]  # a file refused (implausible) is refused alike in both
+                runs[kind].append((sum(f["seconds"] for f in files), wall, cpu))
+                statuses[kind] = sorted((Path(f["input"]).name, f["status"]) for f in files)
+    assert statuses["native"] == statuses["mapped"], "the two folders' files ended differently"
+    out = dict(files=len(clips), refused=sum(st != "done" for _, st in statuses["native"]))
+    for i, key in enumerate(("own", "wall", "cpu")):
+        out[key] = {k: float(np.median([r[i] for r in v])) for k, v in runs.items()}
+        out[f"{key}_added"] = out[key]["mapped"] / out[key]["native"] - 1
+    return out
+
+
+def _children_cpu() -> float:
+    """CPU seconds (user and system) of this process's finished children."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 if __name__ == "__main__":
     torch.set_num_threads(1)
     n = int(sys.argv[sys.argv.index("--repeat") + 1]) if "--repeat" in sys.argv else 15
+    if "--folder" in sys.argv:
+        k = int(sys.argv[sys.argv.index("--folder-repeat") + 1]) if "--folder-repeat" in sys.argv else 2
+        f = folder(int(sys.argv[sys.argv.index("--folder") + 1]), k)
+        print(f"folder of {f['files']} Xia clips ({f['refused']} refused in both), --jobs 1: files' own seconds {f['own']['native']:.2f} s native, "
+              f"{f['own']['mapped']:.2f} s re-expressed ({100 * f['own_added']:+.1f}%); wall "
+              f"{f['wall']['native']:.2f} s, {f['wall']['mapped']:.2f} s ({100 * f['wall_added']:+.1f}%); CPU "
+              f"{f['cpu']['native']:.2f} s, {f['cpu']['mapped']:.2f} s ({100 * f['cpu_added']:+.1f}%)")
     for r in measure(n):
         print(f"{r['frames']} frames at 120 fps: native {r['native_s']:.3f} s, mapped {r['mapped_s']:.3f} s "
               f"({100 * r['added']:+.1f}%; first file of its skeleton {r['first_s']:.3f} s, "

@@ -108,8 +108,16 @@ def leg_joints(roles: Roles) -> list[int]:
 
 
 def axes_step(n_frames: int) -> int:
-    """``world_axes`` reads every this many frames: a few hundred frames tell where the legs point."""
+    """The fit reads how the elbows bend and twist on every this many frames (a few hundred)."""
     return max(1, n_frames // 256)
+
+
+LEG_FRAMES = 64  # about this many frames, evenly spread, tell ``world_axes`` where the legs point
+
+
+def legs_step(n_frames: int) -> int:
+    """``world_axes`` reads the legs on every this many frames, frame 0 first (``LEG_FRAMES``)."""
+    return max(1, n_frames // LEG_FRAMES)
 
 
 def world_axes(motion: Motion, roles: Roles, fallback: Axes, positions: np.ndarray | None = None
@@ -118,11 +126,12 @@ def world_axes(motion: Motion, roles: Roles, fallback: Axes, positions: np.ndarr
     point on average (an exporter may turn Y-up bones to Z-up in the root's rotation, so the rest
     pose does not tell); left that of the rest pose when up is, else along the hips' line on the
     first frame; snapped to file axes. ``positions``: the world positions ``(T', J, 3)`` of the
-    ``leg_joints`` on every ``axes_step``-th frame, when the caller has them."""
+    ``leg_joints`` on about ``LEG_FRAMES`` frames spread over the clip, frame 0 first, when the
+    caller has them (else on every ``legs_step``-th frame)."""
     if motion.n_frames == 0:
         return fallback.up, fallback.left
     j = roles.joints
-    step = axes_step(motion.n_frames)
+    step = legs_step(motion.n_frames)
     p = positions if positions is not None else chain_kinematics(  # the legs' positions only
         replace(motion, rotations=motion.rotations[::step], translations=motion.translations[::step]),
         leg_joints(roles), rotations=False)[1]

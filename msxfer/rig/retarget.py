@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, field, replace
+from types import MappingProxyType
 
 import numpy as np
 
@@ -23,7 +24,7 @@ from .. import rotations as rot
 from ..legik import knee_hinge
 from ..motion import Motion, Skeleton, _levels, chain_kinematics, forward_kinematics
 from .. import planar as pq
-from .axes import Axes, axes_step, find_axes, leg_joints, rest_positions, world_axes
+from .axes import Axes, axes_step, find_axes, leg_joints, legs_step, rest_positions, world_axes
 from .frames import bone_frames, reference_pose
 from .roles import CHAINS, SIDES, RigError, Roles, find_roles
 
@@ -228,15 +229,11 @@ class Rig:
     def _sources(self) -> tuple[dict[int, int | None], dict[int, int | None]]:
         """Per checkpoint chain joint the one file joint ``onto`` reads for it, and per file chain
         joint the one checkpoint joint ``back`` reads for it; None where ``_along`` slerps two.
-        They depend on the roles alone: computed once."""
-        if self._from is not None:
-            return self._from
-        onto_from, back_from = {}, {}
-        for chain, kind in self._pairs():
-            c_joints, f_joints = self.ck_roles.chains[chain], self.roles.chains[chain]
-            onto_from.update(zip(c_joints, _single(f_joints, len(c_joints), kind, self._has_base(chain))))
-            back_from.update(zip(f_joints, _single(c_joints, len(f_joints), kind, True)))
-        self._from = (onto_from, back_from)
+        They depend on the two skeletons' chains alone: computed once per pair (``_chain_sources``)."""
+        if self._from is None:
+            chains = lambda roles: tuple((c, roles.chains[c]) for c, *_ in CHAINS)  # noqa: E731
+            self._from = _chain_sources(chains(self.ck_roles), chains(self.roles),
+                                        np.asarray(self.skeleton.parents, np.int64).tobytes())
         return self._from
 
     def back(self, content: Motion, ck_in: Motion, ck_out: Motion) -> Motion:
@@ -308,12 +305,6 @@ class Rig:
         paired = {f: c for f, c in back_from.items() if c is not None and onto_from.get(c) == f and c not in self.untwist}
         self._paired = (self.untwist, paired)
         return paired
-
-    def _has_base(self, chain: str) -> bool:
-        """Whether ``onto`` reads a value at the joint the file's ``chain`` hangs from (``_base``):
-        a chain joint's, which ``_posed`` computes."""
-        joints = self.roles.chains[chain]
-        return bool(joints) and int(self.skeleton.parents[joints[0]]) in self.frames_f
 
     def _back_turns(self, files: list[int]) -> np.ndarray:
         """``(n, 4, 4)`` per file joint ``f`` of ``files`` (``paired``): the matrix of ``G -> u^-1 G
@@ -516,6 +507,26 @@ def _along(src: tuple[int, ...], values: dict[int, np.ndarray], base: np.ndarray
         else:
             out.append(pq.slerp(lo_value, values[src[hi - 1]], w))
     return out
+
+
+@functools.lru_cache(maxsize=64)
+def _chain_sources(ck_chains: tuple, file_chains: tuple, file_parents: bytes
+                   ) -> tuple[dict[int, int | None], dict[int, int | None]]:
+    """``Rig._sources`` of two skeletons' chains (``(chain, joints)`` in ``CHAINS`` order) and the
+    file's parents (read-only: shared by every rig of the pair). ``onto`` reads a value at a file
+    chain's base when the joint it hangs from is a chain joint (``_base``)."""
+    parents = np.frombuffer(file_parents, dtype=np.int64)
+    ck, fl = dict(ck_chains), dict(file_chains)
+    in_chain = {j for joints in fl.values() for j in joints}
+    onto_from, back_from = {}, {}
+    for chain, _, kind, _ in CHAINS:
+        c_joints, f_joints = ck[chain], fl[chain]
+        if not (c_joints and f_joints):
+            continue
+        has_base = int(parents[f_joints[0]]) in in_chain
+        onto_from.update(zip(c_joints, _single(f_joints, len(c_joints), kind, has_base)))
+        back_from.update(zip(f_joints, _single(c_joints, len(f_joints), kind, True)))
+    return MappingProxyType(onto_from), MappingProxyType(back_from)
 
 
 def _single(src: tuple[int, ...], m: int, kind: str, has_base: bool) -> list[int | None]:
@@ -730,7 +741,9 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
     q = motion.rotations[frames]
     chain = _ancestry(motion.skeleton.parents, leg_joints(roles))
     world = world_by_joint(q, motion.skeleton.parents, chain)
-    legs = _world_positions(world, motion.translations[frames], motion.skeleton.parents, leg_joints(roles))
+    k = legs_step(len(q))
+    legs = _world_positions(world[..., ::k], motion.translations[frames][::k], motion.skeleton.parents,
+                            leg_joints(roles))
     up, left = world_axes(motion, roles, axes, legs)
     u = _axes_turn(ck_axes.frame().tobytes(), np.asarray(left, float).tobytes(), np.asarray(up, float).tobytes())
     fill = rot.normalize(np.asarray(fill, dtype=float))
