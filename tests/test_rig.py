@@ -337,6 +337,60 @@ def test_planar_quaternions_give_the_bits_of_msxfer_rotations():
     assert np.array_equal(pq.interleaved(pq.pick(p(a), [3, 1])), a[[3, 1]])
 
 
+def test_constant_products_as_matrices_are_the_quaternion_products():
+    """``planar.left_matrices``, ``right_matrices`` and ``transform``: ``a p b`` per joint and frame as
+    one matrix product, to rounding (a sum of four products, not the products in turn)."""
+    from msxfer import planar as pq
+    from msxfer import rotations as rot
+
+    rng = np.random.default_rng(4)
+    a, b, p = rng.normal(size=(6, 4)), rng.normal(size=(6, 4)), rng.normal(size=(6, 40, 4))  # joints, frames
+    want = rot.multiply(rot.multiply(a[:, None], p), b[:, None])
+    got = pq.interleaved(pq.transform(pq.left_matrices(a) @ pq.right_matrices(b), pq.planar(p)))
+    assert np.abs(got - want).max() < 1e-13 * np.abs(want).max()
+
+
+@pytest.mark.parametrize("opts", [dict(names="biped", axes="apose", scale=2.54), dict(axes="random"),
+                                  dict(insert_spine=True, root_above=True), "bandai"])
+def test_joints_mapped_local_to_local_agree_with_the_world_mapping(walk, ck, bandai_dir, monkeypatch, opts):
+    """``onto`` and ``back`` map a joint paired one to one, with its parent paired to its parent, by its
+    local rotation between constants (``Rig._onto_plan``), and a joint paired alone by the inverse of
+    ``onto``'s constants on its world rotation (``Rig.paired``); the others by world rotations and
+    the model's change. The shortcuts are the same mapping: with every source read as slerped (so no
+    joint is paired), the same clips give the same rotations to rounding. Cases: one to one, every
+    bone turned, an extra spine joint and a root above the hips (shared chains), and Bandai-Namco
+    (a root above the hips, two spine joints for three, forearms given the training twist)."""
+    from msxfer import rotations as rot
+    from msxfer.rig import retarget
+
+    f = read_bvh(bandai_dir / "dataset-1_bow_active_001.bvh") if opts == "bandai" else reexpress(walk, **opts)
+    rng = np.random.default_rng(0)
+
+    def mapped():
+        retarget._chain_sources.cache_clear()
+        rig = checkpoint_rig(f, ck)
+        on = rig.onto(f)
+        turn = rot.normalize(np.concatenate([np.ones(on.rotations.shape[:2] + (1,)),
+                                             0.2 * rng.normal(size=on.rotations.shape[:2] + (3,))], axis=-1))
+        out = on.copy(rotations=rot.multiply(on.rotations, turn))  # a change on every joint and frame
+        return rig, on, rig.back(f, on, out)
+
+    rig, on, back = mapped()
+    assert len(rig._onto_plan()[0]) >= 6 and len(rig.paired()) >= 10  # the shortcuts are taken
+    if opts == "bandai":
+        assert rig.untwist
+    rng = np.random.default_rng(0)
+    with monkeypatch.context() as m:
+        m.setattr(retarget, "_single", lambda src, n, kind, has_base: [None] * n)
+        rig_w, on_w, back_w = mapped()
+        assert not len(rig_w._onto_plan()[0]) and not rig_w.paired()
+    retarget._chain_sources.cache_clear()
+    same = lambda q, r: np.abs(np.abs(np.sum(q * r, axis=-1)) - 1.0).max()  # noqa: E731
+    assert same(on.rotations, on_w.rotations) < 1e-12
+    assert same(back.rotations, back_w.rotations) < 1e-12
+    assert np.abs(world_positions(back) - world_positions(back_w)).max() < 1e-9 * rig.axes.height
+
+
 def test_a_clip_changed_between_onto_and_back_is_read_afresh(walk, ck):
     """The file's forward kinematics that the fit and ``onto`` leave for ``back`` serve only the
     rotations they are of: a clip changed in place in between is mapped back as with nothing kept

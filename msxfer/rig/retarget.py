@@ -766,19 +766,23 @@ def forearm_locals(rig: Rig, rotations: np.ndarray) -> np.ndarray:
     parent is its upper arm chain's last joint: chains are unbroken paths and both are required
     roles. Read afresh after ``align_hinges`` turns the arms' ``frames_c``."""
     onto_from, _ = rig._sources()
-    out = []
-    for side in SIDES:
-        c = rig.ck_roles.joints[f"{side}_forearm"]
-        p = int(rig.ck_skeleton.parents[c])
-        f, fp = onto_from.get(c), onto_from.get(p)
-        if f is not None and fp is not None and int(rig.skeleton.parents[f]) == fp:
-            local = _local_turns(rig, [c], [f])[0] @ rotations[:, f].T
-        else:
-            cols, posed = rig.posed(rotations, (f"{side}_upper_arm", f"{side}_forearm"))
-            at = {int(j): k for k, j in enumerate(cols)}
-            t = pq.transform(_rest_turns(rig.frames_c, [p, c]), pq.pick(posed, [at[p], at[c]]))
-            local = pq.multiply(pq.conjugate(t[:, 0]), t[:, 1])
-        out.append(pq.interleaved(pq.normalize(local)))
+    fore = [rig.ck_roles.joints[f"{side}_forearm"] for side in SIDES]
+    ups = [int(rig.ck_skeleton.parents[c]) for c in fore]
+    files = [onto_from.get(c) for c in fore]
+    direct = [k for k, (f, p) in enumerate(zip(files, ups))
+              if f is not None and onto_from.get(p) is not None and int(rig.skeleton.parents[f]) == onto_from[p]]
+    out = [None, None]
+    if direct:
+        turns = _local_turns(rig, [fore[k] for k in direct], [files[k] for k in direct])
+        local = turns @ rotations[:, [files[k] for k in direct]].transpose(1, 2, 0)  # (n, 4, T)
+        for i, k in enumerate(direct):
+            out[k] = pq.interleaved(pq.normalize(local[i]))
+    for k in set(range(len(SIDES))) - set(direct):
+        c, p = fore[k], ups[k]
+        cols, posed = rig.posed(rotations, (f"{SIDES[k]}_upper_arm", f"{SIDES[k]}_forearm"))
+        at = {int(j): i for i, j in enumerate(cols)}
+        t = pq.transform(_rest_turns(rig.frames_c, [p, c]), pq.pick(posed, [at[p], at[c]]))
+        out[k] = pq.interleaved(pq.normalize(pq.multiply(pq.conjugate(t[:, 0]), t[:, 1])))
     return np.stack(out)
 
 
