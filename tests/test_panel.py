@@ -79,6 +79,25 @@ def test_rotation_vector_is_axis_times_angle_for_either_sign():
     np.testing.assert_allclose(R.rotation_vector(-q), R.rotation_vector(q), atol=1e-12)
 
 
+@pytest.mark.parametrize("family", ["logistic", "svm", "forest"])
+def test_a_feature_constant_in_training_is_not_read(family):
+    """A feature that is constant in training to float rounding (scale 1e-17: the rotation judges
+    had two) is dropped, so a transfer's rounding noise there (1e-12) does not move any window's
+    probabilities; read as standardised, it was 1e5 standard deviations and decided verdicts."""
+    from msxfer.evaluation.estimators import WindowClassifier
+
+    rng = np.random.default_rng(0)
+    y = np.repeat(np.arange(3), 40)
+    x = rng.normal(size=(120, 6)) + y[:, None] * 0.8
+    x[:, 5] = 1e-17 * rng.normal(size=120)  # constant, but for rounding
+    clf = WindowClassifier(family, 3).fit(x, y)
+    test = rng.normal(size=(30, 6)) + np.repeat(np.arange(3), 10)[:, None] * 0.8
+    test[:, 5] = 0.0
+    noisy = test.copy()
+    noisy[:, 5] = 1e-12 * rng.choice([-1.0, 1.0], size=30)
+    assert np.abs(clf.proba(noisy) - clf.proba(test)).max() < 1e-9
+
+
 def test_cache_is_reused_and_retrained_when_the_training_files_change(split, tmp_path):
     s, motions = split
     spec = P.JudgeSpec("tiny", "pose", "logistic")

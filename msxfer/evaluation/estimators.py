@@ -11,10 +11,12 @@ import warnings
 import numpy as np
 
 FAMILIES = ("logistic", "forest", "svm", "knn")
+MIN_VARIANCE = 1e-12  # features whose training variance is below this are constant: not read
 
 
 def _make(family: str, seed: int):
     from sklearn.calibration import CalibratedClassifierCV
+    from sklearn.feature_selection import VarianceThreshold
     from sklearn.ensemble import RandomForestClassifier
     from sklearn.linear_model import LogisticRegression
     from sklearn.neighbors import KNeighborsClassifier
@@ -35,7 +37,10 @@ def _make(family: str, seed: int):
         clf = KNeighborsClassifier(n_neighbors=15, weights="distance")
     else:
         raise ValueError(f"unknown classifier family {family!r} (expected one of {', '.join(FAMILIES)})")
-    return make_pipeline(StandardScaler(), clf)
+    # a feature constant in training (to float rounding: a heading-free root's turn about up) would be
+    # standardised by a scale of 1e-17, and a transfer's rounding noise there read as 1e4 standard
+    # deviations: it is dropped (every real feature's variance is above 1e-8)
+    return make_pipeline(VarianceThreshold(MIN_VARIANCE), StandardScaler(), clf)
 
 
 class WindowClassifier:

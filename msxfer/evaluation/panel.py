@@ -36,7 +36,7 @@ from .estimators import WindowClassifier
 from .representations import window_vectors
 
 FORMAT = "msxfer-panel-judge"
-VERSION = 1
+VERSION = 2  # 2: features constant in training dropped (``estimators.MIN_VARIANCE``)
 
 
 @dataclass(frozen=True)
