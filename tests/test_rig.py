@@ -368,6 +368,7 @@ def test_joints_mapped_local_to_local_agree_with_the_world_mapping(walk, ck, ban
 
     def mapped():
         retarget._chain_sources.cache_clear()
+        retarget._PLANS.clear()
         rig = checkpoint_rig(f, ck)
         on = rig.onto(f)
         turn = rot.normalize(np.concatenate([np.ones(on.rotations.shape[:2] + (1,)),
@@ -385,6 +386,7 @@ def test_joints_mapped_local_to_local_agree_with_the_world_mapping(walk, ck, ban
         rig_w, on_w, back_w = mapped()
         assert not len(rig_w._onto_plan()[0]) and not rig_w.paired()
     retarget._chain_sources.cache_clear()
+    retarget._PLANS.clear()
     same = lambda q, r: np.abs(np.abs(np.sum(q * r, axis=-1)) - 1.0).max()  # noqa: E731
     assert same(on.rotations, on_w.rotations) < 1e-12
     assert same(back.rotations, back_w.rotations) < 1e-12

@@ -62,6 +62,7 @@ class Rig:
     _paired: tuple[tuple[int, ...], dict[int, int]] | None = field(default=None, repr=False, compare=False)
     _plan: tuple | None = field(default=None, repr=False, compare=False)
     _from: tuple[dict, dict] | None = field(default=None, repr=False, compare=False)
+    _key: tuple | None = field(default=None, repr=False, compare=False)
 
     @property
     def skeleton(self) -> Skeleton:
@@ -106,9 +107,24 @@ class Rig:
         each take the world rotation of one file joint (``_along`` slerps none), the file joint's
         parent's for the parent, and neither is given the training twist; then the chains whose
         world rotations the others need (theirs and their parents') and those others ``write``.
-        Computed once per ``untwist``, after the fit (whose ``align_hinges`` turns ``frames_c``)."""
+        Computed once per ``untwist`` and rest frames (``align_hinges`` turns ``frames_c`` and lets it
+        go), and shared by the rigs with the same (``_PLANS``)."""
         if self._plan is not None and self._plan[0] == self.untwist:
             return self._plan[1]
+        self._sources()
+        key = (self._key, self.untwist) + tuple(b"".join(frames[j].tobytes() for j in sorted(frames))
+                                                for frames in (self.frames_c, self.frames_f))
+        plan = _PLANS.get(key)
+        if plan is None:  # one rig's takes share it (unless a clip's elbows turned its frames_c)
+            plan = self._make_plan()
+            if len(_PLANS) >= 256:
+                _PLANS.clear()
+            _PLANS[key] = plan
+        self._plan = (self.untwist, plan)
+        return plan
+
+    def _make_plan(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...], np.ndarray]:
+        """``_onto_plan`` computed (read-only arrays: shared by the rigs of one pair of skeletons)."""
         onto_from, _ = self._sources()
         sk_c, sk_f = self.ck_skeleton, self.skeleton
         direct, files = [], []
@@ -124,7 +140,8 @@ class Rig:
         chains = tuple(chain for chain, _ in self._pairs() if need & set(self.ck_roles.chains[chain]))
         plan = (np.array(direct, dtype=np.int64), np.array(files, dtype=np.int64), turns, chains,
                 np.array(write, dtype=np.int64))
-        self._plan = (self.untwist, plan)
+        for a in (plan[0], plan[1], plan[2], plan[4]):
+            a.flags.writeable = False
         return plan
 
     def _targets(self, world: np.ndarray, chains: tuple[str, ...] | None = None
@@ -232,8 +249,8 @@ class Rig:
         They depend on the two skeletons' chains alone: computed once per pair (``_chain_sources``)."""
         if self._from is None:
             chains = lambda roles: tuple((c, roles.chains[c]) for c, *_ in CHAINS)  # noqa: E731
-            self._from = _chain_sources(chains(self.ck_roles), chains(self.roles),
-                                        np.asarray(self.skeleton.parents, np.int64).tobytes())
+            self._key = (chains(self.ck_roles), chains(self.roles), np.asarray(self.skeleton.parents, np.int64).tobytes())
+            self._from = _chain_sources(*self._key)
         return self._from
 
     def back(self, content: Motion, ck_in: Motion, ck_out: Motion) -> Motion:
@@ -509,6 +526,9 @@ def _along(src: tuple[int, ...], values: dict[int, np.ndarray], base: np.ndarray
     return out
 
 
+_PLANS: dict = {}  # ``Rig._onto_plan`` per pair of skeletons, untwist and rest frames
+
+
 @functools.lru_cache(maxsize=64)
 def _chain_sources(ck_chains: tuple, file_chains: tuple, file_parents: bytes
                    ) -> tuple[dict[int, int | None], dict[int, int | None]]:
@@ -765,16 +785,15 @@ def forearm_locals(rig: Rig, rotations: np.ndarray) -> np.ndarray:
     The fit reads only these, so it maps the arms alone, not the whole body (twice). A forearm's
     parent is its upper arm chain's last joint: chains are unbroken paths and both are required
     roles. Read afresh after ``align_hinges`` turns the arms' ``frames_c``."""
-    onto_from, _ = rig._sources()
     fore = [rig.ck_roles.joints[f"{side}_forearm"] for side in SIDES]
     ups = [int(rig.ck_skeleton.parents[c]) for c in fore]
-    files = [onto_from.get(c) for c in fore]
-    direct = [k for k, (f, p) in enumerate(zip(files, ups))
-              if f is not None and onto_from.get(p) is not None and int(rig.skeleton.parents[f]) == onto_from[p]]
+    plan_c, plan_f, plan_turns, _, _ = rig._onto_plan()
+    at = {int(c): i for i, c in enumerate(plan_c)}
+    direct = [k for k, c in enumerate(fore) if c in at and not rig.untwist]
     out = [None, None]
     if direct:
-        turns = _local_turns(rig, [fore[k] for k in direct], [files[k] for k in direct])
-        local = turns @ rotations[:, [files[k] for k in direct]].transpose(1, 2, 0)  # (n, 4, T)
+        rows = [at[fore[k]] for k in direct]
+        local = plan_turns[rows] @ rotations[:, plan_f[rows]].transpose(1, 2, 0)  # (n, 4, T)
         for i, k in enumerate(direct):
             out[k] = pq.interleaved(pq.normalize(local[i]))
     for k in set(range(len(SIDES))) - set(direct):
@@ -856,6 +875,7 @@ def align_hinges(rig: Rig, local: np.ndarray) -> bool:
                 turn = rot.conjugate(rot.from_axis_angle(b, angle))
                 for j in (u, low):
                     rig.frames_c[j] = rot.multiply(turn, rig.frames_c[j])
+                rig._plan = None  # its matrices read frames_c
                 turned = True
     return turned
 
