@@ -43,7 +43,8 @@ class Rig:
     checkpoint's; ``scale`` file units -> checkpoint units; ``frames_f``/``frames_c``: per chain
     joint its bone frame in joint coordinates (file) and world rest coordinates (checkpoint);
     ``fill (Jc, 4)``: local rotations for checkpoint joints the file lacks. ``_pose``: the last
-    clip's world rotations (``_file_world``), which the fit, ``onto`` and ``back`` all read."""
+    clip's rotations, world rotations and which joints those hold (``_file_world``), which the fit,
+    ``onto`` and ``back`` all read."""
 
     roles: Roles
     ck_roles: Roles
@@ -58,7 +59,7 @@ class Rig:
     up: np.ndarray  # (3,) the file's world up axis (``axes.world_axes``)
     ck_skeleton: Skeleton
     untwist: tuple[int, ...] = ()  # checkpoint joints given the training data's twist (``untwist_forearms``)
-    _pose: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
+    _pose: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
     _paired: tuple[tuple[int, ...], dict[int, int]] | None = field(default=None, repr=False, compare=False)
     _plan: tuple | None = field(default=None, repr=False, compare=False)
     _from: tuple[dict, dict] | None = field(default=None, repr=False, compare=False)
@@ -174,8 +175,8 @@ class Rig:
 
         Every product covers all the joints at once (one call per step, not per joint: on clips of a
         few hundred frames the calls cost more than the arithmetic), on planar arrays (picking
-        joints copies whole blocks, and each component is a contiguous plane); each element's
-        arithmetic is the one-joint-at-a-time product's, so the bits are the same."""
+        joints copies whole blocks, and each component is a contiguous plane); the constant turns
+        on either side, ``u`` and the bone frames, are one matrix per joint (``planar.transform``)."""
         pairs = self._pairs(chains)
         joints = sorted(self.frames_f) if chains is None else sorted(self._read(pairs))
         turn = pq.left_matrices(self.u) @ pq.right_matrices(np.stack([self.frames_f[j] for j in joints]))
@@ -789,7 +790,7 @@ def forearm_locals(rig: Rig, rotations: np.ndarray) -> np.ndarray:
     ups = [int(rig.ck_skeleton.parents[c]) for c in fore]
     plan_c, plan_f, plan_turns, _, _ = rig._onto_plan()
     at = {int(c): i for i, c in enumerate(plan_c)}
-    direct = [k for k, c in enumerate(fore) if c in at and not rig.untwist]
+    direct = [k for k, c in enumerate(fore) if c in at]
     out = [None, None]
     if direct:
         rows = [at[fore[k]] for k in direct]
