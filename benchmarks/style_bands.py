@@ -16,6 +16,12 @@ worst judge is the figure that counts. Rules:
                   std, and the mean, moved by style offsets fitted on the training files' band
                   statistics (``style_offsets``), as the checkpoint's are on whole-clip statistics
   plain-bands-K   the style clip's own band statistics (the paper's AdaIN, per band)
+  moments-G       the checkpoint's mean and std, and beyond them the shape of each channel's
+                  distribution over the clip (skewness, kurtosis and the rest: its standardised
+                  quantiles at QUANTILES) moved by per-(style, action) offsets fitted on the training
+                  files' quantiles, G times; applied as a monotone map of each channel's values, so
+                  no frame moves in time (AStF's higher moments, issue 14); on a checkpoint with
+                  no style map (plain AdaIN, an unseen style) the style clip's own quantiles
   nf-...          the same, with no flow (AdaIN on the normalised input features: the baseline)
 
 Offsets are fitted here on the training files proper (never validation or test files).
@@ -99,6 +105,52 @@ def band_adain(z: np.ndarray, sigmas, mean_t: np.ndarray, std_t: np.ndarray) -> 
 
 
 SIGMAS = {1: (), 2: (2.0,), 3: (1.0, 4.0), 4: (1.0, 2.0, 6.0), 5: (1.0, 2.0, 4.0, 8.0)}
+
+
+QUANTILES = np.linspace(0.05, 0.95, 9)
+
+
+def std_quantiles(z: np.ndarray) -> np.ndarray:
+    """Standardised quantiles ``(C, K)`` of each channel of ``z (C, T)`` over time."""
+    u = (z - z.mean(1, keepdims=True)) / (z.std(1, keepdims=True) + 1e-6)
+    return np.quantile(u, QUANTILES, axis=1).T
+
+
+def reshape_channels(z: np.ndarray, q_c: np.ndarray, q_t: np.ndarray) -> np.ndarray:
+    """``z (C, T)`` with each channel's standardised values moved from quantiles ``q_c`` to ``q_t``
+    (``(C, K)``, ``q_t`` sorted): piecewise linear between the knots, a constant shift past them, so
+    monotone; then restandardised to the channel's own mean and std."""
+    m, sd = z.mean(1, keepdims=True), z.std(1, keepdims=True) + 1e-6
+    u = (z - m) / sd
+    v = np.stack([u[i] + np.interp(u[i], q_c[i], q_t[i] - q_c[i]) for i in range(len(u))])
+    v = (v - v.mean(1, keepdims=True)) / (v.std(1, keepdims=True) + 1e-6)
+    return m + sd * v
+
+
+def train_quantile_cells(ck, split, read):
+    """Per-(style, action) mean standardised quantiles ``(S, A, C*K)`` of the training files' latents
+    (the checkpoint's style map's classes and actions; a missing cell takes its style's mean)."""
+    smap = ck.style_map
+    names, actions = list(smap.classes), list(smap.actions) or [None]
+    sums = np.zeros((len(names), len(actions), 0)).tolist()
+    acc: dict = {}
+    for it, m in zip(split.train, read()):
+        if it.style not in names or (smap.actions and it.content not in actions):
+            continue
+        try:
+            _, z = latent(ck, m, it.path.name)
+        except TR.TransferError:
+            continue
+        key = (names.index(it.style), actions.index(it.content) if smap.actions else 0)
+        acc.setdefault(key, []).append(std_quantiles(z.double().numpy()).reshape(-1))
+    del sums
+    D = len(next(iter(acc.values()))[0])
+    cells = np.zeros((len(names), len(actions), D))
+    for s in range(len(names)):
+        own = [np.mean(v, 0) for (a, _), v in acc.items() if a == s]
+        for k in range(len(actions)):
+            cells[s, k] = np.mean(acc[(s, k)], 0) if (s, k) in acc else np.mean(own, 0)
+    return cells
 
 
 def latent(ck, motion, name):
@@ -219,6 +271,9 @@ def run_rule(rule, ck, clips, split, read, pick, styles, strength):
                 outs.append(TR.finish(p, d, ck, FOOT_LOCK, check=False))
                 rows.append((c, s))
         return outs, rows
+    if rule.startswith("moments"):
+        return run_moments(ck, clips, split, read, pick, styles, strength, prepared,
+                           float(rule.split("-")[1]) if "-" in rule else 1.0)
     if rule == "residual":
         return run_residual(ck, clips, split, read, pick, styles, strength, prepared)
     plain = rule.startswith("plain-")
@@ -316,6 +371,42 @@ def run_residual(ck, clips, split, read, pick, styles, strength, prepared):
             m, sd = split_vector(target)
             zs.append(TR.adain(z[None], torch.as_tensor(m, dtype=dtype), torch.as_tensor(sd, dtype=dtype),
                                strength)[0])
+        dec = TR.decode_many(ck, [(zz, p.r, p.x.shape[-1]) for zz in zs])
+        for s, d in zip(styles, dec):
+            outs.append(TR.finish(p, d, ck, FOOT_LOCK, check=False))
+            rows.append((c, s))
+    return outs, rows
+
+
+def run_moments(ck, clips, split, read, pick, styles, strength, prepared, gain):
+    """The checkpoint's target mean and std, with each channel's distribution shape moved by the
+    quantile offsets of the change of style in the content's own action (``train_quantile_cells``)."""
+    from msxfer.style_offsets import stat_vector
+    smap = ck.style_map
+    cells = train_quantile_cells(ck, split, read) if smap is not None else None
+    stats = [TR.style_from_motions([(c.motion, c.name)], ck) for c in clips]
+    own = [std_quantiles(z.double().numpy()) for _, z in prepared]  # plain: the style clip's own shape
+    dtype = prepared[0][1].dtype
+    outs, rows = [], []
+    for i, c in enumerate(clips):
+        p, z = prepared[i]
+        zn = z.double().numpy()
+        q_c = std_quantiles(zn)
+        mean_c, std_c = TR.style_stats(z[None])
+        f = stat_vector(mean_c[0, :, 0].double().numpy(), std_c[0, :, 0].double().numpy())
+        pc, qa = (smap.probabilities(f), smap.action_probabilities(f)) if smap is not None else (None, None)
+        zs = []
+        for s in styles:
+            st = stats[pick[(i, s)]]
+            if smap is None:
+                move = own[pick[(i, s)]] - q_c
+            else:
+                move = np.einsum("k,s,skd->d", qa, st.weights - pc, cells).reshape(q_c.shape)
+            q_t = np.sort(q_c + gain * move, axis=1)
+            shaped = torch.as_tensor(reshape_channels(zn, q_c, q_t), dtype=dtype)
+            mean_t, std_t = TR.target_stats(z[None], st, ck)
+            zz = TR.adain(shaped[None], mean_t, std_t, 1.0, channels=TR.style_channel_mask(ck))[0]
+            zs.append(strength * zz + (1 - strength) * z)
         dec = TR.decode_many(ck, [(zz, p.r, p.x.shape[-1]) for zz in zs])
         for s, d in zip(styles, dec):
             outs.append(TR.finish(p, d, ck, FOOT_LOCK, check=False))
