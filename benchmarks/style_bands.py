@@ -132,7 +132,6 @@ def train_quantile_cells(ck, split, read):
     (the checkpoint's style map's classes and actions; a missing cell takes its style's mean)."""
     smap = ck.style_map
     names, actions = list(smap.classes), list(smap.actions) or [None]
-    sums = np.zeros((len(names), len(actions), 0)).tolist()
     acc: dict = {}
     for it, m in zip(split.train, read()):
         if it.style not in names or (smap.actions and it.content not in actions):
@@ -143,7 +142,6 @@ def train_quantile_cells(ck, split, read):
             continue
         key = (names.index(it.style), actions.index(it.content) if smap.actions else 0)
         acc.setdefault(key, []).append(std_quantiles(z.double().numpy()).reshape(-1))
-    del sums
     D = len(next(iter(acc.values()))[0])
     cells = np.zeros((len(names), len(actions), D))
     for s in range(len(names)):
