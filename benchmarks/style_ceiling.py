@@ -80,8 +80,16 @@ def best_of(split, members, n: int) -> None:
     clips = split.test
     styles = sorted({c.style for c in clips})
     pool = [(c.style, c.content, c.name, c.motion) for c in clips]
-    pool += [(it.style, it.content, it.path.name, None) for it in split.train]
+    pool += [(it.style, it.content, it.path.name, it.path) for it in split.train]  # read when needed
     motions: dict = {}
+
+    def get(k):
+        source = pool[k][3]
+        if isinstance(source, Path):
+            if k not in motions:
+                motions[k] = read_bvh(source)
+            return motions[k]
+        return source
     hits = {m.name: [] for m in members}
     every, targets, counts = [], [], []
     for c in clips:
@@ -91,10 +99,6 @@ def best_of(split, members, n: int) -> None:
             cands = [k for k, (st, ac, name, _) in enumerate(pool) if st == s and ac == c.content and name != c.name]
             if not cands:
                 continue
-            for k in cands:
-                if pool[k][3] is None and k not in motions:
-                    motions[k] = read_bvh(next(it.path for it in split.train if it.path.name == pool[k][2]))
-            get = lambda k: pool[k][3] if pool[k][3] is not None else motions[k]  # noqa: E731
             cands = sorted(cands, key=lambda k: -get(k).n_frames)[:n]
             outs = [ceiling.oracle(c.motion, get(k)) for k in cands]
             reads = np.array([np.array(m.judge.predict(outs)[0]) == s for m in members])  # (judges, cands)
