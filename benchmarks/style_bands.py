@@ -383,13 +383,12 @@ def run_moments(ck, clips, split, read, pick, styles, strength, prepared, gain):
     smap = ck.style_map
     cells = train_quantile_cells(ck, split, read) if smap is not None else None
     stats = [TR.style_from_motions([(c.motion, c.name)], ck) for c in clips]
-    own = [std_quantiles(z.double().numpy()) for _, z in prepared]  # plain: the style clip's own shape
+    own = [std_quantiles(z.double().numpy()) for _, z in prepared]  # each clip's shape (plain: the target)
     dtype = prepared[0][1].dtype
     outs, rows = [], []
     for i, c in enumerate(clips):
         p, z = prepared[i]
-        zn = z.double().numpy()
-        q_c = std_quantiles(zn)
+        zn, q_c = z.double().numpy(), own[i]
         mean_c, std_c = TR.style_stats(z[None])
         f = stat_vector(mean_c[0, :, 0].double().numpy(), std_c[0, :, 0].double().numpy())
         pc, qa = (smap.probabilities(f), smap.action_probabilities(f)) if smap is not None else (None, None)
