@@ -53,6 +53,11 @@ def _one_line(e: BaseException) -> str:
     return " ".join(str(e).split()) or type(e).__name__
 
 
+def _examples(*lines: str) -> str:
+    """A command's help epilog: example command lines, kept as written (click's ``\\b``)."""
+    return "\b\nExamples:\n" + "\n".join(f"  {line}" for line in lines)
+
+
 def _emit(result: dict, as_json: bool, human: str) -> None:
     click.echo(json.dumps(result, indent=2, default=str) if as_json else human)
 
@@ -84,11 +89,18 @@ def entry() -> None:
     os._exit(code)
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.group(context_settings={"help_option_names": ["-h", "--help"]}, epilog=_examples(
+    "msxfer transfer walk.bvh --style old -o old_walk.bvh    # start here",
+    "msxfer styles                                           # the named styles",
+    "msxfer skeleton take.bvh                                # can this rig be styled?",
+    "msxfer COMMAND --help                                   # options and examples"))
 @click.version_option(__version__, prog_name="msxfer")
 @click.option("--debug", is_flag=True, help="Show tracebacks instead of one-line errors.")
 def main(debug: bool) -> None:
-    """Transfer the style of one motion-capture clip onto the content of another (BVH files)."""
+    """Transfer the style of one motion-capture clip onto the content of another (BVH files).
+
+    Start with `transfer`: a BVH file (or a folder of them) and a named style or a style clip.
+    On a skeleton other than the checkpoint's, `skeleton` first says how msxfer reads it."""
     import warnings
 
     # library warnings (an unusual input) as one plain line on stderr
@@ -143,7 +155,12 @@ PRESETS = {
 }
 
 
-@main.command()
+@main.command(epilog=_examples(
+    "msxfer preprocess ../shared/data/xia -o xia.npz",
+    "msxfer train xia.npz -o runs/xia --preset msxfer --w-motion 30 --steps 750",
+    "msxfer train xia.npz -o runs/xia --steps 1500 --resume          # continue exactly",
+    "torchrun --nproc_per_node 2 -m msxfer train xia.npz -o runs/ddp  # data parallel",
+    "msxfer transfer walk.bvh --style old --checkpoint runs/xia/model.pt -o out.bvh"))
 @click.argument("dataset", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("-o", "--output", "run_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="Run directory (config, log, checkpoints).")
@@ -216,7 +233,13 @@ def train(dataset, run_dir, preset, steps, batch, lr, seed, device, flow_steps, 
           + ", ".join(f"{k} {v:.4g}" for k, v in result["loss"].items()))
 
 
-@main.command()
+@main.command(epilog=_examples(
+    "msxfer transfer walk.bvh --style old -o old_walk.bvh",
+    "msxfer transfer walk.bvh proud_clip.bvh -o proud_walk.bvh --strength 0.7",
+    "msxfer transfer walk.bvh style_clips/ -o out.bvh              # style pooled over a folder",
+    "msxfer transfer takes/ --style proud -o styled/ --jobs 2       # a folder, recursively",
+    "msxfer transfer takes/ s.bvh -o styled/ --shard 3/8 --json     # slice 3 of 8, JSON report",
+    "msxfer transfer take.bvh --style old --joint-map map.json -o out.bvh"))
 @click.argument("content", required=False, type=click.Path(path_type=Path))
 @click.argument("style_path", metavar="[STYLE]", required=False, type=click.Path(path_type=Path))
 @click.option("--style", "style_name", default=None, help="A named style of the checkpoint (see `msxfer styles`).")
@@ -403,7 +426,10 @@ def preview(files, output, labels, fps, size, overlay, follow, names, every, max
           + (f" ({info['note']})" if info["note"] else ""))
 
 
-@main.command()
+@main.command(epilog=_examples(
+    "msxfer skeleton take.bvh other.bvh",
+    "msxfer skeleton --json takes/*.bvh > roles.json",
+    "msxfer skeleton take.bvh --joint-map map.json     # map.json: {\"hips\": \"Pelvis\", ...}"))
 @click.argument("files", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("--checkpoint", default=None, type=click.Path(path_type=Path), help="Default: the shipped checkpoint.")
 @click.option("--joint-map", default=None, type=click.Path(exists=True, dir_okay=False, path_type=Path),
@@ -423,7 +449,10 @@ def skeleton(files, checkpoint, joint_map, as_json):
         sys.exit(1)
 
 
-@main.command()
+@main.command(epilog=_examples(
+    "msxfer evaluate ../shared/data/xia -o report/ --split validation   # make choices here",
+    "msxfer evaluate ../shared/data/xia -o report/                      # the test split, once",
+    "msxfer evaluate ../shared/data/xia -o report/ --checkpoint runs/xia/model.pt --strengths 1"))
 @click.argument("data_dir", type=click.Path(path_type=Path))
 @click.option("-o", "--output", "report_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="Report folder (report.json, report.md, transfers.tsv, pngs).")

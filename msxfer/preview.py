@@ -226,7 +226,7 @@ class _Scene:
         for i, m in enumerate(motions):
             if m.n_frames == 0:
                 raise PreviewError(f"{_motion_name(m, labels[i], i)}: has 0 frames, nothing to preview")
-        motions = stand_up(motions)  # each figure +Y up, as tall as the first (issue 12)
+        motions = stand_up(motions)  # each figure +Y up, as tall as the first
         self.size = s = int(size)
         self.fps = float(fps)
         self.overlay = bool(overlay)

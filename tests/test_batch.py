@@ -68,7 +68,7 @@ def test_one_bad_file_does_not_stop_the_rest(work):
 
 
 def test_failure_is_named_with_long_absolute_paths(work):
-    deep = work / "a_rather_long_folder_name_for_mocap_takes" / "session_2024_11_03" / "performer_01"
+    deep = work / "a_rather_long_folder_name_for_mocap_takes" / "shoot_2024_11_03" / "performer_01"
     shutil.copytree(work / "in", deep)
     bad = deep / "b" / "broken.bvh"
     bad.write_text("HIERARCHY\nROOT Hips\n{\n")
@@ -221,7 +221,7 @@ def test_no_temporary_files_are_left(work):
 
 def test_unusual_input_is_styled_with_that_joint_held(work, xia_dir):
     """A joint turned about an axis the training data never uses: held at its training values
-    inside the model, so it keeps the content's own motion and the rest is styled (issue 12)."""
+    inside the model, so it keeps the content's own motion and the rest is styled."""
     import numpy as np
 
     from msxfer import rotations as rot

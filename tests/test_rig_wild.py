@@ -129,7 +129,7 @@ def test_strength_zero_and_own_style_are_the_identity_on_a_mapped_file(setup, wi
 
 
 def test_bandai_namco_clips_are_styled_and_lend_their_style(setup, bandai_dir, xia_dir):
-    """Issue 12, item 6: the Xia checkpoint styles Bandai-Namco clips (22 joints, 6 channels each,
+    """The Xia checkpoint styles Bandai-Namco clips (22 joints, 6 channels each,
     a root on the floor, a rest pose with every bone along one axis), and a Bandai clip of a style
     the checkpoint never saw (giant) is a style clip for a Xia walk."""
     ck, styles = setup
