@@ -25,7 +25,6 @@ This is not a test; it prints a table. It needs ../shared/data/xia.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
@@ -34,16 +33,14 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-XIA = ROOT.parent / "shared" / "data" / "xia"
+import numpy as np
+
+from common import ROOT, XIA, parser, print_table
+from msxfer import bvh
+from msxfer.bvh import reader as bvh_reader
+from msxfer.motion import Motion
+
 LONG_FRAMES = 72_000
-sys.path.insert(0, str(ROOT))
-
-import numpy as np  # noqa: E402
-
-from msxfer import bvh  # noqa: E402
-from msxfer.bvh import reader as bvh_reader  # noqa: E402
-from msxfer.motion import Motion  # noqa: E402
 
 
 def _batches(items: list, size: int) -> list[list]:
@@ -180,7 +177,7 @@ def bench_long(path: Path, mode: str) -> dict:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = parser(__doc__)
     ap.add_argument("--files", type=int, default=0, help="use only the first N Xia files (0: all)")
     ap.add_argument("--rounds", type=int, default=2, help="passes over the files; the best is kept")
     ap.add_argument("--skip-bvhio", action="store_true")
@@ -214,7 +211,7 @@ def main() -> None:
                              f"{cold / theirs:.1f}x", "(information)"))
     print(f"\n{r['files']} Xia files, {n:,} frames, best of {args.rounds} interleaved passes, "
           f"files written to {where or tempfile.gettempdir()}\n")
-    _table(rows)
+    print_table(rows)
 
     if not args.skip_long:
         with tempfile.TemporaryDirectory(prefix="bvh_long_", dir=where) as d:
@@ -230,15 +227,7 @@ def main() -> None:
                              f"{res['base'] / 1e6:.0f} MB", f"{res['traced_peak'] / 1e6:.0f} MB",
                              "< 2 s, < 500 MB " + ("ok" if ok else "MISSED")))
             print()
-            _table(rows)
-
-
-def _table(rows: list[tuple]) -> None:
-    widths = [max(len(str(r[i])) for r in rows) for i in range(len(rows[0]))]
-    for k, row in enumerate(rows):
-        print("  ".join(str(c).ljust(w) if i == 0 else str(c).rjust(w) for i, (c, w) in enumerate(zip(row, widths))))
-        if k == 0:
-            print("  ".join("-" * w for w in widths))
+            print_table(rows)
 
 
 if __name__ == "__main__":

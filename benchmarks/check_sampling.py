@@ -9,26 +9,15 @@ model's, foot lock on, unchecked (``finish(..., check=False)``), at strengths 1,
 """
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
-import torch
-
+from common import XIA, parser, single_thread, split_and_checkpoint, style_pairs
 from msxfer import pipeline as P
-from msxfer.checkpoint import load_checkpoint
-from msxfer.evaluation.dataset import load_split
-from msxfer.evaluation.transfers import choose_style_clips
 from msxfer.rig import plausible as PL
-
-XIA = Path(__file__).resolve().parents[2] / "shared" / "data" / "xia"
 
 
 def measure(which: str = "validation", strengths=(1.0, 1.5, 2.0)) -> list[dict]:
-    split = load_split(XIA, split=which)
-    ck = load_checkpoint(None)
+    split, ck = split_and_checkpoint(XIA, which)
     clips = split.test
-    pick = choose_style_clips(clips)
-    styles = sorted({c.style for c in clips})
+    pick, styles = style_pairs(clips)
     stats, rows, sampled_fps = {}, [], PL.CHECK_FPS
     for strength in strengths:
         row = dict(strength=strength, transfers=0, refused_every_frame=0, refused_sampled=0, differ=0,
@@ -60,8 +49,8 @@ def measure(which: str = "validation", strengths=(1.0, 1.5, 2.0)) -> list[dict]:
 
 
 if __name__ == "__main__":
-    torch.set_num_threads(1)
-    which = sys.argv[sys.argv.index("--split") + 1] if "--split" in sys.argv else "validation"
+    which = parser(__doc__, split="validation").parse_args().split
+    single_thread()
     for r in measure(which):
         big = ", ".join(f"{k} {v:.3g}" for k, v in r["largest"].items())
         print(f"{which}, strength {r['strength']:g}: {r['transfers']} transfers, refused {r['refused_every_frame']} "

@@ -18,35 +18,25 @@ transfer refused as implausible is a miss for every judge, as in ``evaluate``.
 """
 from __future__ import annotations
 
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-from msxfer.checkpoint import load_checkpoint
-from msxfer.evaluation.dataset import load_split
-from msxfer.evaluation.run import _read_all
-from msxfer.evaluation.transfers import choose_style_clips, transfer_or_refusal
-from msxfer.evaluation.panel import build_panel
-from msxfer.judge import JudgeConfig, judge_path
+from common import MIXAMO_CM, XIA, panel, parser, single_thread, split_and_checkpoint, style_pairs
+from msxfer.evaluation.transfers import transfer_or_refusal
 from msxfer.rig import checkpoint_rig
 from msxfer.rig.reexpress import reexpress
 from msxfer.pipeline import style_from_motions
 
-XIA = Path(__file__).resolve().parents[2] / "shared" / "data" / "xia"
-CONTENT_AS = dict(names="mixamo", axes="apose", scale=7.0)
+CONTENT_AS = MIXAMO_CM
 STYLE_AS = dict(names="biped", up="Z", scale=2.54)
 
 
 def run(every: int = 1, checkpoint: str | None = None, which: str = "test") -> dict:
-    split = load_split(XIA, split=which)
-    ck = load_checkpoint(checkpoint)
-    members = build_panel(split, judge_path(ck.path, split.train), JudgeConfig(), lambda: _read_all(split, print),
-                          print)
+    split, ck = split_and_checkpoint(XIA, which, checkpoint)
+    members = panel(split, ck, log=print)
     clips = split.test
-    pick = choose_style_clips(clips)
-    styles = sorted({c.style for c in clips})
+    pick, styles = style_pairs(clips)
     stats = {"native": {}, "foreign": {}}
     outs = {"native": [], "foreign": [], "native-read": []}
     refused = {"native": [], "foreign": []}  # refused as implausible: a miss for every judge
@@ -95,13 +85,11 @@ def _as_read_back(out, rig):
 
 
 if __name__ == "__main__":
-    import torch
-
-    torch.set_num_threads(1)  # two threads beside other jobs were measured many times slower
-    def arg(name, default):
-        return sys.argv[sys.argv.index(name) + 1] if name in sys.argv else default
-
-    r = run(int(arg("--every", 1)), arg("--checkpoint", None), arg("--split", "test"))
+    ap = parser(__doc__, checkpoint=True, split="test")
+    ap.add_argument("--every", type=int, default=1, help="every K-th content only")
+    args = ap.parse_args()
+    single_thread()
+    r = run(args.every, args.checkpoint, args.split)
     print(f"{r['transfers']} transfers at strength 1, style / content kept per judge of the panel")
     for kind in ("native", "foreign", "native-read"):
         x = r[kind]

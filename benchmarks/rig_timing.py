@@ -18,7 +18,6 @@ writing and each file's share of the group's passes), and the wall time.
 from __future__ import annotations
 
 import json
-import resource
 import subprocess
 import sys
 import tempfile
@@ -26,30 +25,24 @@ import time
 from pathlib import Path
 
 import numpy as np
-import torch
 
+from common import MIXAMO_CM, XIA, children_cpu, parser, seconds, single_thread
 from msxfer.bvh import read_bvh
 from msxfer.checkpoint import load_checkpoint
-from msxfer.rig import checkpoint_rig, retarget
+from msxfer.rig import checkpoint_rig, fit
 from msxfer.rig.reexpress import reexpress
 from msxfer.pipeline import style_from_bank, transfer
 
-WALK = Path(__file__).resolve().parents[2] / "shared" / "data" / "xia" / "neutral_01_000.bvh"
-
-
-def _seconds(fn) -> float:
-    t0 = time.perf_counter()
-    fn()
-    return time.perf_counter() - t0
+WALK = XIA / "neutral_01_000.bvh"
 
 
 def _median(fn, repeat: int) -> float:
-    return float(np.median([_seconds(fn) for _ in range(repeat)]))
+    return float(np.median([seconds(fn) for _ in range(repeat)]))
 
 
 def _forget_skeletons() -> None:
     """Clear the per-skeleton caches of the fit, as for the first file of a skeleton."""
-    for cached in (retarget._standing_rest, retarget._rest_roles, retarget._checkpoint_side):
+    for cached in (fit._standing_rest, fit._rest_roles, fit._checkpoint_side):
         cached.cache_clear()
 
 
@@ -72,7 +65,7 @@ def measure(repeat: int = 15) -> list[dict]:
     for tiles in (1, 10):
         native = walk.copy(rotations=np.concatenate([walk.rotations] * tiles),
                            translations=np.concatenate([walk.translations] * tiles))
-        mapped = reexpress(native, names="mixamo", axes="apose", scale=7.0)
+        mapped = reexpress(native, **MIXAMO_CM)
 
         def first_file():
             _forget_skeletons()
@@ -80,8 +73,8 @@ def measure(repeat: int = 15) -> list[dict]:
 
         runs = []
         for _ in range(repeat):  # interleaved, so that a busy machine slows all alike
-            runs.append((_seconds(lambda: transfer(native, style, ck)), _seconds(lambda: transfer(mapped, style, ck)),
-                         _seconds(first_file)))
+            runs.append((seconds(lambda: transfer(native, style, ck)), seconds(lambda: transfer(mapped, style, ck)),
+                         seconds(first_file)))
         t_n, t_m, t_first = np.median(runs, axis=0)
         parts = np.median([_parts(mapped, ck) for _ in range(repeat)], axis=0)
         rows.append(dict(frames=native.n_frames, native_s=t_n, mapped_s=t_m, added=(t_m - t_n) / t_n,
@@ -104,15 +97,15 @@ def folder(n_files: int, repeat: int = 2) -> dict:
         for path in clips:
             m = read_bvh(path)
             write_bvh(dirs["native"] / path.name, m)
-            write_bvh(dirs["mapped"] / path.name, reexpress(m, names="mixamo", axes="apose", scale=7.0))
+            write_bvh(dirs["mapped"] / path.name, reexpress(m, **MIXAMO_CM))
         runs, statuses = {k: [] for k in dirs}, {}
         for r in range(repeat):
             for kind, d in dirs.items():
                 out = Path(tmp) / f"out-{kind}-{r}"
-                t0, c0 = time.perf_counter(), _children_cpu()
+                t0, c0 = time.perf_counter(), children_cpu()
                 done = subprocess.run([sys.executable, "-m", "msxfer", "transfer", str(d), "--style", "old", "-o",
                                        str(out), "--jobs", "1", "--json"], capture_output=True, text=True)
-                wall, cpu = time.perf_counter() - t0, _children_cpu() - c0
+                wall, cpu = time.perf_counter() - t0, children_cpu() - c0
                 files = json.loads(done.stdout)["files"]  # a file refused (implausible) is refused alike in both
                 runs[kind].append((sum(f["seconds"] for f in files), wall, cpu))
                 statuses[kind] = sorted((Path(f["input"]).name, f["status"]) for f in files)
@@ -124,18 +117,16 @@ def folder(n_files: int, repeat: int = 2) -> dict:
     return out
 
 
-def _children_cpu() -> float:
-    """CPU seconds (user and system) of this process's finished children."""
-    r = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return r.ru_utime + r.ru_stime
-
-
 if __name__ == "__main__":
-    torch.set_num_threads(1)
-    n = int(sys.argv[sys.argv.index("--repeat") + 1]) if "--repeat" in sys.argv else 15
-    if "--folder" in sys.argv:
-        k = int(sys.argv[sys.argv.index("--folder-repeat") + 1]) if "--folder-repeat" in sys.argv else 2
-        f = folder(int(sys.argv[sys.argv.index("--folder") + 1]), k)
+    ap = parser(__doc__)
+    ap.add_argument("--repeat", type=int, default=15, help="runs of each transfer; the median")
+    ap.add_argument("--folder", type=int, default=0, help="also style a folder of the first N Xia clips")
+    ap.add_argument("--folder-repeat", type=int, default=2, help="interleaved runs of the folder; the median")
+    args = ap.parse_args()
+    single_thread()
+    n = args.repeat
+    if args.folder:
+        f = folder(args.folder, args.folder_repeat)
         print(f"folder of {f['files']} Xia clips ({f['refused']} refused in both), --jobs 1: files' own seconds {f['own']['native']:.2f} s native, "
               f"{f['own']['mapped']:.2f} s re-expressed ({100 * f['own_added']:+.1f}%); wall "
               f"{f['wall']['native']:.2f} s, {f['wall']['mapped']:.2f} s ({100 * f['wall_added']:+.1f}%); CPU "

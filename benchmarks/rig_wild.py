@@ -6,21 +6,20 @@ style): roles found, invariants, plausibility figures (msxfer.rig.plausible), re
 from __future__ import annotations
 
 import json
-import sys
 import time
 import warnings
 from pathlib import Path
 
 import numpy as np
 
+from common import WILD, XIA, parser, single_thread
 from msxfer.bvh import BvhError, read_bvh
 from msxfer.checkpoint import load_checkpoint
 from msxfer.rig import RigError, checkpoint_rig, find_axes, find_roles
 from msxfer.rig.plausible import plausibility
 from msxfer.pipeline import TransferError, style_from_bank, style_from_motions, transfer
 
-WILD = Path(__file__).resolve().parents[2] / "shared" / "data" / "wild"
-STYLE_CLIP = WILD.parent / "xia" / "proud_01_000.bvh"  # a walk of the test split
+STYLE_CLIP = XIA / "proud_01_000.bvh"  # a walk of the test split
 
 
 def run_file(path: Path, ck, styles) -> dict:
@@ -50,11 +49,11 @@ def run_file(path: Path, ck, styles) -> dict:
     return row
 
 
-def main() -> None:
+def main(as_json: bool = False) -> None:
     ck = load_checkpoint(None)
     styles = {"old": style_from_bank("old", ck), "xia_clip": style_from_motions([(read_bvh(STYLE_CLIP), STYLE_CLIP.name)], ck)}
     rows = [run_file(p, ck, styles) for p in sorted(WILD.glob("*.bvh"))]
-    if "--json" in sys.argv:
+    if as_json:
         print(json.dumps(rows, indent=1))
         return
     for r in rows:
@@ -73,7 +72,8 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    import torch
-
-    torch.set_num_threads(1)  # two threads beside other jobs were measured many times slower
-    main()
+    ap = parser(__doc__)
+    ap.add_argument("--json", action="store_true", help="every figure, as JSON")
+    as_json = ap.parse_args().json
+    single_thread()
+    main(as_json)

@@ -10,27 +10,21 @@ torch``, the checkpoint) is not in it. Outputs go to a temporary folder that is 
 """
 from __future__ import annotations
 
-import argparse
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-import torch
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from msxfer import pipeline as P  # noqa: E402
-from msxfer.batch import Job, groups  # noqa: E402
-from msxfer.bvh import read_bvh  # noqa: E402
-from msxfer.bvh.writer import write_bvh  # noqa: E402
-from msxfer.checkpoint import load_checkpoint  # noqa: E402
-
-XIA = Path(__file__).resolve().parents[2] / "shared" / "data" / "xia"
+from common import XIA, parser, single_thread
+from msxfer import pipeline as P
+from msxfer.batch import Job, groups
+from msxfer.bvh import read_bvh
+from msxfer.bvh.writer import write_bvh
+from msxfer.checkpoint import load_checkpoint
 
 
 def measure(style_name: str = "old", limit: int | None = None) -> tuple[dict[str, float], int, int, int]:
     """CPU seconds per stage, files styled, content frames, files refused as implausible."""
-    torch.set_num_threads(1)
+    single_thread()
     ck = load_checkpoint(None)
     style = P.style_from_bank(style_name, ck)
     files = sorted(XIA.rglob("*.bvh"))[:limit]
@@ -72,9 +66,9 @@ def measure(style_name: str = "old", limit: int | None = None) -> tuple[dict[str
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--style", default="old")
-    ap.add_argument("--limit", type=int, default=None)
+    ap = parser(__doc__)
+    ap.add_argument("--style", default="old", help="a named style of the checkpoint")
+    ap.add_argument("--limit", type=int, default=None, help="the first N files only")
     a = ap.parse_args()
     spent, done, frames, refused = measure(a.style, a.limit)
     total = sum(spent.values())

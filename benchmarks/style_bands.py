@@ -20,7 +20,7 @@ worst judge is the figure that counts. Rules:
                   distribution over the clip (skewness, kurtosis and the rest: its standardised
                   quantiles at QUANTILES) moved by per-(style, action) offsets fitted on the training
                   files' quantiles, G times; applied as a monotone map of each channel's values, so
-                  no frame moves in time (AStF's higher moments, issue 14); on a checkpoint with
+                  no frame moves in time (AStF's higher moments); on a checkpoint with
                   no style map (plain AdaIN, an unseen style) the style clip's own quantiles
   nf-...          the same, with no flow (AdaIN on the normalised input features: the baseline)
 
@@ -28,35 +28,20 @@ Offsets are fitted here on the training files proper (never validation or test f
 """
 from __future__ import annotations
 
-import argparse
 from dataclasses import replace
-import sys
 import time
 import warnings
-from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-import importlib  # noqa: E402
-from msxfer.bvh import read_bvh  # noqa: E402
-from msxfer.checkpoint import load_checkpoint  # noqa: E402
-from msxfer.evaluation.baseline import no_flow_checkpoint  # noqa: E402
-from msxfer.evaluation.dataset import load_split  # noqa: E402
-from msxfer.evaluation.panel import build_panel  # noqa: E402
-from msxfer.evaluation.transfers import choose_style_clips  # noqa: E402
-from msxfer.judge import JudgeConfig, judge_path  # noqa: E402
-from msxfer.style_offsets import fit_style_map  # noqa: E402
+from common import panel, parser, single_thread, split_and_checkpoint, style_pairs, training_reader
+from msxfer import pipeline as TR
+from msxfer.evaluation.baseline import no_flow_checkpoint
+from msxfer.style_offsets import fit_style_map
 
-TR = importlib.import_module("msxfer.pipeline")
-FOOT_LOCK = "--no-foot-lock" not in sys.argv
-if not FOOT_LOCK:
-    sys.argv.remove("--no-foot-lock")
-BY_ACTION = "--by-action" in sys.argv
-if BY_ACTION:
-    sys.argv.remove("--by-action")
-ROOT = Path(__file__).resolve().parent.parent
+FOOT_LOCK = True  # --no-foot-lock: False
+BY_ACTION = False  # --by-action: True
 
 
 # ---- band statistics (prototype) ----
@@ -157,30 +142,34 @@ def latent(ck, motion, name):
     return p, z
 
 
+def finish_outputs(ck, p, c, zs, styles, outs, rows) -> None:
+    """Decode the styled latents ``zs`` (one per style of ``styles``) of content ``c`` (prepared ``p``) and
+    finish them as the CLI does (foot lock as asked; unchecked: ``score`` counts the refusals), appended
+    to ``outs``, with ``(c, style)`` to ``rows``."""
+    dec = TR.decode_many(ck, [(zz, p.r, p.x.shape[-1]) for zz in zs])
+    for s, d in zip(styles, dec):
+        outs.append(TR.finish(p, d, ck, FOOT_LOCK, check=False))
+        rows.append((c, s))
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--checkpoint", default=None)
-    ap.add_argument("--data", default=str(ROOT.parent / "shared" / "data" / "xia"))
-    ap.add_argument("--rules", default="checkpoint,bands-3")
+    global FOOT_LOCK, BY_ACTION
+    ap = parser(__doc__, data=True, checkpoint=True, split="validation")
+    ap.add_argument("--rules", default="checkpoint,bands-3", help="comma-separated rules")
     ap.add_argument("--strength", type=float, default=1.0)
-    ap.add_argument("--split", default="validation")
     ap.add_argument("--limit", type=int, default=0, help="every Nth content only (quick looks)")
+    ap.add_argument("--no-foot-lock", action="store_true", help="outputs without the foot lock")
+    ap.add_argument("--by-action", action="store_true", help="the scores per action too")
     args = ap.parse_args()
-    torch.set_num_threads(1)
+    FOOT_LOCK, BY_ACTION = not args.no_foot_lock, args.by_action
+    single_thread()
     warnings.simplefilter("ignore")
     t0 = time.time()
-    ck = load_checkpoint(args.checkpoint)
-    split = load_split(Path(args.data), split=args.split)
+    split, ck = split_and_checkpoint(args.data, args.split, args.checkpoint)
     clips = split.test[::args.limit] if args.limit else split.test
-    train_motions = {}
-
-    def read():
-        if not train_motions:
-            train_motions["m"] = [read_bvh(it.path) for it in split.train]
-        return train_motions["m"]
-    members = build_panel(split, judge_path(ck.path, split.train), JudgeConfig(), read, lambda s: None)
-    pick = choose_style_clips(clips, 0)
-    styles = sorted({c.style for c in clips})
+    read = training_reader(split)
+    members = panel(split, ck, read)
+    pick, styles = style_pairs(clips, 0)
     nf = {}
     print(f"{len(clips)} {args.split} contents x {len(styles)} styles at strength {args.strength:g} "
           f"({time.time() - t0:.0f} s to load)", flush=True)
@@ -264,10 +253,7 @@ def run_rule(rule, ck, clips, split, read, pick, styles, strength):
                     std_t = std_c * (std_t / std_c) ** gain["s"]
                     mean_t = mean_c + gain["m"] * (mean_t - mean_c)
                 zs.append(TR.adain(z[None], mean_t, std_t, strength, channels=TR.style_channel_mask(ck))[0])
-            dec = TR.decode_many(ck, [(zz, p.r, p.x.shape[-1]) for zz in zs])
-            for s, d in zip(styles, dec):
-                outs.append(TR.finish(p, d, ck, FOOT_LOCK, check=False))
-                rows.append((c, s))
+            finish_outputs(ck, p, c, zs, styles, outs, rows)
         return outs, rows
     if rule.startswith("moments"):
         return run_moments(ck, clips, split, read, pick, styles, strength, prepared,
@@ -294,10 +280,7 @@ def run_rule(rule, ck, clips, split, read, pick, styles, strength):
             styled = band_adain(zn[i], sig, mt, st)
             zz = strength * styled + (1 - strength) * zn[i]
             zs.append(torch.as_tensor(zz, dtype=dtype))
-        dec = TR.decode_many(ck, [(zz, p.r, p.x.shape[-1]) for zz in zs])
-        for s, d in zip(styles, dec):
-            outs.append(TR.finish(p, d, ck, FOOT_LOCK, check=False))
-            rows.append((c, s))
+        finish_outputs(ck, p, c, zs, styles, outs, rows)
     return outs, rows
 
 
@@ -369,10 +352,7 @@ def run_residual(ck, clips, split, read, pick, styles, strength, prepared):
             m, sd = split_vector(target)
             zs.append(TR.adain(z[None], torch.as_tensor(m, dtype=dtype), torch.as_tensor(sd, dtype=dtype),
                                strength)[0])
-        dec = TR.decode_many(ck, [(zz, p.r, p.x.shape[-1]) for zz in zs])
-        for s, d in zip(styles, dec):
-            outs.append(TR.finish(p, d, ck, FOOT_LOCK, check=False))
-            rows.append((c, s))
+        finish_outputs(ck, p, c, zs, styles, outs, rows)
     return outs, rows
 
 
@@ -404,10 +384,7 @@ def run_moments(ck, clips, split, read, pick, styles, strength, prepared, gain):
             mean_t, std_t = TR.target_stats(z[None], st, ck)
             zz = TR.adain(shaped[None], mean_t, std_t, 1.0, channels=TR.style_channel_mask(ck))[0]
             zs.append(strength * zz + (1 - strength) * z)
-        dec = TR.decode_many(ck, [(zz, p.r, p.x.shape[-1]) for zz in zs])
-        for s, d in zip(styles, dec):
-            outs.append(TR.finish(p, d, ck, FOOT_LOCK, check=False))
-            rows.append((c, s))
+        finish_outputs(ck, p, c, zs, styles, outs, rows)
     return outs, rows
 
 

@@ -21,34 +21,23 @@ candidates read more typical than a new performance would: this errs upwards.
 """
 from __future__ import annotations
 
-import argparse
-import sys
 import warnings
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from msxfer.bvh import read_bvh  # noqa: E402
-from msxfer.checkpoint import load_checkpoint  # noqa: E402
-from msxfer.evaluation import ceiling  # noqa: E402
-from msxfer.evaluation.dataset import load_split  # noqa: E402
-from msxfer.evaluation.panel import build_panel  # noqa: E402
-from msxfer.judge import JudgeConfig, judge_path  # noqa: E402
-
-ROOT = Path(__file__).resolve().parent.parent
+from common import panel, parser, split_and_checkpoint
+from msxfer.bvh import read_bvh
+from msxfer.evaluation import ceiling
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", default=str(ROOT.parent / "shared" / "data" / "xia"))
-    ap.add_argument("--split", default="validation")
+    ap = parser(__doc__, data=True, split="validation")
     ap.add_argument("--best", type=int, default=0, help="the loosest bound: the best of up to N clips per pair")
     args = ap.parse_args()
     warnings.simplefilter("ignore")
-    ck = load_checkpoint(None)
-    split = load_split(Path(args.data), split=args.split)
-    members = build_panel(split, judge_path(ck.path, split.train), JudgeConfig(), lambda: None, lambda s: None)
+    split, ck = split_and_checkpoint(args.data, args.split)
+    members = panel(split, ck)
     clips = split.test
     if args.best:
         return best_of(split, members, args.best)

@@ -13,41 +13,34 @@ Rules (each at strength 1):
   logistic    ... a = style probabilities of a logistic regression, weighting A
   logistic-action  ... the per-action offsets M, weighted by estimated style and action
               probabilities (what checkpoints use)
-Offsets and estimators are fitted here on the whole training files' latent statistics.
+Offsets and estimators are fitted here on the whole training files' latent statistics. A transfer
+refused as implausible is a miss, as in ``evaluate``.
 """
 from __future__ import annotations
 
-import argparse
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
-import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from msxfer import features as feat  # noqa: E402
-from msxfer.bvh import read_bvh  # noqa: E402
-from msxfer.checkpoint import load_checkpoint  # noqa: E402
-from msxfer.evaluation import transfers as T  # noqa: E402
-from msxfer.evaluation.dataset import load_split  # noqa: E402
-from msxfer.judge import JudgeConfig, judge_path, load_or_train  # noqa: E402
-from msxfer.style_offsets import fit_offsets, fit_style_map, split_vector, stat_vector  # noqa: E402
-from msxfer.pipeline import StyleStats, min_frames, style_from_motions, transfer  # noqa: E402
+from common import parser, single_thread, split_and_checkpoint, style_pairs, training_reader
+from msxfer import features as feat
+from msxfer.bvh import read_bvh
+from msxfer.evaluation import transfers as T
+from msxfer.judge import JudgeConfig, judge_path, load_or_train
+from msxfer.style_offsets import fit_offsets, fit_style_map, split_vector, stat_vector
+from msxfer.pipeline import StyleStats, min_frames, style_from_motions
 
 RULES = ("checkpoint", "plain", "oracle", "cell", "ridge", "logistic", "logistic-action")
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--checkpoint", default=None)
-    ap.add_argument("--data", default=str(Path(__file__).resolve().parents[2] / "shared" / "data" / "xia"))
-    ap.add_argument("--rules", default=",".join(RULES))
+    ap = parser(__doc__, data=True, checkpoint=True)
+    ap.add_argument("--rules", default=",".join(RULES), help="comma-separated rules (default: all)")
     args = ap.parse_args()
-    torch.set_num_threads(1)
+    single_thread()
     t0 = time.time()
-    ck = load_checkpoint(args.checkpoint)
-    split = load_split(Path(args.data))
+    split, ck = split_and_checkpoint(args.data, "test", args.checkpoint)
     names = sorted({it.style for it in split.train})
     contents = sorted({it.content for it in split.train})
     train = []
@@ -71,18 +64,18 @@ def main() -> None:
     ridge = lambda v: (v - f.mean(0)) @ W + A[s_lab].mean(0)  # noqa: E731
     print(f"{len(train)} training files, {time.time() - t0:.0f} s", file=sys.stderr)
 
-    judge, _ = load_or_train(judge_path(ck.path, split.train), split.train, lambda: [read_bvh(it.path) for it in split.train],
+    judge, _ = load_or_train(judge_path(ck.path, split.train), split.train, training_reader(split),
                              JudgeConfig(), lambda m: print(m, file=sys.stderr))
     clips = [c for c in split.test if feat.resample(c.motion, ck.fps).n_frames >= min_frames(ck)]
     stats = T.clip_stats(clips, ck)
-    pick = T.choose_style_clips(clips, 0)
+    pick, styles = style_pairs(clips, 0)
     print(f"checkpoint {ck.path} (step {ck.step}, style map: {'yes' if ck.style_map else 'no'})")
-    print("| rule | style | content kept |\n|---|---|---|")
+    print("| rule | style | content kept | refused |\n|---|---|---|---|")
     for rule in args.rules.split(","):
-        outs, target, label = [], [], []
+        outs, refused, target, label = [], [], [], []
         for i, c in enumerate(clips):
             f_c = stat_vector(stats[i].mean, stats[i].std)
-            for s in sorted({d.style for d in clips}):
+            for s in styles:
                 j = pick[(i, s)]
                 f_s = stat_vector(stats[j].mean, stats[j].std)
                 if rule == "checkpoint":
@@ -105,13 +98,15 @@ def main() -> None:
                     else:
                         raise SystemExit(f"unknown rule {rule!r}; expected one of {', '.join(RULES)}")
                     style = StyleStats(*split_vector(f_c + d), rule)
-                outs.append(transfer(c.motion, style, ck, 1.0, name=c.name))
+                out, no = T.transfer_or_refusal(c.motion, style, ck, 1.0, c.name, True)
+                outs.append(out)
+                refused.append(no)
                 target.append(s)
                 label.append(c.content)
         ps, pc = judge.predict(outs)
-        sa = np.mean([p == t for p, t in zip(ps, target)])
-        ca = np.mean([p == t for p, t in zip(pc, label)])
-        print(f"| {rule} | {sa:.1%} | {ca:.1%} |", flush=True)
+        sa = np.mean([p == t and not no for p, t, no in zip(ps, target, refused)])
+        ca = np.mean([p == t and not no for p, t, no in zip(pc, label, refused)])
+        print(f"| {rule} | {sa:.1%} | {ca:.1%} | {sum(refused)} |", flush=True)
     print(f"({time.time() - t0:.0f} s)", file=sys.stderr)
 
 

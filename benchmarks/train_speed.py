@@ -8,24 +8,22 @@ content clips, 32 positive and 32 style clips of the triplet, and the decoded ou
 """
 from __future__ import annotations
 
-import argparse
 import tempfile
 import time
 from pathlib import Path
 
 import torch
 
+from common import XIA, parser
 from msxfer.data import preprocess
 from msxfer.model.losses import LossWeights
 from msxfer.training import TrainConfig, Trainer
 
-XIA = Path(__file__).resolve().parents[2] / "shared" / "data" / "xia"
-
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--steps", type=int, default=20)
-    ap.add_argument("--threads", type=int, default=0)
+    ap = parser(__doc__)
+    ap.add_argument("--steps", type=int, default=20, help="timed training steps")
+    ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     ap.add_argument("--preset", default="paper", choices=["paper", "msxfer"])
     args = ap.parse_args()
     if args.threads:

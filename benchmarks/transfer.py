@@ -15,8 +15,8 @@ Prints, in one run, each figure next to its baseline measured the same way:
     project's own BVH I/O, and checks that --jobs 1 and 2 write the same bytes.
     Linear scaling start-up included is out of reach by construction: with start-up ``S`` (paid by
     every process, in parallel) and work ``W`` (one process), it is at most ``(S + W) / (2 S + W)``,
-    84% for the 572 files' S = 1.9 s and W = 8.3 s on the project's machine (88% for S = 1.3 s and
-    W = 8 s in the tenth session). So the scaling of the work after start-up is printed too:
+    84% for the 572 files' S = 1.9 s and W = 8.3 s measured on the project's machine (88% for a
+    quicker start-up, S = 1.3 s with W = 8 s). So the scaling of the work after start-up is printed too:
     ``(T1 - S) / (2 (T2 - S))`` with ``S`` the bare ``import torch`` of (1), a lower bound of any
     process's start-up (so the figure errs low), and with ``S`` the time of the ``--jobs 1`` run
     outside its files' own seconds (``--json``): its start-up, the style, the table and the exit.
@@ -26,10 +26,8 @@ concatenating Xia clips in memory and written to a temporary folder, never into 
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
-import resource
 import shutil
 import subprocess
 import sys
@@ -39,14 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-XIA = ROOT.parent / "shared" / "data" / "xia"
-
-
-def xia_files(split: str | None = None) -> list[Path]:
-    rows = [r.split("\t") for r in (XIA / "MANIFEST.tsv").read_text().splitlines()]
-    fi, si = rows[0].index("file"), rows[0].index("aberman_split")
-    return [XIA / r[fi] for r in rows[1:] if split is None or r[si] == split]
+from common import ROOT, XIA, children_cpu, manifest_files, parser
 
 
 def long_take(seconds: float, out: Path) -> Path:
@@ -86,7 +77,7 @@ def timed(cmd: list[str], env: dict, repeat: int, ok=(0,), cpu: list | None = No
     run's output is appended to it."""
     best = float("inf")
     for _ in range(repeat):
-        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        before = children_cpu()
         t0 = time.perf_counter()
         run = subprocess.run(cmd, capture_output=True, env=env, cwd=env.get("PYTHONPATH", ROOT))
         if run.returncode not in ok:
@@ -94,9 +85,8 @@ def timed(cmd: list[str], env: dict, repeat: int, ok=(0,), cpu: list | None = No
         best = min(best, time.perf_counter() - t0)
         if stdout is not None:
             stdout.append(run.stdout.decode())
-        after = resource.getrusage(resource.RUSAGE_CHILDREN)
         if cpu is not None:
-            cpu.append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
+            cpu.append(children_cpu() - before)
     return best
 
 
@@ -157,8 +147,8 @@ def same_bytes(a: Path, b: Path) -> bool:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--checkpoint", default="")
+    ap = parser(__doc__)
+    ap.add_argument("--checkpoint", default="", help="default: the shipped checkpoint")
     ap.add_argument("--skip-long", action="store_true", help="Leave out the 10-minute take.")
     ap.add_argument("--compare", type=Path, default=None, help="Another source tree to time the same way.")
     ap.add_argument("--repeat", type=int, default=3, help="Best of N for the start-up timings.")
@@ -189,7 +179,7 @@ def main() -> None:
         if 600 in costs:
             print(f"    10 min / 1 min cost: {costs[600]['seconds'] / costs[60]['seconds']:.2f}x (target <= 11x); "
                   f"peak {costs[600]['peak_mb']:.0f} MB (target <= 1024)")
-        for name, files in (("all 572 Xia files", xia_files()), ("the 56 Xia test files", xia_files("test"))):
+        for name, files in (("all 572 Xia files", manifest_files()), ("the 56 Xia test files", manifest_files(XIA, "test"))):
             inp, frames = folder(files, tmp / f"in_{len(files)}")
             print(f"(3) folder throughput, {name}, {frames} frames (start-up included)")
             floor = tmp / f"io_{len(files)}"
@@ -227,7 +217,6 @@ def main() -> None:
                 print(f"    {label:>7} scaling 1 -> 2 jobs: {t[1] / t[2]:.2f}x ({100 * t[1] / (2 * t[2]):.0f}% of linear; "
                       f"after start-up {100 * after:.0f}% with S = import torch, {measured}); "
                       f"same bytes with 1 and 2 jobs: {same}")
-
 
 
 if __name__ == "__main__":

@@ -149,7 +149,7 @@ PRESETS = {
     "paper": dict(w_content=3.0, w_style=3.0, w_triplet=0.1, w_recon=4.0, w_quat=1.0, w_critic_style=0.0,
                   w_critic_content=0.0, w_keep=0.0, w_motion=0.0, w_rhythm=0.0, style_channels=0, style_target="clip", separation="paper", silhouette_target=1.0),
     # The paper's losses plus losses on the decoded output (a frozen critic), with AdaIN moving only
-    # the style offsets of the statistics (msxfer.style_offsets); see docs/results.md.
+    # the style offsets of the statistics (msxfer.style_offsets); see docs/results-quality.md.
     "msxfer": dict(w_content=3.0, w_style=3.0, w_triplet=0.1, w_recon=0.0, w_quat=1.0, w_critic_style=1.0,
                    w_critic_content=1.0, w_keep=1.0, w_motion=0.0, w_rhythm=0.0, style_channels=0, style_target="offset", separation="paper", silhouette_target=1.0),
 }
@@ -439,10 +439,10 @@ def preview(files, output, labels, fps, size, overlay, follow, names, every, max
 def skeleton(files, checkpoint, joint_map, as_json):
     """Joint roles, unmapped joints, up axis, units and frame rate of FILES, and whether the
     checkpoint can style them."""
-    from .rig import describe_files
+    from .skeleton_report import describe_files
 
     infos = describe_files([str(f) for f in files], checkpoint, joint_map)
-    from .rig.report import human
+    from .skeleton_report import human
 
     _emit(infos if len(infos) > 1 else infos[0], as_json, "\n".join(human(i) for i in infos))
     if not all(i["can_style"] for i in infos):

@@ -59,7 +59,7 @@ HOLD_TOL = 1e-3
 MAX_HELD = 0.5  # share of the body's joints that may be held before a clip is refused
 # the model's change is smoothed by a Gaussian of this many seconds (one frame at 30 fps), chosen
 # on the validation split: jerk 3.6x the content's rather than 10.5x, worst judge's style 28.1% (28.6% unsmoothed),
-# contents kept 95.3% (91.4%); two frames cost 1.5 points of style (docs/results.md, "Jitter")
+# contents kept 95.3% (91.4%); two frames cost 1.5 points of style (docs/tried.md, "Smoothing the model's change")
 SMOOTH_SECONDS = 1.0 / 30.0
 
 

@@ -19,7 +19,7 @@ in the content's own action:
 At transfer time no label is known: two logistic regressions on ``f`` give a clip's style and action
 probabilities, which weight ``O`` (``StyleMap.target``); a named style is one-hot. The style of the
 content itself gives ``f_target = f_c``: the identity. Training aims AdaIN at the labelled offsets.
-Measured alternatives (docs/results.md): one offset per style, ignoring the action (``A`` only),
+Measured alternatives (docs/tried.md): one offset per style, ignoring the action (``A`` only),
 reached 73% style against 82%; a ridge regression of ``A`` on ``f`` shrinks the offsets (67%).
 """
 from __future__ import annotations

@@ -209,7 +209,7 @@ def test_elbow_hinge_is_aligned_on_a_cmu_conversion(wild_dir, ck):
     rig_plain = checkpoint_rig(m, ck)
     rig_plain.frames_c = dict(rig_plain.frames_c)
     # the turn is about the bone: the mapped arm points where it did without it
-    from msxfer.rig.retarget import _checkpoint_side
+    from msxfer.rig.fit import _checkpoint_side
 
     sk = ck.skeleton
     base = _checkpoint_side(sk.names, np.asarray(sk.parents, np.int64).tobytes(), np.asarray(sk.offsets).tobytes())[2]
@@ -235,7 +235,7 @@ def test_native_check_reads_each_clips_own_up_axis_with_the_skeletons_roles_cach
     is not, even right after the skeleton's roles were cached, and a clip of another rig never is."""
     from msxfer import rotations as rot
     from msxfer.rig import is_native
-    from msxfer.rig.retarget import _rest_roles
+    from msxfer.rig.fit import _rest_roles
 
     _rest_roles.cache_clear()
     assert is_native(walk, ck.skeleton) and is_native(walk, ck.skeleton)
@@ -250,7 +250,7 @@ def test_native_check_reads_each_clips_own_up_axis_with_the_skeletons_roles_cach
 def test_fit_reuses_a_standing_rest_pose_and_keeps_the_files_own_skeleton(walk, ck):
     """A second take of a rig reuses its skeleton's side of the fit (roles, axes, bone frames); the
     rig still holds the file's own skeleton, and maps both takes as a fit from scratch does."""
-    from msxfer.rig.retarget import _standing_rest
+    from msxfer.rig.fit import _standing_rest
 
     m = reexpress(walk, names="mixamo", axes="apose", scale=7.0)
     _standing_rest.cache_clear()
@@ -361,14 +361,14 @@ def test_joints_mapped_local_to_local_agree_with_the_world_mapping(walk, ck, ban
     bone turned, an extra spine joint and a root above the hips (shared chains), and Bandai-Namco
     (a root above the hips, two spine joints for three, forearms given the training twist)."""
     from msxfer import rotations as rot
-    from msxfer.rig import retarget
+    from msxfer.rig import chains, mapping
 
     f = read_bvh(bandai_dir / "dataset-1_bow_active_001.bvh") if opts == "bandai" else reexpress(walk, **opts)
     rng = np.random.default_rng(0)
 
     def mapped():
-        retarget._chain_sources.cache_clear()
-        retarget._PLANS.clear()
+        chains._chain_sources.cache_clear()
+        mapping._PLANS.clear()
         rig = checkpoint_rig(f, ck)
         on = rig.onto(f)
         turn = rot.normalize(np.concatenate([np.ones(on.rotations.shape[:2] + (1,)),
@@ -382,11 +382,11 @@ def test_joints_mapped_local_to_local_agree_with_the_world_mapping(walk, ck, ban
         assert rig.untwist
     rng = np.random.default_rng(0)
     with monkeypatch.context() as m:
-        m.setattr(retarget, "_single", lambda src, n, kind, has_base: [None] * n)
+        m.setattr(chains, "_single", lambda src, n, kind, has_base: [None] * n)
         rig_w, on_w, back_w = mapped()
         assert not len(rig_w._onto_plan()[0]) and not rig_w.paired()
-    retarget._chain_sources.cache_clear()
-    retarget._PLANS.clear()
+    chains._chain_sources.cache_clear()
+    mapping._PLANS.clear()
     same = lambda q, r: np.abs(np.abs(np.sum(q * r, axis=-1)) - 1.0).max()  # noqa: E731
     assert same(on.rotations, on_w.rotations) < 1e-12
     assert same(back.rotations, back_w.rotations) < 1e-12
@@ -397,7 +397,7 @@ def test_a_clip_changed_between_onto_and_back_is_read_afresh(walk, ck):
     """The file's forward kinematics that the fit and ``onto`` leave for ``back`` serve only the
     rotations they are of: a clip changed in place in between is mapped back as with nothing kept
     (``back`` lets them go), and a clip mapped in spans of frames is mapped as in one."""
-    from msxfer.rig import retarget
+    from msxfer.rig import mapping
 
     m = reexpress(walk, names="mixamo", axes="apose", scale=7.0)
     rig = checkpoint_rig(m, ck)
@@ -406,11 +406,11 @@ def test_a_clip_changed_between_onto_and_back_is_read_afresh(walk, ck):
     changed = rig.back(m, on_ck, on_ck)
     assert rig._pose is None
     assert np.array_equal(changed.rotations, rig.back(m, on_ck, on_ck).rotations)
-    spans, retarget.SPAN = retarget.SPAN, 100
+    spans, mapping.SPAN = mapping.SPAN, 100
     try:
         short = rig.onto(m), rig.back(m, on_ck, on_ck)
     finally:
-        retarget.SPAN = spans
+        mapping.SPAN = spans
     assert np.array_equal(short[0].rotations, rig.onto(m).rotations)
     assert np.array_equal(short[1].rotations, changed.rotations)
 

@@ -9,11 +9,12 @@ from __future__ import annotations
 import numpy as np
 
 from .axes import Axes, find_axes
-from .retarget import Rig, fit_rig, is_native
+from .fit import fit_rig, is_native
+from .mapping import Rig
 from .roles import ROLES, RigError, Roles, find_roles, load_joint_map
 
 __all__ = ["Axes", "Rig", "RigError", "Roles", "ROLES", "checkpoint_rig", "find_axes", "find_roles", "fit_rig",
-           "is_native", "load_joint_map", "lock_feet_by_role", "role_lock_job", "body_joints", "rest_roles", "stand_up", "describe_files"]
+           "is_native", "load_joint_map", "lock_feet_by_role", "role_lock_job", "body_joints", "rest_roles", "stand_up"]
 
 
 def checkpoint_rig(motion, ck, joint_map: dict[str, str] | None = None, name: str = "file") -> Rig | None:
@@ -27,14 +28,14 @@ def checkpoint_rig(motion, ck, joint_map: dict[str, str] | None = None, name: st
 def rest_roles(skeleton):
     """``(Roles, Axes)`` of a skeleton read from its rest pose (cached per skeleton), or None when
     its roles cannot be found."""
-    from .retarget import _rest_roles, skeleton_key
+    from .fit import _rest_roles, skeleton_key
 
     return _rest_roles(*skeleton_key(skeleton))
 
 
 def body_joints(skeleton) -> set[int]:
     """The joints of a checkpoint's skeleton that have a role (empty for a skeleton with no roles)."""
-    from .retarget import _checkpoint_side, skeleton_key
+    from .fit import _checkpoint_side, skeleton_key
 
     try:
         roles = _checkpoint_side(*skeleton_key(skeleton))[0]
@@ -69,24 +70,13 @@ def role_lock_job(output, content, rig: Rig):
     return LockJob(output, content, rig.typical_knees(), legs, np.asarray(rig.up), rig.axes.height)
 
 
-def describe_files(paths: list[str], checkpoint=None, joint_map_path=None) -> list[dict]:
-    """``msxfer skeleton``: ``report.describe`` of each BVH file against a checkpoint."""
-    from ..bvh import read_bvh
-    from ..checkpoint import load_checkpoint
-    from .report import describe
-
-    ck = load_checkpoint(checkpoint)
-    joint_map = load_joint_map(joint_map_path) if joint_map_path else None
-    return [describe(read_bvh(p), ck, joint_map, p) for p in paths]
-
-
 def stand_up(motions: list, name: str = "motion") -> list:
     """``motions`` turned so that each one's world up is +Y and scaled so that each is as tall as the
     first humanoid among them (for the preview: a metre-unit Z-up take beside a Xia clip). Motions
     whose roles cannot be found, or already upright at that height, are returned as they are."""
     from .. import rotations as rot
     from .axes import world_axes
-    from .retarget import choose_reference
+    from .fit import choose_reference
 
     out, height = [], None
     for m in motions:

@@ -1,0 +1,218 @@
+"""Fitting a ``Rig``: which pose a file's bone frames are read in, the file's and the checkpoint's
+sides of the fit (cached per skeleton), and whether a file is on the checkpoint's own skeleton."""
+from __future__ import annotations
+
+import functools
+from dataclasses import replace
+
+import numpy as np
+
+from .. import planar as pq
+from .. import rotations as rot
+from ..motion import Motion, Skeleton, forward_kinematics
+from .axes import Axes, axes_step, find_axes, leg_joints, legs_step, rest_positions, world_axes
+from .frames import bone_frames, reference_pose
+from .mapping import Rig, _rest_turns
+from .roles import SIDES, RigError, Roles, find_roles
+from .twist import align_hinges, untwist_forearms
+from .world import _ancestry, _world_positions, world_by_joint
+
+
+def is_native(motion: Motion, ck_sk: Skeleton, degrees: float = 1.0) -> bool:
+    """On the checkpoint's own skeleton: same joints and hierarchy, every bone pointing the same
+    way at rest (lengths may differ) and +Y up, so the model reads the file as it is."""
+    sk = motion.skeleton
+    if not sk.same_topology(ck_sk) or not _same_bones(sk, ck_sk, degrees):
+        return False
+    found = _rest_roles(*skeleton_key(sk))
+    if found is None:  # a checkpoint trained on a skeleton with no roles: its own files as they are
+        return True
+    up, _ = world_axes(motion, *found)
+    return bool(up[1] == 1.0)
+
+
+@functools.lru_cache(maxsize=64)
+def _rest_roles(names: tuple[str, ...], parents: bytes, offsets: bytes) -> tuple[Roles, Axes] | None:
+    """Roles and rest-pose axes of a skeleton (names, hierarchy and offsets only), or None when it
+    has no roles: computed once per skeleton, as a folder of one rig's takes asks again and again."""
+    sk = _from_key(names, parents, offsets)
+    try:
+        roles = find_roles(sk)
+    except RigError:
+        return None
+    return roles, find_axes(roles, None, check_upright=False)
+
+
+def _same_bones(sk: Skeleton, ck_sk: Skeleton, degrees: float) -> bool:
+    a, b = sk.offsets, ck_sk.offsets
+    na, nb = np.linalg.norm(a, axis=1), np.linalg.norm(b, axis=1)
+    both = (na > 1e-9) & (nb > 1e-9)
+    if np.any((na > 1e-9) != (nb > 1e-9)):
+        return False
+    cos = np.sum(a[both] * b[both], axis=1) / (na[both] * nb[both])
+    return bool(np.all(cos >= np.cos(np.radians(degrees))))
+
+
+def choose_reference(motion: Motion, roles: Roles, name: str, check_upright: bool
+                     ) -> tuple[np.ndarray, np.ndarray, Axes, str]:
+    """The pose the file's bone frames are read in: its rest pose if it stands, else its first
+    frame that stands (Bandai-Namco's rest pose has every bone along one axis; a take, or a styled
+    output, may start mid-stride with a leg swung far back). Returns that pose's world rotations
+    ``(J, 4)`` and positions ``(J, 3)``, its axes, and which pose it is."""
+    try:
+        g, p = reference_pose(motion, None)
+        return g, p, find_axes(roles, p, name, check_upright), "rest pose"
+    except RigError:
+        if motion.n_frames == 0:
+            raise
+        k = _first_standing_frame(motion, roles, name, check_upright)
+        if k is None:
+            find_axes(roles, None, name, check_upright)  # the rest pose's error is the clearer one
+            raise
+        g, p = reference_pose(motion, k)
+        return g, p, find_axes(roles, p, name, check_upright), "first frame" if k == 0 else f"frame {k}"
+
+
+SCAN_FRAMES = 512  # frames tried, evenly spread, for one that stands
+
+
+def _first_standing_frame(motion: Motion, roles: Roles, name: str, check_upright: bool) -> int | None:
+    """The first frame (of ``SCAN_FRAMES`` spread over the clip, frame 0 first) in which the body
+    stands as ``find_axes`` asks, or None."""
+    j = roles.joints
+    joints = sorted({j["hips"], j["head"]} | {j[f"{s}_{r}"] for s in SIDES for r in ("upper_leg", "foot")})
+    step = max(1, motion.n_frames // SCAN_FRAMES)
+    frames = np.arange(0, motion.n_frames, step)
+    p = forward_kinematics(motion.copy(rotations=motion.rotations[frames], translations=motion.translations[frames]),
+                           joints)[1]
+    for i, k in enumerate(frames):
+        try:
+            find_axes(roles, p[i], name, check_upright)
+            return int(k)
+        except RigError:
+            continue
+    return None
+
+
+def skeleton_key(sk: Skeleton) -> tuple[tuple[str, ...], bytes, bytes]:
+    """A hashable key of what roles and axes depend on: names, hierarchy and rest offsets."""
+    return sk.names, np.asarray(sk.parents, np.int64).tobytes(), np.asarray(sk.offsets, np.float64).tobytes()
+
+
+def _from_key(names: tuple[str, ...], parents: bytes, offsets: bytes) -> Skeleton:
+    """The skeleton of a ``skeleton_key`` (no channels: roles and axes do not read them)."""
+    return Skeleton(names, np.frombuffer(parents, dtype=np.int64).copy(),
+                    np.frombuffer(offsets, dtype=np.float64).reshape(-1, 3).copy(), tuple(() for _ in names))
+
+
+@functools.lru_cache(maxsize=8)
+def _checkpoint_side(names: tuple[str, ...], parents: bytes, offsets: bytes) -> tuple[Roles, Axes, dict]:
+    """Roles, axes and rest bone frames of a checkpoint's skeleton (computed once per skeleton)."""
+    sk = _from_key(names, parents, offsets)
+    roles = find_roles(sk, None, "the checkpoint's skeleton")
+    axes = find_axes(roles, None, "the checkpoint's skeleton")
+    return roles, axes, bone_frames(roles, rest_positions(sk), axes.left, axes.forward)
+
+
+def _file_frames(motion: Motion, roles: Roles, name: str, check_upright: bool
+                 ) -> tuple[Roles, Axes, dict[int, np.ndarray], str]:
+    """The file's side of the fit that its skeleton and reference pose fix: roles, axes, per chain
+    joint its bone frame in joint coordinates, and which pose (``choose_reference``)."""
+    g, p, axes, ref = choose_reference(motion, roles, name, check_upright)
+    phi_f = bone_frames(roles, p, axes.body_left, axes.body_forward)
+    joints = list(phi_f)  # one product for all (the same bits as one per joint)
+    q = rot.multiply(rot.conjugate(g[joints]), np.stack([phi_f[j] for j in joints]))
+    return roles, axes, dict(zip(joints, q)), ref
+
+
+@functools.lru_cache(maxsize=64)
+def _standing_rest(names: tuple[str, ...], parents: bytes, offsets: bytes
+                   ) -> tuple[Roles, Axes, dict[int, np.ndarray]] | None:
+    """``_file_frames`` of a skeleton (no joint map) whose rest pose stands, which depends on the
+    skeleton alone: computed once per skeleton, as a folder of one rig's takes asks again and
+    again (the roles' skeleton is the key's, with no channels: the fit puts the file's own in).
+    None when its roles cannot be found or its rest pose does not stand: the fit then reads the
+    file as it is, to name it in its error or to read the first frame."""
+    sk = _from_key(names, parents, offsets)
+    try:
+        roles, axes, frames_f, ref = _file_frames(Motion(sk, np.zeros((0, sk.n_joints, 4)), np.zeros((0, sk.n_joints, 3)),
+                                                         1.0), find_roles(sk), "file", True)
+    except RigError:
+        return None
+    for q in frames_f.values():
+        q.flags.writeable = False  # shared by every rig of this skeleton
+    return (roles, axes, frames_f) if ref == "rest pose" else None
+
+
+@functools.lru_cache(maxsize=64)
+def _axes_turn(ck_frame: bytes, left: bytes, up: bytes) -> np.ndarray:
+    """``u (4,)``, turning the file's axes (world ``left`` and ``up``, ``(3,)`` as bytes) into the
+    checkpoint's (its axes' ``frame()``, ``(3, 3)``): snapped axes, so a few turns serve every
+    file (read-only)."""
+    left, up = np.frombuffer(left), np.frombuffer(up)
+    u = rot.from_matrix(np.frombuffer(ck_frame).reshape(3, 3) @ np.stack([left, up, np.cross(left, up)], axis=1).T)
+    u.flags.writeable = False
+    return u
+
+
+def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: dict[str, str] | None = None,
+            name: str = "file") -> Rig:
+    """The mapping of ``motion``'s skeleton onto ``ck_skeleton``; ``fill (Jc, 4)`` the local
+    rotations of checkpoint joints the file lacks (its training mean). ``RigError`` when the
+    file's roles cannot be found; a joint map skips the check that the body stands."""
+    ck_roles, ck_axes, frames_c = _checkpoint_side(*skeleton_key(ck_skeleton))
+    standing = None if joint_map else _standing_rest(*skeleton_key(motion.skeleton))
+    if standing is not None:
+        roles, axes, frames_f = standing
+        roles, frames_f, ref = replace(roles, skeleton=motion.skeleton), dict(frames_f), "rest pose"
+    else:
+        roles = find_roles(motion.skeleton, joint_map, name)
+        roles, axes, frames_f, ref = _file_frames(motion, roles, name, check_upright=not joint_map)
+    # the frames ``world_axes`` reads tell how the elbows bend and twist too; the legs' forward
+    # kinematics is kept for ``onto`` (``_file_world``), which reads the hips and upper legs
+    frames = slice(None, None, axes_step(motion.n_frames))
+    q = motion.rotations[frames]
+    chain = _ancestry(motion.skeleton.parents, leg_joints(roles))
+    world = world_by_joint(q, motion.skeleton.parents, chain)
+    k = legs_step(len(q))
+    legs = _world_positions(world[..., ::k], motion.translations[frames][::k], motion.skeleton.parents,
+                            leg_joints(roles))
+    up, left = world_axes(motion, roles, axes, legs)
+    u = _axes_turn(ck_axes.frame().tobytes(), np.asarray(left, float).tobytes(), np.asarray(up, float).tobytes())
+    fill = rot.normalize(np.asarray(fill, dtype=float))
+    rig = Rig(roles, ck_roles, axes, ck_axes, u, ck_axes.leg / axes.leg, frames_f, dict(frames_c), fill, ref, up,
+              ck_skeleton, _pose=(q.copy(), world, chain))
+    local = forearm_locals(rig, q)
+    if align_hinges(rig, local):  # the arms' checkpoint frames turned: the forearms read anew
+        local = forearm_locals(rig, q)
+    untwist_forearms(rig, local)
+    return rig
+
+
+def forearm_locals(rig: Rig, rotations: np.ndarray) -> np.ndarray:
+    """``(2, T, 4)``: the left and right checkpoint forearms' local rotations as ``onto`` gives them
+    (before ``untwist``), from the file's local ``rotations (T, J, 4)``: where the forearm and its
+    upper arm each take one file joint, the forearm's and its parent's, the constants' product
+    with the file forearm's local rotation (``Rig._onto_plan``); else the upper arm's target
+    inverted times the forearm's (``Rig.posed`` of the arms alone), normalised as ``_locals`` does.
+    The fit reads only these, so it maps the arms alone, not the whole body (twice). A forearm's
+    parent is its upper arm chain's last joint: chains are unbroken paths and both are required
+    roles. Read afresh after ``align_hinges`` turns the arms' ``frames_c``."""
+    fore = [rig.ck_roles.joints[f"{side}_forearm"] for side in SIDES]
+    ups = [int(rig.ck_skeleton.parents[c]) for c in fore]
+    plan_c, plan_f, plan_turns, _, _ = rig._onto_plan()
+    at = {int(c): i for i, c in enumerate(plan_c)}
+    direct = [k for k, c in enumerate(fore) if c in at]
+    out = [None, None]
+    if direct:
+        rows = [at[fore[k]] for k in direct]
+        local = plan_turns[rows] @ rotations[:, plan_f[rows]].transpose(1, 2, 0)  # (n, 4, T)
+        for i, k in enumerate(direct):
+            out[k] = pq.interleaved(pq.normalize(local[i]))
+    for k in set(range(len(SIDES))) - set(direct):
+        c, p = fore[k], ups[k]
+        cols, posed = rig.posed(rotations, (f"{SIDES[k]}_upper_arm", f"{SIDES[k]}_forearm"))
+        at = {int(j): i for i, j in enumerate(cols)}
+        t = pq.transform(_rest_turns(rig.frames_c, [p, c]), pq.pick(posed, [at[p], at[c]]))
+        out[k] = pq.interleaved(pq.normalize(pq.multiply(pq.conjugate(t[:, 0]), t[:, 1])))
+    return np.stack(out)

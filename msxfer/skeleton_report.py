@@ -1,0 +1,52 @@
+"""``msxfer skeleton``: what msxfer reads in each file's skeleton (``rig.report``) and whether a
+checkpoint can style it (``pipeline.prepare`` accepts it), with the joints it would hold."""
+from __future__ import annotations
+
+from .bvh import read_bvh
+from .checkpoint import load_checkpoint
+from .pipeline import TransferError, prepare
+from .rig import RigError, load_joint_map
+from .rig.report import describe as describe_skeleton
+
+
+def describe(motion, ck, joint_map: dict[str, str] | None = None, name: str = "file") -> dict:
+    """``rig.report.describe`` of ``motion`` against checkpoint ``ck``, and whether ``pipeline.prepare``
+    accepts it (``can_style``, ``reason``), with the checkpoint joints it would hold at their training
+    values (``held``)."""
+    info = describe_skeleton(motion, ck.skeleton, joint_map, name)
+    if not info["humanoid"]:
+        return info
+    try:
+        held = [ck.skeleton.names[j] for j in prepare(motion, ck, name, joint_map).held]
+    except (TransferError, RigError) as e:
+        return info | dict(can_style=False, held=[], reason=" ".join(str(e).split()))
+    how = "on the checkpoint's own skeleton" if info["native"] else "mapped onto the checkpoint's skeleton by role"
+    return info | dict(can_style=True, held=held, reason=how)
+
+
+def describe_files(paths: list[str], checkpoint=None, joint_map_path=None) -> list[dict]:
+    """``describe`` of each BVH file of ``paths`` against a checkpoint (default: the shipped one)."""
+    ck = load_checkpoint(checkpoint)
+    joint_map = load_joint_map(joint_map_path) if joint_map_path else None
+    return [describe(read_bvh(p), ck, joint_map, p) for p in paths]
+
+
+def human(info: dict) -> str:
+    """Lines for a terminal."""
+    head = f"{info['file']}: {info['joints']} joints, {info['frames']} frames at {info['fps']:g} fps"
+    if not info["humanoid"]:
+        return f"{head}\n  cannot style: {info['reason']}"
+    roles = ", ".join(f"{r}={j}" for r, j in info["roles"].items())
+    unmapped = info["unmapped"]
+    more = f" (+{len(unmapped) - 12} more)" if len(unmapped) > 12 else ""
+    return "\n".join([head, f"  roles: {roles}",
+                      f"  unmapped: {', '.join(unmapped[:12]) + more if unmapped else 'none'}",
+                      f"  up {info['up']}, height {info['height']:g} "
+                      f"({info['units']}), frames read in {_pose(info['reference'])}",
+                      f"  held at training values: {', '.join(info['held']) or 'none'}",
+                      f"  {'can' if info['can_style'] else 'cannot'} style: {info['reason']}"])
+
+
+def _pose(reference: str) -> str:
+    """``"rest pose"`` -> ``"the rest pose"``, ``"frame 12"`` -> ``"frame 12"``."""
+    return reference if reference.startswith("frame ") else f"the {reference}"
