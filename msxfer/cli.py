@@ -399,6 +399,23 @@ def styles(checkpoint, as_json):
     _print_styles(_load(checkpoint), as_json)
 
 
+@main.command("blender-addon", epilog=_examples(
+    "msxfer blender-addon -o msxfer_blender.zip   # Blender: Preferences > Get Extensions > Install from Disk"))
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="Zip to write, for Blender's Install from Disk (docs/blender.md).")
+@click.option("--force", is_flag=True, help="Overwrite an existing output file.")
+@click.option("--json", "as_json", is_flag=True, help="Machine-readable summary on stdout.")
+@friendly
+def blender_addon(output, force, as_json):
+    """Write the Blender add-on (Blender 4.2+) that styles an armature's action, as a zip."""
+    from .blender.package import write_addon_zip
+
+    if output.exists() and not force:
+        raise click.ClickException(f"{output}: already exists (use --force to overwrite)")
+    info = write_addon_zip(output)
+    _emit(info, as_json, f"{output}: Blender add-on msxfer_blender {info['version']} ({len(info['files'])} files)")
+
+
 @main.command()
 @click.argument("files", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
