@@ -13,7 +13,12 @@ and speed). Every judge of ``evaluate``'s panel
 (trained on the training files, or reused from its cache) scores both; the worst is the figure. A
 transfer refused as implausible is a miss for every judge, as in ``evaluate``.
 
-    python benchmarks/rig_foreign.py [--every K] [--checkpoint CKPT] [--split test]
+With ``--random N`` the foreign versions are N seeded random rigs instead (``msxfer.rig.random_rig``:
+any rest pose, joint axes, names, units, up axis, channel orders, inserted twist joints, removed
+fingers and toes), seed s for the contents and s + 1000 for the style clips; each rig is scored beside
+the native clips.
+
+    python benchmarks/rig_foreign.py [--every K] [--checkpoint CKPT] [--split test] [--random N]
     (K: every K-th content, default 1)
 """
 from __future__ import annotations
@@ -25,45 +30,63 @@ import numpy as np
 from common import MIXAMO_CM, XIA, panel, parser, single_thread, split_and_checkpoint, style_pairs
 from msxfer.evaluation.transfers import transfer_or_refusal
 from msxfer.rig import checkpoint_rig
+from msxfer.rig.random_rig import random_rig
 from msxfer.rig.reexpress import reexpress
-from msxfer.pipeline import style_from_motions
+from msxfer.pipeline import TransferError, prepare, style_from_motions
 
 CONTENT_AS = MIXAMO_CM
 STYLE_AS = dict(names="biped", up="Z", scale=2.54)
 
 
-def run(every: int = 1, checkpoint: str | None = None, which: str = "test") -> dict:
+def _rigs(seeds: list[int] | None) -> dict:
+    """Per foreign version its name and how it writes a content and a style clip."""
+    if not seeds:
+        return {"foreign": (lambda m: reexpress(m, **CONTENT_AS), lambda m: reexpress(m, **STYLE_AS))}
+    return {f"rig {s}": ((lambda m, s=s: random_rig(m, s)[0]), (lambda m, s=s: random_rig(m, s + 1000)[0]))
+            for s in seeds}
+
+
+def run(every: int = 1, checkpoint: str | None = None, which: str = "test", seeds: list[int] | None = None) -> dict:
     split, ck = split_and_checkpoint(XIA, which, checkpoint)
     members = panel(split, ck, log=print)
     clips = split.test
     pick, styles = style_pairs(clips)
-    stats = {"native": {}, "foreign": {}}
-    outs = {"native": [], "foreign": [], "native-read": []}
-    refused = {"native": [], "foreign": []}  # refused as implausible: a miss for every judge
-    rows, seconds = [], {"native": 0.0, "foreign": 0.0}
+    rigs = _rigs(seeds)
+    kinds = ["native", *rigs]
+    stats = {k: {} for k in kinds}
+    outs = {k: [] for k in kinds} | {"native-read": []}
+    refused = {k: [] for k in kinds}  # refused as implausible: a miss for every judge
+    rows, seconds = [], dict.fromkeys(kinds, 0.0)
+    held = {k: [] for k in kinds}
     for i, clip in enumerate(clips[::every]):
         i *= every
-        foreign = reexpress(clip.motion, **CONTENT_AS)
-        rig = checkpoint_rig(foreign, ck)
+        versions = {k: as_content(clip.motion) for k, (as_content, _) in rigs.items()}
+        mapped = {k: checkpoint_rig(f, ck) for k, f in versions.items()}
+        for k, f in (("native", clip.motion), *versions.items()):
+            try:
+                held[k].append(len(prepare(f, ck, clip.name).held))
+            except TransferError:  # refused as mostly held: every joint it could style is held
+                held[k].append(len(ck.skeleton.names))
+        rig = next(iter(mapped.values()))
         for s in styles:
             j = pick[(i, s)]
-            for kind, content, style_motion in (("native", clip.motion, clips[j].motion),
-                                                ("foreign", foreign, None)):
+            for kind, content in (("native", clip.motion), *versions.items()):
                 if j not in stats[kind]:
-                    m = clips[j].motion if kind == "native" else reexpress(clips[j].motion, **STYLE_AS)
+                    m = clips[j].motion if kind == "native" else rigs[kind][1](clips[j].motion)
                     stats[kind][j] = style_from_motions([(m, clips[j].name)], ck)
                 t0 = time.perf_counter()
                 out, no = transfer_or_refusal(content, stats[kind][j], ck, 1.0, clip.name, True)
                 seconds[kind] += time.perf_counter() - t0
                 refused[kind].append(no)
-                outs[kind].append(out if kind == "native" else rig.onto(out))
-                if kind == "native":
+                outs[kind].append(out if kind == "native" else mapped[kind].onto(out))
+                if kind == "native" and not seeds:
                     outs["native-read"].append(_as_read_back(out, rig))
             rows.append((clip.style, s, clip.content))
-    result = {"transfers": len(rows), "judges": [m.name for m in members],
-              "refused_by_one_only": int(sum(a != b for a, b in zip(refused["native"], refused["foreign"])))}
+    result = {"transfers": len(rows), "judges": [m.name for m in members], "kinds": kinds,
+              "refused_by_one_only": {k: int(sum(a != b for a, b in zip(refused["native"], refused[k]))) for k in rigs},
+              "held": {k: (float(np.mean(v)), int(np.max(v))) for k, v in held.items()}}
     refused["native-read"] = refused["native"]
-    for kind in ("native", "foreign", "native-read"):
+    for kind in kinds + ([] if seeds else ["native-read"]):
         per = {}
         for m in members:
             pred_s, pred_c = m.judge.predict(outs[kind])
@@ -87,19 +110,23 @@ def _as_read_back(out, rig):
 if __name__ == "__main__":
     ap = parser(__doc__, checkpoint=True, split="test")
     ap.add_argument("--every", type=int, default=1, help="every K-th content only")
+    ap.add_argument("--random", type=int, default=0, help="N seeded random rigs instead of the fixed one")
     args = ap.parse_args()
     single_thread()
-    r = run(args.every, args.checkpoint, args.split)
+    r = run(args.every, args.checkpoint, args.split, list(range(args.random)) or None)
     print(f"{r['transfers']} transfers at strength 1, style / content kept per judge of the panel")
-    for kind in ("native", "foreign", "native-read"):
+    for kind in r["kinds"] + (["native-read"] if "native-read" in r else []):
         x = r[kind]
         cells = " | ".join(f"{n} {100 * v['style']:.1f}% / {100 * v['content']:.1f}%" for n, v in x["judges"].items())
+        extra = f" | held per content {r['held'][kind][0]:.2f} (max {r['held'][kind][1]})" if kind in r["held"] else ""
         print(f"{kind:11s} worst {100 * x['style']:.1f}% / {100 * x['content']:.1f}% | {cells} | "
-              f"refused {x['refused']} | {x['seconds_per_transfer']:.3f} s per transfer")
-    print(f"transfers refused as implausible in one version and not the other: {r['refused_by_one_only']}")
-    gaps = [max(abs(r["native"]["judges"][n][k] - r["foreign"]["judges"][n][k]) for k in ("style", "content"))
-            for n in r["judges"]]
-    print(f"largest native - foreign difference of any judge: {100 * max(gaps):.1f} points")
-    gaps = [max(abs(r["native-read"]["judges"][n][k] - r["foreign"]["judges"][n][k]) for k in ("style", "content"))
-            for n in r["judges"]]
-    print(f"largest difference of any judge, native read as the foreign is: {100 * max(gaps):.1f} points")
+              f"refused {x['refused']}{extra} | {x['seconds_per_transfer']:.3f} s per transfer")
+    for kind in r["kinds"][1:]:
+        gaps = [max(abs(r["native"]["judges"][n][k] - r[kind]["judges"][n][k]) for k in ("style", "content"))
+                for n in r["judges"]]
+        print(f"{kind}: largest native - foreign difference of any judge {100 * max(gaps):.1f} points; "
+              f"refused in one version only {r['refused_by_one_only'][kind]}")
+    if "native-read" in r:
+        gaps = [max(abs(r["native-read"]["judges"][n][k] - r["foreign"]["judges"][n][k]) for k in ("style", "content"))
+                for n in r["judges"]]
+        print(f"largest difference of any judge, native read as the foreign is: {100 * max(gaps):.1f} points")

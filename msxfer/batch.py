@@ -13,7 +13,7 @@ import os
 import sys
 import time
 import warnings
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from .bvh import BvhError, read_bvh, write_bvh
@@ -36,6 +36,7 @@ class Result:
     seconds: float = 0.0
     error: str = ""
     warning: str = ""
+    held: list[str] = field(default_factory=list)  # joints kept as the content's own (``pipeline.held_joints``)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -232,7 +233,8 @@ def _run_group(group: list[Job], setup: tuple | None = None) -> list[Result]:
     its warnings stay with its own result, and its seconds are its own: its reading, preparing,
     finishing and writing, and its share of each pass over the group (they add up to the group's
     time). A worker's task carries its ``setup`` (``_configure``)."""
-    from .pipeline import TransferError, implausible_many, lock_outputs, prepare, styled, stylize, warn_unlocked
+    from .pipeline import (TransferError, held_joints, implausible_many, lock_outputs, prepare, styled, stylize,
+                           warn_unlocked)
 
     if setup is not None:
         _configure(setup)
@@ -294,12 +296,13 @@ def _run_group(group: list[Job], setup: tuple | None = None) -> list[Result]:
     if finished:
         shared([f[0] for f in finished], t0)
     for (k, job, item, out, caught), wrong in zip(finished, verdicts):
-        results[k] = _failed(job, spent[k], wrong) if wrong is not None else _write_one(job, out, caught, spent[k])
+        results[k] = _failed(job, spent[k], wrong) if wrong is not None else _write_one(job, out, caught, spent[k],
+                                                                                     held_joints(item, ck))
     return [results[k] for k in range(len(group))]
 
 
-def _write_one(job: Job, out, caught: list, spent: float) -> Result:
-    """Write one output; its result's seconds are ``spent`` and the writing's."""
+def _write_one(job: Job, out, caught: list, spent: float, held: list[str]) -> Result:
+    """Write one output; its result's seconds are ``spent`` and the writing's, ``held`` its held joints."""
     t0 = time.time()
     try:
         Path(job.output).parent.mkdir(parents=True, exist_ok=True)
@@ -307,7 +310,8 @@ def _write_one(job: Job, out, caught: list, spent: float) -> Result:
     except (BvhError, OSError, ValueError) as e:
         return _failed(job, spent + time.time() - t0, e)
     note = " ".join(str(w.message) for w in caught)
-    return Result(job.input, job.output, "done", out.n_frames, round(spent + time.time() - t0, 3), warning=note)
+    return Result(job.input, job.output, "done", out.n_frames, round(spent + time.time() - t0, 3), warning=note,
+                  held=held)
 
 
 def run_jobs(jobs: list[Job], ck, stats, strength: float, workers: int = 1,

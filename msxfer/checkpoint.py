@@ -23,6 +23,7 @@ from .fileio import atomic_path
 from .model import FlowConfig, MPFN
 from .motion import Skeleton
 from .rig.fill import RoleFill
+from .rig.motion_frames import frames_from_payload, frames_to_payload
 from .style_offsets import StyleMap
 
 FORMAT = "msxfer-checkpoint"
@@ -104,6 +105,9 @@ class Checkpoint:
     path: str = ""
     style_map: StyleMap | None = None  # style offsets (msxfer preset); None: plain AdaIN (the paper)
     fill: RoleFill | None = None  # the roleless joints' channels, predicted from the body for every file (``rig.fill``)
+    # joint -> (2, 4): its bone frame read from the training clips' joint positions (``rig.motion_frames``);
+    # None in a checkpoint trained on rotations as the files had them
+    motion_frames: dict[int, np.ndarray] | None = None
 
 
 def to_payload(ck: Checkpoint) -> dict:
@@ -120,6 +124,7 @@ def to_payload(ck: Checkpoint) -> dict:
         "step": int(ck.step), "data_fingerprint": ck.fingerprint, "extra": ck.extra,
         "style_map": ck.style_map.to_payload() if ck.style_map is not None else None,
         "fill": ck.fill.to_payload() if ck.fill is not None else None,
+        "motion_frames": frames_to_payload(ck.motion_frames),
     }
 
 
@@ -167,8 +172,12 @@ def from_payload(p: dict, path: str = "") -> Checkpoint:
         fill = RoleFill.from_payload(p["fill"]) if p.get("fill") else None
     except (KeyError, TypeError, ValueError, AttributeError):
         raise CheckpointError(f"{path}: its fill of the roleless joints is not in the form this msxfer reads") from None
+    try:
+        frames = frames_from_payload(p.get("motion_frames"))
+    except (KeyError, TypeError, ValueError):
+        raise CheckpointError(f"{path}: its motion frames are not in the form this msxfer reads") from None
     return Checkpoint(model, cfg, Normaliser.from_dict(p["x_norm"]), Normaliser.from_dict(p["r_norm"]),
                       skeleton_from_dict(p["skeleton"]), p["fps"], p["window"], p["trajectory_joint"],
                       list(p["style_names"]), bank, p.get("train_config", {}), p.get("step", 0),
                       p.get("data_fingerprint", ""), p.get("extra", {}), path,
-                      style_map, fill)
+                      style_map, fill, frames)

@@ -121,18 +121,21 @@ def main(debug: bool) -> None:
               "default: the folder's MANIFEST.tsv, else '{style}_{content}_...'.")
 @click.option("--split-column", default=None, help="Manifest column with train/test (default: split or aberman_split).")
 @click.option("--test-fraction", default=0.1, show_default=True, help="Test share when no split column exists.")
+@click.option("--reading", type=click.Choice(["rest", "motion"]), default="rest", show_default=True,
+              help="How files are read onto the skeleton: by their rest pose, or from joint positions "
+                   "(motion frames, the same on any rig; measured to cost style, see docs/tried.md).")
 @click.option("--force", is_flag=True, help="Overwrite an existing output file.")
 @click.option("--json", "as_json", is_flag=True, help="Machine-readable summary on stdout.")
 @friendly
 def preprocess(data_dirs, output, fps, window, stride, holdout_style, holdout_content, pattern, split_column,
-               test_fraction, force, as_json):
+               test_fraction, reading, force, as_json):
     """Turn labelled BVH folders into a clip dataset for training."""
     from .data import TEST, TRAIN, VALIDATION, preprocess as run
 
     if output.exists() and not force:
         raise click.ClickException(f"{output}: already exists (use --force to overwrite)")
     ds = run(list(data_dirs), fps, window, stride, tuple(holdout_style), pattern, split_column, test_fraction,
-             holdout_contents=tuple(holdout_content))
+             holdout_contents=tuple(holdout_content), reading=reading)
     ds.save(output)
     summary = dict(output=str(output), files=len(ds.files), clips=len(ds.x),
                    train_clips=int((ds.split == TRAIN).sum()), test_clips=int((ds.split == TEST).sum()),

@@ -229,17 +229,25 @@ def pad_reflect(motion: Motion, length: int) -> Motion:
 def preprocess(data_dirs: list[Path], fps: float = 30.0, window: int = 32, stride: int = 8,
                holdout_styles: tuple[str, ...] = (), pattern: str | None = None,
                split_column: str | None = None, test_fraction: float = 0.1, seed: int = 0,
-               progress: bool = True, holdout_contents: tuple[str, ...] = ()) -> ClipDataset:
+               progress: bool = True, holdout_contents: tuple[str, ...] = (), reading: str = "rest") -> ClipDataset:
     """Turn labelled BVH folders into a ``ClipDataset`` (normaliser fitted on the training split).
 
     ``holdout_styles`` / ``holdout_contents``: training files of these styles or actions are kept
     out of training (split HELDOUT), so a checkpoint can be measured on a style or an action it
-    never saw; validation and test files stay what they are."""
+    never saw; validation and test files stay what they are. ``reading`` "motion": the clips read
+    by motion frames (``read_by_motion``), and the checkpoint trained on them reads every file so."""
     items = [it for d in data_dirs for it in label_files(Path(d), pattern, split_column)]
     motions = []
     for it in tqdm(items, desc="reading", unit="file", disable=not progress, file=sys.stderr):
-        motions.append(feat.resample(read_bvh(it.path), fps))
+        motions.append(read_bvh(it.path))
     skeleton = _check_skeletons(motions, items)
+    splits = assign_splits(items, test_fraction, seed)
+    training = [sp == "train" and it.style not in holdout_styles and it.content not in holdout_contents
+                for it, sp in zip(items, splits)]
+    frames = None
+    if reading == "motion":
+        motions, frames = read_by_motion(motions, training, [str(it.path) for it in items])
+    motions = [feat.resample(m, fps) for m in motions]
     tj = feat.trajectory_joint(skeleton)
     styles = sorted({it.style for it in items})
     unknown = sorted(set(holdout_styles) - set(styles))
@@ -251,7 +259,6 @@ def preprocess(data_dirs: list[Path], fps: float = 30.0, window: int = 32, strid
     if unknown:
         raise DataError(f"--holdout-content {', '.join(unknown)}: not an action of this data "
                         f"(actions: {', '.join(contents) or 'none labelled'})")
-    splits = assign_splits(items, test_fraction, seed)
     cols = {k: [] for k in ("x", "r", "style", "content", "clip_file", "split")}
     skipped = []
     for k, (it, m, sp) in enumerate(zip(items, motions, splits)):
@@ -280,13 +287,52 @@ def preprocess(data_dirs: list[Path], fps: float = 30.0, window: int = 32, strid
     meta = dict(fps=fps, window=window, stride=stride, tj=tj, pad_short="reflect", holdout_styles=list(holdout_styles),
                 holdout_contents=list(holdout_contents), skipped_short=skipped,
                 fingerprint=_fingerprint(items, fps, window, stride, holdout_styles, "validation split 1",
+                                         *(("motion frames 1",) if frames is not None else ()),
                                          *(("contents",) + tuple(holdout_contents) if holdout_contents else ())),
                 validation_files=[it.path.name for it, sp in zip(items, splits) if sp == "validation"],
-                sources=[str(Path(d)) for d in data_dirs])
+                sources=[str(Path(d)) for d in data_dirs], motion_frames=_frames_payload(frames))
     return ClipDataset(**arr, files=[str(it.path) for it in items], style_names=styles,
                        content_names=contents, skeleton=skeleton, meta=meta,
                        x_norm=feat.Normaliser.fit(arr["x"][train]),
                        r_norm=feat.Normaliser.fit(arr["r"][train]))
+
+
+def read_by_motion(motions: list[Motion], training: list[bool], names: list[str]
+                   ) -> tuple[list[Motion], dict[int, np.ndarray] | None]:
+    """The clips as a transfer reads them: the skeleton's motion frames fitted on the ``training``
+    clips (``rig.motion_frames``), then every clip mapped onto its own skeleton by them, as
+    ``transfer`` maps every file. A skeleton without joint roles, or one the rig cannot read (a
+    rest pose that does not stand, as Bandai-Namco's), is read as it is (None): its checkpoint then
+    reads files by their rest pose."""
+    from .rig import RigError, find_roles, fit_rig
+    from .rig.motion_frames import fit_checkpoint_frames
+
+    sk = motions[0].skeleton
+    try:
+        roles = find_roles(sk)
+    except RigError:
+        return motions, None
+    frames = fit_checkpoint_frames([m for m, t in zip(motions, training) if t] or motions, roles)
+    fill = _mean_rotations([m for m, t in zip(motions, training) if t] or motions)
+    try:
+        out = [fit_rig(m, sk, fill, None, name, frames).onto(m) if m.n_frames else m for m, name in zip(motions, names)]
+    except RigError:
+        return motions, None
+    return out, frames
+
+
+def _frames_payload(frames):
+    from .rig.motion_frames import frames_to_payload
+
+    return frames_to_payload(frames)
+
+
+def _mean_rotations(motions: list[Motion]) -> np.ndarray:
+    """``(J, 4)``: each joint's mean local rotation over ``motions`` (signs aligned, normalised)."""
+    q = np.concatenate([m.rotations for m in motions], axis=0)
+    q = q * np.where(np.sum(q * q[:1], axis=-1, keepdims=True) < 0, -1.0, 1.0)
+    mean = q.mean(axis=0)
+    return mean / np.maximum(np.linalg.norm(mean, axis=-1, keepdims=True), 1e-12)
 
 
 def _fingerprint(items: list[Labelled], *params) -> str:

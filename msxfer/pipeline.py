@@ -131,6 +131,17 @@ def prepare(motion: Motion, ck: Checkpoint, name: str, joint_map: dict[str, str]
                     h, m, held, rig, original)
 
 
+def held_joints(item: Prepared, ck: Checkpoint) -> list[str]:
+    """The file's joints that keep the content's own motion because the model holds the checkpoint
+    joints they read (``item.held``), by the file's own names, in the file's order. The joints with
+    no role (fingers) keep theirs always and are not listed (``msxfer skeleton`` calls them unmapped)."""
+    if item.rig is None:
+        return [ck.skeleton.names[j] for j in item.held]
+    held = {int(j) for j in item.held}
+    back_from = item.rig._sources()[1]
+    return [item.original.skeleton.names[f] for f in sorted(back_from) if back_from[f] in held]
+
+
 def onto_checkpoint(motion: Motion, ck: Checkpoint, name: str = "content", joint_map: dict[str, str] | None = None
                     ) -> tuple[Motion, Rig | None]:
     """``motion`` on the checkpoint's skeleton (itself when it is already there) and the mapping

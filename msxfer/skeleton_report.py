@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from .bvh import read_bvh
 from .checkpoint import load_checkpoint
-from .pipeline import TransferError, prepare
+from .pipeline import TransferError, held_joints, prepare
 from .rig import RigError, load_joint_map
 from .rig.report import describe as describe_skeleton
 
@@ -16,10 +16,16 @@ def describe(motion, ck, joint_map: dict[str, str] | None = None, name: str = "f
     info = describe_skeleton(motion, ck.skeleton, joint_map, name)
     if not info["humanoid"]:
         return info
+    if ck.motion_frames is not None:  # every chain is read from the motion; the rest pose gives only the axes
+        info["reference"] = "motion"
     try:
-        held = [ck.skeleton.names[j] for j in prepare(motion, ck, name, joint_map).held]
+        item = prepare(motion, ck, name, joint_map)
     except (TransferError, RigError) as e:
         return info | dict(can_style=False, held=[], reason=" ".join(str(e).split()))
+    held = held_joints(item, ck)
+    if item.rig is not None and item.rig.overruled:  # the geometry moved a role the names gave
+        info |= dict(roles=item.rig.roles.named(), unmapped=item.rig.roles.unmapped(),
+                     overruled={r: {"name": a, "geometry": b} for r, (a, b) in item.rig.overruled.items()})
     how = "on the checkpoint's own skeleton" if info["native"] else "mapped onto the checkpoint's skeleton by role"
     return info | dict(can_style=True, held=held, reason=how)
 
@@ -39,7 +45,9 @@ def human(info: dict) -> str:
     roles = ", ".join(f"{r}={j}" for r, j in info["roles"].items())
     unmapped = info["unmapped"]
     more = f" (+{len(unmapped) - 12} more)" if len(unmapped) > 12 else ""
-    return "\n".join([head, f"  roles: {roles}",
+    overruled = "".join(f"\n  overruled by the geometry: {r} is {o['geometry']}, not {o['name']}"
+                        for r, o in info.get("overruled", {}).items())
+    return "\n".join([head, f"  roles: {roles}{overruled}",
                       f"  unmapped: {', '.join(unmapped[:12]) + more if unmapped else 'none'}",
                       f"  up {info['up']}, height {info['height']:g} "
                       f"({info['units']}), frames read in {_pose(info['reference'])}",
@@ -48,5 +56,8 @@ def human(info: dict) -> str:
 
 
 def _pose(reference: str) -> str:
-    """``"rest pose"`` -> ``"the rest pose"``, ``"frame 12"`` -> ``"frame 12"``."""
+    """``"rest pose"`` -> ``"the rest pose"``, ``"frame 12"`` -> ``"frame 12"``, ``"motion"`` ->
+    ``"the motion (joint positions)"``."""
+    if reference == "motion":
+        return "the motion (joint positions)"
     return reference if reference.startswith("frame ") else f"the {reference}"

@@ -18,6 +18,7 @@ import torch
 import torch.distributed as dist
 
 from .checkpoint import Checkpoint, save_checkpoint
+from .rig.motion_frames import frames_from_payload
 from .data import TRAIN, ClipDataset
 from .model import FlowConfig, MPFN
 from .model.adain import style_stats
@@ -351,7 +352,7 @@ def make_checkpoint(model: MPFN, ds: ClipDataset, train_config: dict, step: int,
                       {"holdout_styles": ds.meta.get("holdout_styles", []),
                        "holdout_contents": ds.meta.get("holdout_contents", []), "style_channels": int(style_channels),
                        "hold_roleless": bool(train_config.get("hold_roleless", False))},
-                      style_map=style_map, fill=fill)
+                      style_map=style_map, fill=fill, motion_frames=frames_from_payload(ds.meta.get("motion_frames")))
 
 
 @torch.no_grad()

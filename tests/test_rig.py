@@ -356,8 +356,8 @@ def test_joints_mapped_local_to_local_agree_with_the_world_mapping(walk, ck, ban
     """``onto`` and ``back`` map a joint paired one to one, with its parent paired to its parent, by its
     local rotation between constants (``Rig._onto_plan``), and a joint paired alone by the inverse of
     ``onto``'s constants on its world rotation (``Rig.paired``); the others by world rotations and
-    the model's change. The shortcuts are the same mapping: with every source read as slerped (so no
-    joint is paired), the same clips give the same rotations to rounding. Cases: one to one, every
+    the model's change. The shortcuts are the same mapping: with no source read as one joint alone (so
+    no joint is paired), the same clips give the same rotations to rounding. Cases: one to one, every
     bone turned, an extra spine joint and a root above the hips (shared chains), and Bandai-Namco
     (a root above the hips, two spine joints for three, forearms given the training twist)."""
     from msxfer import rotations as rot
@@ -382,7 +382,7 @@ def test_joints_mapped_local_to_local_agree_with_the_world_mapping(walk, ck, ban
         assert rig.untwist
     rng = np.random.default_rng(0)
     with monkeypatch.context() as m:
-        m.setattr(chains, "_single", lambda src, n, kind, has_base: [None] * n)
+        m.setattr(chains, "_one", lambda joints, k: None)
         rig_w, on_w, back_w = mapped()
         assert not len(rig_w._onto_plan()[0]) and not rig_w.paired()
     chains._chain_sources.cache_clear()

@@ -106,12 +106,28 @@ def test_root_translations_are_the_contents(transferred):
         assert np.abs(again.root_positions - m.root_positions).max() < 1e-5, p.name
 
 
+def _facing_error(a, b, rig) -> float:
+    """Largest angle (radians) between the headings ``Rig.facing`` reads in ``a`` and ``b``."""
+    dot = np.abs(np.sum(rig.facing(a) * rig.facing(b), axis=-1))
+    return float(2 * np.arccos(np.clip(dot, 0.0, 1.0)).max())
+
+
 def test_trajectory_heading_is_the_contents(transferred, ck):
-    worst = {p.name: _yaw_error(out, m, ck.tj) for p, m, out, _ in transferred}
-    bad = {k: v for k, v in worst.items() if v > 1e-6}
+    """The output's heading is the content's, exactly, as the checkpoint reads its own hips (for a file
+    read through a rig: every file, with motion frames). The yaw of the hips' own world rotation,
+    which depends on the file's joint axes, stays within 0.05 radians (3 degrees)."""
+    from msxfer.rig import checkpoint_rig
+
+    rigs = {p.name: checkpoint_rig(m, ck) for p, m, _, _ in transferred}
+    exact = {p.name: _yaw_error(out, m, ck.tj) if rigs[p.name] is None else _facing_error(out, m, rigs[p.name])
+             for p, m, out, _ in transferred}
+    bad = {k: v for k, v in exact.items() if v > 1e-6}
     assert not bad, f"heading differs (radians): {dict(list(bad.items())[:5])}"
+    raw = {p.name: _yaw_error(out, m, ck.tj) for p, m, out, _ in transferred}
+    assert max(raw.values()) < 0.05, max(raw.items(), key=lambda kv: kv[1])
     for p, m, _, path in transferred[:5]:
-        assert _yaw_error(read_bvh(path), m, ck.tj) < 1e-5
+        rig = rigs[p.name]
+        assert (_yaw_error(read_bvh(path), m, ck.tj) if rig is None else _facing_error(read_bvh(path), m, rig)) < 1e-5
 
 
 def test_no_nan_and_unit_quaternions(transferred):

@@ -1,8 +1,9 @@
 """Any humanoid skeleton: joint roles, up axis and units, retargeting onto a checkpoint's skeleton.
 
-``checkpoint_rig(motion, ck)`` is the one entry point the pipeline uses: None for a file already on
-the checkpoint's skeleton (it goes through as it is), else a ``Rig`` whose ``onto`` and ``back``
-wrap the model.
+``checkpoint_rig(motion, ck)`` is the one entry point the pipeline uses: a ``Rig`` whose ``onto``
+and ``back`` wrap the model. A checkpoint with motion frames (``motion_frames``) reads every file
+by them, its own skeleton's too, so the same movement on any rig gives the model the same input;
+with an older checkpoint a file already on its skeleton goes through as it is (None).
 """
 from __future__ import annotations
 
@@ -20,9 +21,10 @@ __all__ = ["Axes", "Rig", "RigError", "Roles", "ROLES", "checkpoint_rig", "find_
 def checkpoint_rig(motion, ck, joint_map: dict[str, str] | None = None, name: str = "file") -> Rig | None:
     """The mapping of ``motion``'s skeleton onto checkpoint ``ck``'s, or None when it is the
     checkpoint's own (and no joint map is given). Raises ``RigError`` for a skeleton it cannot map."""
-    if joint_map is None and is_native(motion, ck.skeleton):
+    frames = getattr(ck, "motion_frames", None)
+    if frames is None and joint_map is None and is_native(motion, ck.skeleton):
         return None
-    return fit_rig(motion, ck.skeleton, ck.x_norm.mean.reshape(-1, 4), joint_map, name)
+    return fit_rig(motion, ck.skeleton, ck.x_norm.mean.reshape(-1, 4), joint_map, name, frames)
 
 
 def rest_roles(skeleton):

@@ -50,6 +50,26 @@ class Axes:
         return "unknown"
 
 
+# a standing body's height over its bones' length from the ankle to the head joint (thigh, shin and
+# the path from the hips to the head): the head above its joint and the ankle above the floor
+# (1.065 on the Xia skeleton, CMU's proportions)
+STANDING = 1.065
+
+
+def bone_height(roles: Roles, leg: float) -> float:
+    """The standing height of a body from its bone lengths alone, ``leg`` (``Axes.leg``) and the
+    path of rest offsets from the hips to the head, times ``STANDING``: the same for any rest pose
+    and joint axes, where a rest pose's own height is not (a crouching or bent rest, bones along
+    one axis). A skeleton without a head joint reads the path to the top of its torso
+    (``Roles.top``)."""
+    sk = roles.skeleton
+    j, torso = roles.top(), 0.0
+    while j != roles.joints["hips"] and j >= 0:
+        torso += float(np.linalg.norm(sk.offsets[j]))
+        j = int(sk.parents[j])
+    return STANDING * (leg + torso)
+
+
 def axis_name(v: np.ndarray) -> str:
     k = int(np.argmax(np.abs(v)))
     return AXIS_NAMES[k + (3 if v[k] < 0 else 0)]
@@ -82,12 +102,13 @@ def find_axes(roles: Roles, pos: np.ndarray | None = None, name: str = "file", c
     side = p[j["left_upper_leg"]] - p[j["right_upper_leg"]]
     side = side - (side @ up) * up
     left = _snap(side) if np.linalg.norm(side) > 1e-9 else _snap(np.cross(up, [0.0, 0.0, 1.0]) + 1e-3)
-    spine = p[j["head"]] - p[j["hips"]]
+    top = roles.top()  # the head, or the top of the torso where there is none
+    spine = p[top] - p[j["hips"]]
     tilt = _angle(spine, up)
     if check_upright and tilt > MAX_SPINE_TILT:
         names = roles.skeleton.names
         raise RigError(f"{name}: not a humanoid skeleton msxfer can map: its spine ({names[j['hips']]} to "
-                       f"{names[j['head']]}) is {tilt:.0f} degrees from up (its legs point {axis_name(-up)}), "
+                       f"{names[top]}) is {tilt:.0f} degrees from up (its legs point {axis_name(-up)}), "
                        f"so it does not stand on two legs; {HOW_TO_MAP}")
     heights = p @ up
     leg = float(np.mean([np.linalg.norm(p[j[f"{s}_lower_leg"]] - p[j[f"{s}_upper_leg"]])

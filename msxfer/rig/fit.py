@@ -10,12 +10,18 @@ import numpy as np
 from .. import planar as pq
 from .. import rotations as rot
 from ..motion import Motion, Skeleton, forward_kinematics
-from .axes import Axes, axes_step, find_axes, leg_joints, legs_step, rest_positions, world_axes
-from .frames import bone_frames, reference_pose
+from .confirm import confirm_roles
+from .axes import Axes, axes_step, bone_height, find_axes, leg_joints, legs_step, rest_positions, world_axes
+from .frames import bone_frames, limb_order, reference_pose
 from .mapping import Rig, _rest_turns
-from .roles import SIDES, RigError, Roles, find_roles
+from .motion_frames import BODY, HINGE, clip_frames
+from .roles import CHAINS, SIDES, RigError, Roles, find_roles
 from .twist import align_hinges, untwist_forearms
 from .world import _ancestry, _world_positions, world_by_joint
+
+_IDENT = np.array([1.0, 0.0, 0.0, 0.0])
+_TORSO = ("hips", "spine", "neck", "head")  # the chains whose motion reading needs the shoulders' line
+_ENDS = ("head",) + tuple(f"{s}_{r}" for s in SIDES for r in ("hand", "toe"))  # the limbs' own ends
 
 
 def is_native(motion: Motion, ck_sk: Skeleton, degrees: float = 1.0) -> bool:
@@ -80,7 +86,7 @@ def _first_standing_frame(motion: Motion, roles: Roles, name: str, check_upright
     """The first frame (of ``SCAN_FRAMES`` spread over the clip, frame 0 first) in which the body
     stands as ``find_axes`` asks, or None."""
     j = roles.joints
-    joints = sorted({j["hips"], j["head"]} | {j[f"{s}_{r}"] for s in SIDES for r in ("upper_leg", "foot")})
+    joints = sorted({j["hips"], roles.top()} | {j[f"{s}_{r}"] for s in SIDES for r in ("upper_leg", "foot")})
     step = max(1, motion.n_frames // SCAN_FRAMES)
     frames = np.arange(0, motion.n_frames, step)
     p = forward_kinematics(motion.copy(rotations=motion.rotations[frames], translations=motion.translations[frames]),
@@ -115,14 +121,15 @@ def _checkpoint_side(names: tuple[str, ...], parents: bytes, offsets: bytes) -> 
 
 
 def _file_frames(motion: Motion, roles: Roles, name: str, check_upright: bool
-                 ) -> tuple[Roles, Axes, dict[int, np.ndarray], str]:
+                 ) -> tuple[Roles, Axes, dict[int, np.ndarray], str, np.ndarray]:
     """The file's side of the fit that its skeleton and reference pose fix: roles, axes, per chain
-    joint its bone frame in joint coordinates, and which pose (``choose_reference``)."""
+    joint its bone frame in joint coordinates, which pose (``choose_reference``) and that pose's
+    world rotations ``(J, 4)``."""
     g, p, axes, ref = choose_reference(motion, roles, name, check_upright)
     phi_f = bone_frames(roles, p, axes.body_left, axes.body_forward)
     joints = list(phi_f)  # one product for all (the same bits as one per joint)
     q = rot.multiply(rot.conjugate(g[joints]), np.stack([phi_f[j] for j in joints]))
-    return roles, axes, dict(zip(joints, q)), ref
+    return roles, axes, dict(zip(joints, q)), ref, g
 
 
 @functools.lru_cache(maxsize=64)
@@ -135,8 +142,8 @@ def _standing_rest(names: tuple[str, ...], parents: bytes, offsets: bytes
     file as it is, to name it in its error or to read the first frame."""
     sk = _from_key(names, parents, offsets)
     try:
-        roles, axes, frames_f, ref = _file_frames(Motion(sk, np.zeros((0, sk.n_joints, 4)), np.zeros((0, sk.n_joints, 3)),
-                                                         1.0), find_roles(sk), "file", True)
+        empty = Motion(sk, np.zeros((0, sk.n_joints, 4)), np.zeros((0, sk.n_joints, 3)), 1.0)
+        roles, axes, frames_f, ref, _ = _file_frames(empty, find_roles(sk), "file", True)
     except RigError:
         return None
     for q in frames_f.values():
@@ -156,18 +163,27 @@ def _axes_turn(ck_frame: bytes, left: bytes, up: bytes) -> np.ndarray:
 
 
 def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: dict[str, str] | None = None,
-            name: str = "file") -> Rig:
+            name: str = "file", ck_frames: dict[int, np.ndarray] | None = None) -> Rig:
     """The mapping of ``motion``'s skeleton onto ``ck_skeleton``; ``fill (Jc, 4)`` the local
     rotations of checkpoint joints the file lacks (its training mean). ``RigError`` when the
-    file's roles cannot be found; a joint map skips the check that the body stands."""
+    file's roles cannot be found; a joint map skips the check that the body stands.
+
+    ``ck_frames``: the checkpoint's motion frames (``motion_frames``; checkpoint joint -> ``(2, 4)``,
+    its hinge and body readings), when it has them: then every chain both skeletons hold is read by
+    the file's own motion frames (joint positions only), not by its rest pose."""
     ck_roles, ck_axes, frames_c = _checkpoint_side(*skeleton_key(ck_skeleton))
     standing = None if joint_map else _standing_rest(*skeleton_key(motion.skeleton))
     if standing is not None:
         roles, axes, frames_f = standing
-        roles, frames_f, ref = replace(roles, skeleton=motion.skeleton), dict(frames_f), "rest pose"
+        roles, frames_f, ref, g_ref = replace(roles, skeleton=motion.skeleton), dict(frames_f), "rest pose", None
     else:
         roles = find_roles(motion.skeleton, joint_map, name)
-        roles, axes, frames_f, ref = _file_frames(motion, roles, name, check_upright=not joint_map)
+        roles, axes, frames_f, ref, g_ref = _file_frames(motion, roles, name, check_upright=not joint_map)
+    overruled = {}
+    if motion.n_frames:  # the motion's geometry confirms the roles the names gave
+        confirmed, overruled = confirm_roles(motion, roles, joint_map, name)
+        if overruled:
+            roles, axes, frames_f, ref, g_ref = _file_frames(motion, confirmed, name, check_upright=not joint_map)
     # the frames ``world_axes`` reads tell how the elbows bend and twist too; the legs' forward
     # kinematics is kept for ``onto`` (``_file_world``), which reads the hips and upper legs
     frames = slice(None, None, axes_step(motion.n_frames))
@@ -180,13 +196,72 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
     up, left = world_axes(motion, roles, axes, legs)
     u = _axes_turn(ck_axes.frame().tobytes(), np.asarray(left, float).tobytes(), np.asarray(up, float).tobytes())
     fill = rot.normalize(np.asarray(fill, dtype=float))
-    rig = Rig(roles, ck_roles, axes, ck_axes, u, ck_axes.leg / axes.leg, frames_f, dict(frames_c), fill, ref, up,
-              ck_skeleton, _pose=(q.copy(), world, chain))
+    frames_c = dict(frames_c)
+    if ck_frames is not None and motion.n_frames:  # and the body's size from its bones, not its rest pose
+        ref = _read_by_motion(motion, roles, ck_roles, ck_frames, frames_f, frames_c)
+        axes = replace(axes, height=bone_height(roles, axes.leg))
+    _end_frames(roles, ck_roles, g_ref, frames_f, frames_c)
+    rig = Rig(roles, ck_roles, axes, ck_axes, u, ck_axes.leg / axes.leg, frames_f, frames_c, fill, ref, up,
+              ck_skeleton, overruled=overruled, _pose=(q.copy(), world, chain))
+    if not all(f"{s}_{r}" in ck_roles.joints for s in SIDES for r in ("upper_arm", "forearm", "hand")):
+        return rig  # a checkpoint trained on a skeleton without arms or hands: no elbow to read
     local = forearm_locals(rig, q)
-    if align_hinges(rig, local):  # the arms' checkpoint frames turned: the forearms read anew
+    if ck_frames is None and align_hinges(rig, local):  # the arms' checkpoint frames turned: read anew
         local = forearm_locals(rig, q)
     untwist_forearms(rig, local)
     return rig
+
+
+def _read_by_motion(motion: Motion, roles: Roles, ck_roles: Roles, ck_frames: dict[int, np.ndarray],
+                    frames_f: dict[int, np.ndarray], frames_c: dict[int, np.ndarray]) -> str:
+    """``frames_f`` and ``frames_c`` of every chain both skeletons hold, and both sides of it have
+    motion frames for, replaced in place by the motion frames: the file's from its own clip, the
+    checkpoint's stored reading, the hinge reading where the clip bends that limb enough to tell
+    its hinge, else the body reading on both sides. Returns how the frames were read. A file
+    without both arms keeps the rest pose's reading of its torso: the motion reads the torso's
+    left by the shoulders' line, which the file has not."""
+    mine, told = clip_frames(motion, roles)
+    armless = not all(f"{s}_upper_arm" in roles.joints for s in SIDES)
+    for chain, _, _, _ in CHAINS:
+        f_joints, c_joints = roles.chains[chain], ck_roles.chains[chain]
+        if not f_joints or not c_joints or not all(j in mine for j in f_joints) \
+                or not all(c in ck_frames for c in c_joints) or (armless and chain in _TORSO):
+            continue
+        k = HINGE if told[f_joints[0]] else BODY
+        frames_f.update({j: mine[j][k] for j in f_joints})
+        frames_c.update({c: ck_frames[c][k] for c in c_joints})
+    return "motion"
+
+
+
+def _end_frames(roles: Roles, ck_roles: Roles, g_ref: np.ndarray | None, frames_f: dict[int, np.ndarray],
+                frames_c: dict[int, np.ndarray]) -> None:
+    """``frames_f`` of the file joints that end their limb where the checkpoint's joint of that
+    role goes on (a foot with no toe, a forearm with no hand, a chest with nothing above it),
+    replaced in place. No bone of its own tells such a joint's frame (``bone_frames`` and
+    ``motion_frames`` give it the frame of the bone before it), so it is given the one that sits
+    to the joint before it as the checkpoint's does at rest, in the file's reference pose (world
+    rotations ``g_ref (J, 4)``, None for the rest pose): a foot as flat, a forearm as straight, as
+    the rest poses hold them. A foot read as its shin would point the checkpoint's down the shin."""
+    sk_f, sk_c = roles.skeleton, ck_roles.skeleton
+    after_f, after_c = limb_order(roles), limb_order(ck_roles)
+    rest_f = None
+    for chain, _, _, _ in CHAINS:
+        f_joints, c_joints = roles.chains[chain], ck_roles.chains[chain]
+        if chain in _ENDS or not f_joints or not c_joints:
+            continue
+        j, c = f_joints[-1], c_joints[-1]
+        p, cp = int(sk_f.parents[j]), int(sk_c.parents[c])
+        if not after_c[c] or p not in frames_f or cp not in frames_c:
+            continue
+        if after_f[j]:  # a joint after it along its limb, unless all at its place (as ``bone_frames`` reads it)
+            rest_f = rest_positions(sk_f) if rest_f is None else rest_f
+            tiny = 1e-6 * (float(np.ptp(rest_f, axis=0).max()) or 1.0)
+            if any(np.linalg.norm(rest_f[k] - rest_f[j]) > tiny for k in after_f[j]):
+                continue
+        to_parent = _IDENT if g_ref is None else rot.multiply(rot.conjugate(g_ref[j]), g_ref[p])
+        rel = rot.multiply(rot.conjugate(frames_c[cp]), frames_c[c])
+        frames_f[j] = rot.normalize(rot.multiply(rot.multiply(to_parent, frames_f[p]), rel))
 
 
 def forearm_locals(rig: Rig, rotations: np.ndarray) -> np.ndarray:
@@ -196,20 +271,26 @@ def forearm_locals(rig: Rig, rotations: np.ndarray) -> np.ndarray:
     with the file forearm's local rotation (``Rig._onto_plan``); else the upper arm's target
     inverted times the forearm's (``Rig.posed`` of the arms alone), normalised as ``_locals`` does.
     The fit reads only these, so it maps the arms alone, not the whole body (twice). A forearm's
-    parent is its upper arm chain's last joint: chains are unbroken paths and both are required
-    roles. Read afresh after ``align_hinges`` turns the arms' ``frames_c``."""
+    parent is its upper arm chain's last joint: chains are unbroken paths. An arm the file lacks
+    (its upper arm or forearm) reads as the training mean (``fill``), which ``align_hinges`` and
+    ``untwist_forearms`` leave as it is. Read afresh after ``align_hinges`` turns the arms' ``frames_c``."""
     fore = [rig.ck_roles.joints[f"{side}_forearm"] for side in SIDES]
     ups = [int(rig.ck_skeleton.parents[c]) for c in fore]
     plan_c, plan_f, plan_turns, _, _ = rig._onto_plan()
     at = {int(c): i for i, c in enumerate(plan_c)}
     direct = [k for k, c in enumerate(fore) if c in at]
     out = [None, None]
+    for k, side in enumerate(SIDES):
+        if not (rig.roles.chains[f"{side}_upper_arm"] and rig.roles.chains[f"{side}_forearm"]):
+            out[k] = np.tile(rig.fill[fore[k]], (len(rotations), 1))
     if direct:
         rows = [at[fore[k]] for k in direct]
         local = plan_turns[rows] @ rotations[:, plan_f[rows]].transpose(1, 2, 0)  # (n, 4, T)
         for i, k in enumerate(direct):
             out[k] = pq.interleaved(pq.normalize(local[i]))
     for k in set(range(len(SIDES))) - set(direct):
+        if out[k] is not None:
+            continue
         c, p = fore[k], ups[k]
         cols, posed = rig.posed(rotations, (f"{SIDES[k]}_upper_arm", f"{SIDES[k]}_forearm"))
         at = {int(j): i for i, j in enumerate(cols)}

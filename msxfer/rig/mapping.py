@@ -22,7 +22,7 @@ from .. import planar as pq
 from .. import rotations as rot
 from ..motion import Motion, Skeleton, forward_kinematics
 from .axes import Axes
-from .chains import _along, _base, _chain_sources
+from .chains import _along, _base, _chain_sources, chain_arcs, chain_picks
 from .roles import CHAINS, SIDES, Roles
 from .twist import twist_about
 from .world import _ancestry, _below, _locals, _positions, _read_only, world_by_joint
@@ -59,11 +59,13 @@ class Rig:
     up: np.ndarray  # (3,) the file's world up axis (``axes.world_axes``)
     ck_skeleton: Skeleton
     untwist: tuple[int, ...] = ()  # checkpoint joints given the training data's twist (``untwist_forearms``)
+    overruled: dict = field(default_factory=dict)  # role -> (joint its name gave, joint the geometry gives)
     _pose: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
     _paired: tuple[tuple[int, ...], dict[int, int]] | None = field(default=None, repr=False, compare=False)
     _plan: tuple | None = field(default=None, repr=False, compare=False)
     _from: tuple[dict, dict] | None = field(default=None, repr=False, compare=False)
     _key: tuple | None = field(default=None, repr=False, compare=False)
+    _pick: dict | None = field(default=None, repr=False, compare=False)
 
     @property
     def skeleton(self) -> Skeleton:
@@ -137,7 +139,12 @@ class Rig:
             direct.append(c), files.append(f)
         turns = _local_turns(self, direct, files)
         write = sorted(set(onto_from) - set(direct))
-        need = set(write) | {int(sk_c.parents[c]) for c in write}
+        need = set(write)
+        for c in write:  # and the joint each hangs from: past the joints the file lacks (filled), the first it has
+            p = int(sk_c.parents[c])
+            while p >= 0 and p not in onto_from:
+                p = int(sk_c.parents[p])
+            need.add(p)
         chains = tuple(chain for chain, _ in self._pairs() if need & set(self.ck_roles.chains[chain]))
         plan = (np.array(direct, dtype=np.int64), np.array(files, dtype=np.int64), turns, chains,
                 np.array(write, dtype=np.int64))
@@ -186,7 +193,7 @@ class Rig:
         for chain, kind in pairs:
             c_joints, f_joints = self.ck_roles.chains[chain], self.roles.chains[chain]
             cols += c_joints
-            frames += _along(f_joints, values, _base(self.roles, chain, values), len(c_joints), kind)
+            frames += _along(f_joints, values, _base(self.roles, chain, values), self._picks()[chain][0])
         return np.array(cols, dtype=np.int64), np.stack(frames, axis=1)
 
     def _pairs(self, chains: tuple[str, ...] | None = None) -> list[tuple[str, str]]:
@@ -250,9 +257,23 @@ class Rig:
         They depend on the two skeletons' chains alone: computed once per pair (``_chain_sources``)."""
         if self._from is None:
             chains = lambda roles: tuple((c, roles.chains[c]) for c, *_ in CHAINS)  # noqa: E731
-            self._key = (chains(self.ck_roles), chains(self.roles), np.asarray(self.skeleton.parents, np.int64).tobytes())
+            picks = tuple((c, onto, back) for c, (onto, back) in self._picks().items())
+            self._key = (chains(self.ck_roles), chains(self.roles), picks)
             self._from = _chain_sources(*self._key)
         return self._from
+
+    def _picks(self) -> dict[str, tuple[tuple[int, ...], tuple[int, ...]]]:
+        """Per chain both skeletons hold, which file joint each checkpoint joint reads (``onto``)
+        and which checkpoint joint each file joint reads (``back``): ``chains.chain_picks`` by where
+        the joints sit along the chain."""
+        if self._pick is None:
+            out = {}
+            for chain, kind in self._pairs():
+                c, f = self.ck_roles.chains[chain], self.roles.chains[chain]
+                ac, af = chain_arcs(self.ck_skeleton.offsets, c), chain_arcs(self.skeleton.offsets, f)
+                out[chain] = (chain_picks(af, ac, kind), chain_picks(ac, af, kind))
+            self._pick = out
+        return self._pick
 
     def back(self, content: Motion, ck_in: Motion, ck_out: Motion) -> Motion:
         """``content`` with the change from ``ck_in`` (``onto(content)``) to ``ck_out`` (both on the
@@ -309,7 +330,21 @@ class Rig:
                 moved = pq.multiply(np.stack([rest[f] for f in rest_f], axis=1), pq.pick(world[..., span], rest_f))
                 new.update({f: moved[:, k] for k, f in enumerate(rest_f)})
             self._changed_locals(new, world[..., span], out[span], others)
-        return content.copy(rotations=out)
+        return self._with_heading_of(content, content.copy(rotations=out))
+
+    def _with_heading_of(self, content: Motion, out: Motion) -> Motion:
+        """``out`` with its heading (``facing``: its hips read as the checkpoint reads its own) set to
+        ``content``'s, exactly: the change of the hips, applied to the file's own hips, turns that
+        heading by a little (1e-3 radians) where the file's axes are not the checkpoint's."""
+        hips = self.roles.joints["hips"]
+        turn = rot.multiply(self.facing(content), rot.conjugate(self.facing(out)))
+        parent = int(self.skeleton.parents[hips])
+        q = out.rotations.copy()
+        if parent >= 0:  # the joints above the hips keep their rotations: their world is the content's
+            w_p = forward_kinematics(content, [parent])[0][:, parent]
+            turn = rot.multiply(rot.multiply(rot.conjugate(w_p), turn), w_p)
+        q[:, hips] = rot.normalize(rot.multiply(turn, q[:, hips]))
+        return out.copy(rotations=q)
 
     def paired(self) -> dict[int, int]:
         """File chain joint -> checkpoint joint, for the joints mapped one to one both ways: ``onto``
@@ -393,7 +428,7 @@ class Rig:
         for chain, kind in pairs:
             c_joints, f_joints = self.ck_roles.chains[chain], self.roles.chains[chain]
             base_c = _base(self.ck_roles, chain, d_c)
-            for f, d in zip(f_joints, _along(c_joints, d_c, base_c, len(f_joints), kind)):
+            for f, d in zip(f_joints, _along(c_joints, d_c, base_c, self._picks()[chain][1])):
                 out[f] = d
         return out
 

@@ -146,9 +146,10 @@ def _figures(per: dict[str, list[np.ndarray]], content: Motion, size: Axes | flo
 
 
 def _tilt(pc: np.ndarray, po: np.ndarray, roles: Roles, up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(T,)`` degrees between the content's and the output's hips-to-head, and ``(T,)`` how much
-    further than the content's the output's leans from ``up``; from world positions ``(T, J, 3)``."""
-    hips, head = roles.joints["hips"], roles.joints["head"]
+    """``(T,)`` degrees between the content's and the output's hips-to-head (to the top of the
+    torso, ``Roles.top``, on a skeleton without a head joint), and ``(T,)`` how much further than
+    the content's the output's leans from ``up``; from world positions ``(T, J, 3)``."""
+    hips, head = roles.joints["hips"], roles.top()
     tc, to = pc[:, head] - pc[:, hips], po[:, head] - po[:, hips]
     tilt = _degrees(np.sum(tc * to, axis=-1) / np.maximum(np.linalg.norm(tc, axis=-1) * np.linalg.norm(to, axis=-1), 1e-12))
     return tilt, _from(to, up) - _from(tc, up)

@@ -7,6 +7,8 @@ one axis), Z up, other units, an extra spine joint, a root joint above the hips.
 of the new file are ``scale * W @ p`` of the old, W the up-axis turn (``to_file``)."""
 from __future__ import annotations
 
+
+
 import numpy as np
 
 from .. import rotations as rot

@@ -1,0 +1,256 @@
+"""Bone frames read from the motion: each role joint's orientation from joint positions alone.
+
+A BVH file stores rest offsets but no rest orientation, so how a joint's rotation reads (its axes,
+its twist about the bone) is the exporter's choice. Joint positions are not: the same movement
+written on any rig has the same positions. So each chain joint's *motion frame* is built per frame
+from positions only: its bone's direction, and a second direction the body gives,
+
+- thigh and shin: the knee's hinge (the normal of the hip-knee-ankle plane); upper arm and
+  forearm: the elbow's; the foot: the ankle's (shin and foot);
+- hips and spine: the line of the hips, turning into the line of the shoulders along the spine;
+  neck: the shoulders' line; the bone from the pelvis to the thigh: the pelvis's up (toward the
+  spine); the clavicles: the chest's up (toward the neck);
+- the head, hands and toes, whose own turn no position shows: the frame of the bone before them,
+
+and on a skeleton that lacks parts (``roles.Roles.missing``): no arms, the hips' line for the
+shoulders'; no head or neck, the top of the torso for the head (``Roles.top``) and the spine for
+the chest's up; an arm without a hand, no hinge (its upper arm read by the body's forward on both
+sides of the fit, and its forearm, then an end, by the bone before it);
+
+and a joint's frame in its own coordinates is the average over the clip of ``W^-1 Phi`` (its world
+rotation's inverse times its motion frame), each frame weighted by how well its two directions
+fix the frame (the squared sine of their angle; a straight knee says nothing of its hinge). That
+average is one constant per joint, so the file keeps its own twist over time; and it is the same
+for the same movement on any rig: another rig's joint axes turn ``W`` by a constant ``c``, and the
+average by ``c^-1`` with it. A limb that never bends in the clip reads its frame from the body
+axes instead (the hips' line for a leg, the torso's forward for an arm), on both sides of the fit.
+
+The checkpoint's side is the same average over its training clips (``fit_checkpoint_frames``),
+stored in the checkpoint; the fit turns each file's frames onto it (``fit.fit_rig``), and
+``preprocess`` reads the training clips through that same fit, so training and transfer read alike.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .. import rotations as rot
+from ..motion import Motion, forward_kinematics
+from .frames import limb_order
+from .roles import CHAINS, SIDES, Roles
+
+HINGE, BODY = 0, 1  # the two readings of a limb joint: by its hinge, or by the body's axes
+MIN_HINGE = 0.02  # a limb's mean squared sine of its bend below this: its hinge is not told
+MAX_FRAMES = 256  # frames read, evenly spread over the clip
+_HINGED = ("upper_arm", "forearm", "upper_leg", "lower_leg")
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.maximum(n, 1e-12)
+
+
+def _weighted_frames(primary: np.ndarray, secondary: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation matrices ``(T, 3, 3)`` (columns: primary, secondary made orthogonal, their cross)
+    and weights ``(T,)``: the squared length of the secondary's part across the primary (a unit
+    body axis: the squared sine of its angle with the bone; a hinge: the squared sine of the bend)."""
+    e1 = _unit(primary)
+    e2 = secondary - np.sum(secondary * e1, axis=-1, keepdims=True) * e1
+    w = np.sum(e2 * e2, axis=-1)
+    e2 = _unit(e2)
+    return np.stack([e1, e2, np.cross(e1, e2)], axis=-1), w
+
+
+class _Body:
+    """Per-frame directions of one clip: joint positions ``pos (T, J, 3)`` and the body's lines."""
+
+    def __init__(self, roles: Roles, pos: np.ndarray):
+        j = roles.joints
+        self.pos = pos
+        self.tiny = 1e-6 * (float(np.ptp(pos.reshape(-1, 3), axis=0).max()) if pos.size else 1.0)
+        self.after = limb_order(roles)
+        self.hips_line = _unit(pos[:, j["left_upper_leg"]] - pos[:, j["right_upper_leg"]])
+        arms = all(f"{s}_upper_arm" in j for s in SIDES)  # else the hips' line stands in for the shoulders'
+        self.shoulders = _unit(pos[:, j["left_upper_arm"]] - pos[:, j["right_upper_arm"]]) if arms else self.hips_line
+        self.hips = pos[:, j["hips"]]
+        self.spine = pos[:, j["chest"]] - self.hips
+        self.up = _unit(pos[:, roles.top()] - self.hips)  # the head, or the top of the torso
+        self.forward = _unit(np.cross(self.hips_line + self.shoulders, self.up))
+        self.pelvis_up = self.toward_next(j["hips"])  # fixed in the pelvis
+        self.chest_up = self.toward_next(j["chest"])  # fixed in the chest
+
+    def next_along(self, j: int) -> int | None:
+        """The first joint after ``j`` along its limb that is not at its place, or None."""
+        return next((k for k in self.after[j]
+                     if np.any(np.linalg.norm(self.pos[:, k] - self.pos[:, j], axis=-1) > self.tiny)), None)
+
+    def toward(self, a: int, b: int) -> np.ndarray:
+        """Unit directions ``(T, 3)`` from joint ``a`` to joint ``b``."""
+        return _unit(self.pos[:, b] - self.pos[:, a])
+
+    def toward_next(self, j: int) -> np.ndarray:
+        """Unit directions ``(T, 3)`` from torso joint ``j`` to the next one along the torso that is
+        not at its place; the torso's up where none is (a chest with no neck or head above it)."""
+        nxt = self.next_along(j)
+        return self.up if nxt is None else self.toward(j, nxt)
+
+    def torso_line(self, j: int) -> np.ndarray:
+        """The left-right line at joint ``j`` of the spine: the hips' line, turning into the
+        shoulders' as ``j`` rises from the hips to the chest."""
+        h = np.sum((self.pos[:, j] - self.hips) * self.spine, axis=-1) / np.maximum(
+            np.sum(self.spine * self.spine, axis=-1), 1e-12)
+        a = np.clip(h, 0.0, 1.0)[:, None]
+        return (1.0 - a) * self.hips_line + a * self.shoulders
+
+
+def _limb_joint(roles: Roles, side: str, role: str) -> int:
+    return roles.joints[f"{side}_{role}"]
+
+
+def _hinged(roles: Roles, side: str, roles_of_limb: tuple[str, str, str]) -> bool:
+    """Whether the limb has the three joints that fix its hinge (an arm without a hand has not)."""
+    return all(f"{side}_{r}" in roles.joints for r in roles_of_limb)
+
+
+def _directions(roles: Roles, body: _Body) -> dict[int, list[tuple[np.ndarray, np.ndarray]]]:
+    """Per chain joint its (primary, secondary) per-frame directions ``(T, 3)``: ``[hinge, body]``
+    for the hinged limb joints, ``[body]`` for the others. End joints (head, hands, toes, and any
+    joint whose limb goes no further) are left out: they take the frame before them."""
+    out = {}
+    hinge_of = {}
+    for s in SIDES:
+        for a, b, c, names in (("upper_arm", "forearm", "hand", ("upper_arm", "forearm")),
+                               ("upper_leg", "lower_leg", "foot", ("upper_leg", "lower_leg"))):
+            if not _hinged(roles, s, (a, b, c)):
+                continue
+            ja, jb, jc = (_limb_joint(roles, s, r) for r in (a, b, c))
+            h = np.cross(body.toward(ja, jb), body.toward(jb, jc))
+            for n in names:
+                hinge_of[f"{s}_{n}"] = h
+    for chain, _, _, _ in CHAINS:
+        for j in roles.chains[chain]:
+            nxt = body.next_along(j)
+            if nxt is None or chain in ("head",) or chain.endswith(("_hand", "_toe")):
+                continue
+            primary = body.toward(j, nxt)
+            if chain in hinge_of:
+                side_body = body.forward if "arm" in chain else body.hips_line
+                out[j] = [(primary, hinge_of[chain]), (primary, side_body)]
+            elif chain.endswith(_HINGED):  # a limb with no hinge to read (an arm without a hand)
+                out[j] = [(primary, body.forward if "arm" in chain else body.hips_line)]
+            elif chain.endswith("_foot"):
+                shin = body.toward(_limb_joint(roles, chain.split("_")[0], "lower_leg"), j)
+                out[j] = [(primary, np.cross(shin, primary))]
+            elif chain in ("hips", "spine"):
+                out[j] = [(primary, body.torso_line(j))]
+            elif chain == "neck":
+                out[j] = [(primary, body.shoulders)]
+            elif chain.endswith("_pelvis"):  # the bone from the pelvis to the thigh
+                out[j] = [(primary, body.pelvis_up)]
+            else:  # the clavicles
+                out[j] = [(primary, body.chest_up)]
+    return out
+
+
+def clip_frames(motion: Motion, roles: Roles) -> tuple[dict[int, np.ndarray], np.ndarray]:
+    """Per chain joint of ``motion`` its motion frame in its own joint coordinates, ``(2, 4)``:
+    the hinge reading and the body reading (the same for joints with one reading), and per limb
+    chain joint whether the clip tells its hinge (``(J,)`` bool, True for the others)."""
+    return frames_of(*_sampled(motion), roles)
+
+
+def frames_of(world: np.ndarray, pos: np.ndarray, roles: Roles) -> tuple[dict[int, np.ndarray], np.ndarray]:
+    """``clip_frames`` from world rotations ``(T, J, 4)`` and positions ``(T, J, 3)``."""
+    sums = frame_sums(world, pos, roles)
+    return {j: np.stack([_polar(m) for m in ms]) for j, (ms, _) in sums.items()}, _told(sums, roles, len(world))
+
+
+def frame_sums(world: np.ndarray, pos: np.ndarray, roles: Roles) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """Per chain joint the weighted sums ``(2, 3, 3)`` of ``W^-1 Phi`` (hinge, body readings)
+    and the sums of their weights ``(2,)``: what ``frames_of`` averages, summed so that many clips
+    (a training set) can be added up. End joints take the sums of the joint before them in
+    their own coordinates."""
+    body = _Body(roles, pos)
+    dirs = _directions(roles, body)
+    wm = rot.to_matrix(world)  # (T, J, 3, 3)
+    out: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    phis: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
+    for chain, _, _, _ in CHAINS:
+        for j in roles.chains[chain]:
+            readings = dirs.get(j)
+            if readings is None:  # an end joint: the frames of the joint before it along its limb
+                before = int(roles.skeleton.parents[j])
+                readings_phi = phis.get(before)
+                if readings_phi is None:
+                    continue
+            else:
+                readings_phi = [_weighted_frames(p, s) for p, s in readings]
+                if len(readings_phi) == 1:
+                    readings_phi = readings_phi * 2
+            phis[j] = readings_phi
+            ms = np.stack([np.einsum("t,tji,tjk->ik", w, wm[:, j], phi) for phi, w in readings_phi])
+            out[j] = (ms, np.array([w.sum() for _, w in readings_phi]))
+    return out
+
+
+def _polar(m: np.ndarray) -> np.ndarray:
+    """The rotation ``(4,)`` nearest summed frames ``m (3, 3)`` (``frame_sums``): their orthogonal
+    polar factor."""
+    u, _, vt = np.linalg.svd(m)
+    d = np.sign(np.linalg.det(u @ vt)) or 1.0
+    return rot.from_matrix(u @ np.diag([1.0, 1.0, d]) @ vt)
+
+
+def _told(sums: dict, roles: Roles, n: int) -> np.ndarray:
+    """``(J,)`` bool: False for the limb chain joints whose limb the clip does not bend enough to
+    tell its hinge (mean weight below ``MIN_HINGE``), or that has no hinge to tell (an arm without
+    a hand), True for every other joint."""
+    told = np.ones(roles.skeleton.n_joints, dtype=bool)
+    for s in SIDES:
+        for limb, hinge in ((("upper_arm", "forearm", "hand"), ("upper_arm", "forearm", "hand")),
+                            (("upper_leg", "lower_leg"), ("upper_leg", "lower_leg", "foot"))):
+            if f"{s}_{limb[0]}" not in roles.joints:
+                continue
+            j = roles.joints[f"{s}_{limb[0]}"]
+            ok = _hinged(roles, s, hinge) and j in sums and sums[j][1][HINGE] >= MIN_HINGE * max(n, 1)
+            for r in limb:
+                told[list(roles.chains[f"{s}_{r}"])] = ok
+    return told
+
+
+def pick(frames: dict[int, np.ndarray], told: np.ndarray, joints) -> dict[int, np.ndarray]:
+    """Per joint of ``joints`` its frame ``(4,)``: the hinge reading where ``told``, else the body's."""
+    return {j: frames[j][HINGE if told[j] else BODY] for j in joints if j in frames}
+
+
+def _sampled(motion: Motion) -> tuple[np.ndarray, np.ndarray]:
+    """World rotations and positions of up to ``MAX_FRAMES`` frames spread evenly over ``motion``."""
+    t = motion.n_frames
+    frames = np.unique(np.linspace(0, max(t - 1, 0), min(t, MAX_FRAMES)).round().astype(int))
+    return forward_kinematics(motion.copy(rotations=motion.rotations[frames], translations=motion.translations[frames]))
+
+
+def fit_checkpoint_frames(motions: list[Motion], roles: Roles) -> dict[int, np.ndarray]:
+    """The checkpoint's side: per chain joint its motion frame ``(2, 4)`` (hinge and body readings)
+    averaged over all of ``motions`` (its training clips, on its own skeleton), each clip read as
+    ``clip_frames`` reads one."""
+    total: dict[int, np.ndarray] = {}
+    for m in motions:
+        for j, (ms, _) in frame_sums(*_sampled(m), roles).items():
+            total[j] = total[j] + ms if j in total else ms
+    return {j: np.stack([_polar(m) for m in ms]) for j, ms in total.items()}
+
+
+def frames_to_payload(frames: dict[int, np.ndarray] | None) -> dict | None:
+    """Motion frames as plain lists (a checkpoint's, or a dataset's meta)."""
+    if frames is None:
+        return None
+    return {"joints": [int(j) for j in sorted(frames)], "frames": [np.asarray(frames[j]).tolist() for j in sorted(frames)]}
+
+
+def frames_from_payload(p: dict | None) -> dict[int, np.ndarray] | None:
+    if p is None:
+        return None
+    out = {int(j): np.asarray(f, dtype=np.float64).reshape(2, 4) for j, f in zip(p["joints"], p["frames"])}
+    if not all(np.all(np.isfinite(f)) for f in out.values()):
+        raise ValueError("non-finite motion frames")
+    return out
