@@ -73,9 +73,17 @@ def run(every: int = 1, checkpoint: str | None = None, which: str = "test", seed
             for kind, content in (("native", clip.motion), *versions.items()):
                 if j not in stats[kind]:
                     m = clips[j].motion if kind == "native" else rigs[kind][1](clips[j].motion)
-                    stats[kind][j] = style_from_motions([(m, clips[j].name)], ck)
+                    try:
+                        stats[kind][j] = style_from_motions([(m, clips[j].name)], ck)
+                    except TransferError:  # a style clip refused as mostly held
+                        stats[kind][j] = None
                 t0 = time.perf_counter()
-                out, no = transfer_or_refusal(content, stats[kind][j], ck, 1.0, clip.name, True)
+                try:
+                    if stats[kind][j] is None:
+                        raise TransferError("no style")
+                    out, no = transfer_or_refusal(content, stats[kind][j], ck, 1.0, clip.name, True)
+                except TransferError:  # refused as mostly held: a miss, judged on the content as it is
+                    out, no = content, True
                 seconds[kind] += time.perf_counter() - t0
                 refused[kind].append(no)
                 outs[kind].append(out if kind == "native" else mapped[kind].onto(out))

@@ -47,6 +47,10 @@ def human(info: dict) -> str:
     more = f" (+{len(unmapped) - 12} more)" if len(unmapped) > 12 else ""
     overruled = "".join(f"\n  overruled by the geometry: {r} is {o['geometry']}, not {o['name']}"
                         for r, o in info.get("overruled", {}).items())
+    stand_ins = ", ".join(f"{j} for the {r.replace('_', ' ')}" for r, j in info.get("stand_ins", {}).items())
+    missing = ", ".join(r.replace("_", " ") for r in info.get("missing", []))
+    overruled += f"\n  missing: {missing} (styled without)" if missing else ""
+    overruled += f"\n  standing in: {stand_ins}" if stand_ins else ""
     return "\n".join([head, f"  roles: {roles}{overruled}",
                       f"  unmapped: {', '.join(unmapped[:12]) + more if unmapped else 'none'}",
                       f"  up {info['up']}, height {info['height']:g} "

@@ -195,3 +195,14 @@ def test_only_a_skeleton_without_two_legs_and_a_spine_is_refused(walk, shipped, 
         msg = str(e.value)
         assert msg.startswith("odd.bvh: not a humanoid skeleton") and says in msg, msg
         assert "--joint-map" in msg and "\n" not in msg
+
+
+def test_msxfer_skeleton_says_what_is_missing(lacking, tmp_path):
+    from click.testing import CliRunner
+
+    from msxfer.cli import main
+
+    write_bvh(tmp_path / "no_hands.bvh", lacking["no hands"])
+    r = CliRunner().invoke(main, ["skeleton", str(tmp_path / "no_hands.bvh")])
+    assert r.exit_code == 0, r.output
+    assert "missing: left hand, right hand (styled without)" in r.output and "can style" in r.output
