@@ -489,12 +489,17 @@ def _leg_pose(world_rot, world_pos, posed: Motion, leg: Leg, f: np.ndarray) -> t
     those frames recomputed from the hip down with ``chain_kinematics``'s products (the same bits)."""
     r_knee, r_ankle = world_rot[:, leg.knee].copy(), world_rot[:, leg.ankle].copy()
     p_ankle, p_toe = world_pos[:, leg.ankle].copy(), world_pos[:, leg.toe].copy()
-    parent = int(posed.skeleton.parents[leg.hip])
+    parents = posed.skeleton.parents
+    parent = int(parents[leg.hip])
+    path = [leg.ankle]  # the hip down to the ankle, twist joints between them included
+    while path[-1] != leg.hip:
+        path.append(int(parents[path[-1]]))
+    path = path[::-1]
     for a in range(0, len(f), IK_BLOCK):
         fb = f[a:a + IK_BLOCK]
         q, t = posed.rotations[fb], posed.translations[fb]
         r, p = world_rot[fb, parent], world_pos[fb, parent]
-        for j in (leg.hip, leg.knee, leg.ankle):
+        for j in path:
             p = p + rot.rotate(r, t[:, j])
             r = rot.multiply(r, q[:, j])
             if j == leg.knee:

@@ -233,3 +233,18 @@ def test_transfer_commutes_with_reexpressing_the_style_clip(ck, clips, style_cli
         _check(failures, f"{file} styled by {STYLE_CLIP} on the rig", out_native, out, why, None, tol,
                _height(clip))
     assert not failures, f"style clip's rig: {info}\n" + "\n".join(failures)
+
+
+@pytest.mark.parametrize("twist", ["thigh", "upper_arm", "forearm"])
+def test_a_twist_joint_along_a_limb_changes_nothing_with_the_foot_lock(ck, clips, native, twist):
+    """A twist joint inserted halfway along a bone (identity rotation): the foot lock, which walks the
+    leg from the hip to the ankle, reads the thigh through it."""
+    from msxfer.rig.random_rig import NATIVE
+
+    clip, (style, out_native) = clips[0], native[0]
+    f, info = random_rig(clip, 0, fix=NATIVE | dict(remove=[], twists=[twist], leaf=False, spine_joint=False))
+    out = msxfer.transfer(f, style, ck)
+    got = info.read_back(world_positions(out))
+    kept = ~np.isnan(got[0, :, 0])
+    err = np.abs(got[:, kept] - world_positions(out_native)[:, kept]).max() / _height(clip)
+    assert err < SAME, f"{twist} twist: {err:.2e} body heights"
