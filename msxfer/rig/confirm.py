@@ -15,7 +15,7 @@ import numpy as np
 from ..motion import Motion, forward_kinematics
 from .roles import SIDES, Roles, find_roles
 
-RIGID = 0.01  # a distance that changes by less than this share of itself over the clip is a bone's
+RIGID = 1e-3  # a distance that changes by less than this share of itself over the clip is a bone's (BVH text: 1e-6)
 MAX_FRAMES = 128
 _SEGMENTS = (("upper_leg", "lower_leg", "hips"), ("upper_arm", "forearm", "chest"))
 

@@ -200,7 +200,7 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
     if ck_frames is not None and motion.n_frames:  # and the body's size from its bones, not its rest pose
         ref = _read_by_motion(motion, roles, ck_roles, ck_frames, frames_f, frames_c)
         axes = replace(axes, height=bone_height(roles, axes.leg))
-    _end_frames(roles, ck_roles, g_ref, frames_f, frames_c, motion if ck_frames is not None and motion.n_frames else None)
+    _end_frames(roles, ck_roles, g_ref, frames_f, frames_c)
     rig = Rig(roles, ck_roles, axes, ck_axes, u, ck_axes.leg / axes.leg, frames_f, frames_c, fill, ref, up,
               ck_skeleton, overruled=overruled, _pose=(q.copy(), world, chain))
     if not all(f"{s}_{r}" in ck_roles.joints for s in SIDES for r in ("upper_arm", "forearm", "hand")):
@@ -235,7 +235,7 @@ def _read_by_motion(motion: Motion, roles: Roles, ck_roles: Roles, ck_frames: di
 
 
 def _end_frames(roles: Roles, ck_roles: Roles, g_ref: np.ndarray | None, frames_f: dict[int, np.ndarray],
-                frames_c: dict[int, np.ndarray], motion: Motion | None = None) -> None:
+                frames_c: dict[int, np.ndarray]) -> None:
     """``frames_f`` of the file joints that end their limb where the checkpoint's joint of that
     role goes on (a foot with no toe, a forearm with no hand, a chest with nothing above it),
     replaced in place. No bone of its own tells such a joint's frame (``bone_frames`` and
@@ -243,8 +243,8 @@ def _end_frames(roles: Roles, ck_roles: Roles, g_ref: np.ndarray | None, frames_
     to the joint before it as the checkpoint's does at rest, in the file's reference pose (world
     rotations ``g_ref (J, 4)``, None for the rest pose): a foot as flat, a forearm as straight, as
     the rest poses hold them. A foot read as its shin would point the checkpoint's down the shin.
-    With ``motion`` (read by motion frames) the pose is the clip's mean local rotation of the joint
-    instead, which no rest pose changes."""
+    No position tells such a joint's turn, so this reading depends on the file's rest pose, even
+    with motion frames."""
     sk_f, sk_c = roles.skeleton, ck_roles.skeleton
     after_f, after_c = limb_order(roles), limb_order(ck_roles)
     rest_f = None
@@ -261,18 +261,9 @@ def _end_frames(roles: Roles, ck_roles: Roles, g_ref: np.ndarray | None, frames_
             tiny = 1e-6 * (float(np.ptp(rest_f, axis=0).max()) or 1.0)
             if any(np.linalg.norm(rest_f[k] - rest_f[j]) > tiny for k in after_f[j]):
                 continue
-        if motion is not None:
-            to_parent = rot.conjugate(_mean_rotation(motion.rotations[:, j]))
-        else:
-            to_parent = _IDENT if g_ref is None else rot.multiply(rot.conjugate(g_ref[j]), g_ref[p])
+        to_parent = _IDENT if g_ref is None else rot.multiply(rot.conjugate(g_ref[j]), g_ref[p])
         rel = rot.multiply(rot.conjugate(frames_c[cp]), frames_c[c])
         frames_f[j] = rot.normalize(rot.multiply(rot.multiply(to_parent, frames_f[p]), rel))
-
-
-def _mean_rotation(q: np.ndarray) -> np.ndarray:
-    """``(4,)``: the mean of rotations ``q (T, 4)``, signs aligned to the first, normalised."""
-    q = q * np.where(q @ q[0] < 0, -1.0, 1.0)[:, None]
-    return rot.normalize(q.mean(axis=0))
 
 
 def forearm_locals(rig: Rig, rotations: np.ndarray) -> np.ndarray:
