@@ -68,6 +68,7 @@ def run(every: int = 1, checkpoint: str | None = None, which: str = "test", seed
             except TransferError:  # refused as mostly held: every joint it could style is held
                 held[k].append(len(ck.skeleton.names))
         rig = next(iter(mapped.values()))
+        native_rig = checkpoint_rig(clip.motion, ck)  # a checkpoint with motion frames maps every file
         for s in styles:
             j = pick[(i, s)]
             for kind, content in (("native", clip.motion), *versions.items()):
@@ -89,12 +90,14 @@ def run(every: int = 1, checkpoint: str | None = None, which: str = "test", seed
                 outs[kind].append(out if kind == "native" else mapped[kind].onto(out))
                 if kind == "native" and not seeds:
                     outs["native-read"].append(_as_read_back(out, rig))
+                elif kind == "native" and native_rig is not None:  # read back as the rigs' outputs are
+                    outs["native-read"].append(native_rig.onto(out))
             rows.append((clip.style, s, clip.content))
     result = {"transfers": len(rows), "judges": [m.name for m in members], "kinds": kinds,
               "refused_by_one_only": {k: int(sum(a != b for a, b in zip(refused["native"], refused[k]))) for k in rigs},
               "held": {k: (float(np.mean(v)), int(np.max(v))) for k, v in held.items()}}
     refused["native-read"] = refused["native"]
-    for kind in kinds + ([] if seeds else ["native-read"]):
+    for kind in kinds + (["native-read"] if len(outs["native-read"]) == len(rows) else []):
         per = {}
         for m in members:
             pred_s, pred_c = m.judge.predict(outs[kind])
@@ -135,6 +138,7 @@ if __name__ == "__main__":
         print(f"{kind}: largest native - foreign difference of any judge {100 * max(gaps):.1f} points; "
               f"refused in one version only {r['refused_by_one_only'][kind]}")
     if "native-read" in r:
-        gaps = [max(abs(r["native-read"]["judges"][n][k] - r["foreign"]["judges"][n][k]) for k in ("style", "content"))
-                for n in r["judges"]]
-        print(f"largest difference of any judge, native read as the foreign is: {100 * max(gaps):.1f} points")
+        for kind in r["kinds"][1:]:
+            gaps = [max(abs(r["native-read"]["judges"][n][k] - r[kind]["judges"][n][k]) for k in ("style", "content"))
+                    for n in r["judges"]]
+            print(f"{kind}: largest difference of any judge, native read back as it is: {100 * max(gaps):.1f} points")
