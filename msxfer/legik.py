@@ -29,7 +29,7 @@ def two_bone_ik(world_rot: np.ndarray, world_pos: np.ndarray, parents: np.ndarra
     """New local rotations ``(N, 4)`` of the hip, knee and ankle that put the ankle at ``target (N, 3)``.
 
     ``world_rot (N, J, 4)`` and ``world_pos (N, J, 3)`` are the pose's forward kinematics (arrays, or
-    ``motion.JointTracks`` of the leg's chain); ``leg`` a ``footlock.Leg``; ``hinge (3,)`` is the
+    ``motion.JointTracks`` of the leg's chain); ``leg`` a ``footlock.legs.Leg``; ``hinge (3,)`` is the
     knee's axis in the hip's frame (``knee_hinge``). The knee turns about its hinge only (whatever
     twist it had stays) by the least angle that gives the hip-ankle distance the target needs; then
     the hip swings the leg, by the shortest arc, to point at the target. The ankle keeps its world

@@ -377,11 +377,11 @@ def test_the_thread_count_does_not_change_a_byte(work, monkeypatch):
 def test_a_file_whose_foot_lock_fails_fails_alone(work, monkeypatch):
     """The group's feet are locked in one pass; an error there fails only its own file, and the
     others are written as they would be alone."""
-    from msxfer import footlock
+    from msxfer.footlock import solve
 
     r = _run("in", "--style", "old", "-o", "alone", "--json")
     assert r.exit_code == 0, r.output
-    real = footlock._lock
+    real = solve.lock_pass
     sexy = read_bvh(work / "in" / "b" / "sexy_18_000.bvh").n_frames
 
     def failing(output, *a):
@@ -391,7 +391,7 @@ def test_a_file_whose_foot_lock_fails_fails_alone(work, monkeypatch):
             raise ValueError("this take's foot lock fails")
         return real(output, *a)
 
-    monkeypatch.setattr(footlock, "_lock", failing)
+    monkeypatch.setattr(solve, "lock_pass", failing)
     r = _run("in", "--style", "old", "-o", "out", "--json")
     assert r.exit_code == 1
     rows = {Path(f["input"]).name: f for f in _report(r)["files"]}

@@ -9,7 +9,11 @@ from msxfer import footlock as FL
 from msxfer import rotations as rot
 from msxfer.bvh import read_bvh
 from msxfer.evaluation import metrics as M
+from msxfer.footlock import solve
+from msxfer.footlock.contacts import contact_mask, lock_weights, reachable_share
+from msxfer.footlock.legs import Leg, find_legs, side_of
 from msxfer.judge import skeleton_height
+from msxfer.legik import knee_hinge, two_bone_ik
 from msxfer.motion import Motion, Skeleton, forward_kinematics, world_positions
 
 FPS = 30.0
@@ -83,7 +87,7 @@ def _contacts(content: Motion, side: str) -> np.ndarray:
     """The content's contact frames of one foot: its ankle's or its toe's."""
     ankle = LEGS[side][2]
     pos = world_positions(content)[:, [ankle, ankle + 1]]
-    return FL.contact_mask(pos, content.fps, skeleton_height(content.skeleton)).any(axis=1)
+    return contact_mask(pos, content.fps, skeleton_height(content.skeleton)).any(axis=1)
 
 
 def _segments(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -106,7 +110,7 @@ def locked():
 # ------------------------------------------------------------------------------------- contacts
 
 def test_contact_mask_is_one_definition_and_finds_the_planted_frames(locked):
-    assert M.contact_mask is FL.contact_mask
+    assert M.contact_mask is contact_mask
     content = locked[0]
     for side, (s, e) in PLANTED.items():
         mask = _contacts(content, side)
@@ -120,7 +124,7 @@ def test_lock_weights_ramp_smoothly_and_only_near_segments():
     contact[10:20] = True
     contact[23:30] = True  # 3 frames after the first segment: its ramp would reach into this one
     pos = np.arange(40.0)[:, None] * np.array([1.0, 0.0, 2.0])
-    w, goal = FL.lock_weights(contact, pos, frame_time=0.01, blend=0.05)
+    w, goal = lock_weights(contact, pos, frame_time=0.01, blend=0.05)
     assert np.all(w[:6] == 0) and np.all(w[34:] == 0)  # 5 frames = 0.05 s: the ramp ends at weight 0
     assert np.all(np.diff(w[5:11]) > 0) and 0 < w[6] < w[9] < 1
     assert np.all(w[contact] == 1)
@@ -130,7 +134,7 @@ def test_lock_weights_ramp_smoothly_and_only_near_segments():
     # between two near segments the goal passes from one to the other by weight, without a jump
     between = goal[20:23, 0]
     assert first[0] < between.min() and np.all(np.diff(between) > 0) and between.max() < second[0]
-    assert np.all(FL.lock_weights(contact, pos, 0.01, 0.0)[0] == contact)
+    assert np.all(lock_weights(contact, pos, 0.01, 0.0)[0] == contact)
 
 
 # ----------------------------------------------------------------------------- synthetic legs
@@ -196,7 +200,7 @@ def test_planted_toes_follow_the_contents_toes(locked):
     for side, (_, _, ankle) in LEGS.items():
         toe = ankle + 1
         assert info["legs"][side]["toe_frames"] > 0
-        mask = FL.contact_mask(p_con[:, [toe]], FPS, skeleton_height(content.skeleton))[:, 0]
+        mask = contact_mask(p_con[:, [toe]], FPS, skeleton_height(content.skeleton))[:, 0]
         before = M.horizontal_speed(p_out[:, [toe]], FPS)[mask, 0].mean()
         after = M.horizontal_speed(p_res[:, [toe]], FPS)[mask, 0].mean()
         assert before > 5.0 and after < 0.1 * before, (side, before, after)
@@ -242,10 +246,10 @@ def _one_frame(pose_knee: float) -> Motion:
 
 
 def _solve(m: Motion, target) -> tuple[Motion, np.ndarray]:
-    legs, _ = FL.find_legs(m)
+    legs, _ = find_legs(m)
     leg = next(leg for leg in legs if leg.label == "left")
     wr, wp = forward_kinematics(m)
-    new, unreachable = FL.two_bone_ik(wr, wp, m.skeleton.parents, leg, np.asarray(target, float)[None], X)
+    new, unreachable = two_bone_ik(wr, wp, m.skeleton.parents, leg, np.asarray(target, float)[None], X)
     q = m.rotations.copy()
     for j, r in zip((leg.hip, leg.knee, leg.ankle), new):
         q[:, j] = r
@@ -327,11 +331,11 @@ def test_knee_hinge_is_the_axis_the_knee_turns_about():
     angles = rng.uniform(0.05, 1.5, 200)
     q = rot.from_axis_angle(np.tile(h, (200, 1)), angles)
     q[::3] *= -1  # the same rotations written the other way round
-    assert np.allclose(FL.knee_hinge(q), h)
-    assert FL.knee_hinge(np.tile([1.0, 0.0, 0.0, 0.0], (50, 1))) is None  # a knee that never bends
+    assert np.allclose(knee_hinge(q), h)
+    assert knee_hinge(np.tile([1.0, 0.0, 0.0, 0.0], (50, 1))) is None  # a knee that never bends
     # a knee that stays nearly straight (5 degrees at most) tells nothing: its axes are noise
     wobble = rot.from_axis_angle(rot.normalize(rng.normal(size=(200, 3))), rng.uniform(0, np.radians(5), 200))
-    assert FL.knee_hinge(wobble) is None
+    assert knee_hinge(wobble) is None
 
 
 def test_a_typical_pose_gives_the_hinge_of_knees_that_hardly_bend():
@@ -422,7 +426,7 @@ def test_a_side_that_cannot_be_used_is_skipped_and_said():
     joints[9] = ("RightFoot", 0, (-9.0, -87.0, 0.0))  # hangs from the root: no knee, no hip
     joints[4] = ("LeftLeg", 3, (0.0, 0.0, 0.0))  # a thigh of zero length
     rest = np.tile([1.0, 0, 0, 0], (T, len(joints), 1))
-    legs, skipped = FL.find_legs(_motion(_skeleton(tuple(joints)), rest))
+    legs, skipped = find_legs(_motion(_skeleton(tuple(joints)), rest))
     assert legs == []
     assert "too short" in skipped["right"] and "zero length" in skipped["left"]
     content, output = _content_and_output()
@@ -440,7 +444,7 @@ def test_a_side_that_cannot_be_used_is_skipped_and_said():
                                         ("lFoot", "left"), ("rfoot", "right"), ("Bip01_R_Foot", "right"),
                                         ("mixamorig:LeftFoot", "left"), ("rotation", "rotation")])
 def test_sides_are_read_from_joint_names(name, side):
-    assert FL.side_of(name) == side
+    assert side_of(name) == side
 
 
 # ------------------------------------------------------------------------------- real data
@@ -473,9 +477,9 @@ def test_a_perturbed_real_walk_stops_sliding(xia_dir):
 
 def test_a_leg_carried_by_an_earlier_legs_joints_is_seen():
     parents = np.array([-1, 0, 1, 2, 3, 2, 5, 6])  # root, hip 1, knee 1, ankle 1, toe; hip 2 under knee 1
-    first = FL.Leg("a", 1, 2, 3, 4)
-    assert FL._moved_by([first], FL.Leg("b", 5, 6, 7, None), parents)
-    assert not FL._moved_by([FL.Leg("b", 5, 6, 7, None)], first, parents)
+    first = Leg("a", 1, 2, 3, 4)
+    assert solve._moved_by([first], Leg("b", 5, 6, 7, None), parents)
+    assert not solve._moved_by([Leg("b", 5, 6, 7, None)], first, parents)
 
 
 def test_forward_kinematics_of_some_joints_is_that_of_all_there():
@@ -510,7 +514,7 @@ def test_the_lock_in_blocks_of_frames_and_in_place_gives_the_bits_of_one_pass(ki
     whole, info = FL.lock_feet(output, content)
     assert sum(e["changed_frames"] + e.get("toe_frames", 0) for e in info["legs"].values()) > 10, info
     assert np.array_equal(output.rotations, before)  # not in place: the input is left as it is
-    monkeypatch.setattr(FL, "IK_BLOCK", 7)
+    monkeypatch.setattr(solve, "IK_BLOCK", 7)
     monkeypatch.setattr(MO, "FK_BLOCK", 5)
     blocks, _ = FL.lock_feet(output, content)
     assert np.array_equal(blocks.rotations, whole.rotations)
@@ -526,7 +530,7 @@ def test_the_toe_hold_reads_the_pose_it_would_compute_anew(kind, monkeypatch):
     frames (``_leg_pose``): the bits of a fresh pass over the posed legs."""
     content, output = _rehung(SKELETONS[kind])
     reused, _ = FL.lock_feet(output, content)
-    monkeypatch.setattr(FL, "_leg_pose", lambda *a: None)  # _hold_toe then computes the pose itself
+    monkeypatch.setattr(solve, "_leg_pose", lambda *a: None)  # _hold_toes then computes the pose itself
     fresh, _ = FL.lock_feet(output, content)
     assert np.array_equal(reused.rotations, fresh.rotations)
 
@@ -559,12 +563,12 @@ def test_forward_kinematics_of_two_motions_side_by_side_is_that_of_each(block, m
 def test_the_reachable_share_of_a_placement_shift():
     r = np.array([1.0, 1.0])
     d = np.array([[0.0, -0.6, 0.0], [0.0, -0.8, 0.0]])
-    assert FL.reachable_share(d, np.array([0.0, 0.0, 0.1]), r) == 1.0  # within reach already
-    assert FL.reachable_share(d, np.zeros(3), r) == 1.0  # no shift
-    x = FL.reachable_share(d, np.array([0.0, 0.0, 1.0]), r)  # |(0, -0.8, x)| = 1 -> x = 0.6
+    assert reachable_share(d, np.array([0.0, 0.0, 0.1]), r) == 1.0  # within reach already
+    assert reachable_share(d, np.zeros(3), r) == 1.0  # no shift
+    x = reachable_share(d, np.array([0.0, 0.0, 1.0]), r)  # |(0, -0.8, x)| = 1 -> x = 0.6
     assert x == pytest.approx(0.6)
     # a frame out of reach whatever the shift is does not count
-    assert FL.reachable_share(np.vstack([d, [[0.0, -1.5, 0.0]]]), np.array([0.0, 0.0, 1.0]),
+    assert reachable_share(np.vstack([d, [[0.0, -1.5, 0.0]]]), np.array([0.0, 0.0, 1.0]),
                               np.ones(3)) == pytest.approx(0.6)
 
 
@@ -613,8 +617,8 @@ def test_clips_locked_in_one_pass_get_the_bits_and_info_of_each_alone(typical, g
     assert sum(e["changed_frames"] for _, info in alone for e in info["legs"].values()) > 20
     monkeypatch.setattr(FL, "GROUP_CELLS", group_frames * len(JOINTS))
     calls = []
-    real = FL._lock
-    monkeypatch.setattr(FL, "_lock", lambda *a: calls.append(a[-1]) or real(*a))
+    real = solve.lock_pass
+    monkeypatch.setattr(solve, "lock_pass", lambda *a: calls.append(a[-1]) or real(*a))
     together = FL.lock_feet_many([FL.LockJob(o, c, pose) for c, o in pieces])
     assert any(clips is not None and len(clips.starts) > 1 for clips in calls), "some clips went in one pass"
     for (one, info_one), (many, info_many) in zip(alone, together):
@@ -631,14 +635,14 @@ def test_a_clip_whose_lock_fails_fails_alone(monkeypatch):
     alone = [FL.lock_feet(o, c) for c, o in pieces]
     bad = pieces[1][1]
     bad.translations[0, 0, 0] = 12345.0  # the mark of the clip whose lock raises
-    real = FL._lock
+    real = solve.lock_pass
 
     def failing(output, *a):
         if (output.translations[:, 0, 0] == 12345.0).any():
             raise ValueError("this clip's lock fails")
         return real(output, *a)
 
-    monkeypatch.setattr(FL, "_lock", failing)
+    monkeypatch.setattr(solve, "lock_pass", failing)
     done = FL.lock_feet_many([FL.LockJob(o, c) for c, o in pieces], catch=(ValueError,))
     assert isinstance(done[1], ValueError)
     assert all(np.array_equal(d[0].rotations, a[0].rotations) for k, (d, a) in enumerate(zip(done, alone)) if k != 1)
@@ -652,7 +656,7 @@ def test_real_walks_locked_in_one_pass_get_the_bits_of_each_alone(xia_dir):
     for k, f in enumerate(files):
         content = read_bvh(f)
         q = content.rotations.copy()
-        legs, _ = FL.find_legs(content)
+        legs, _ = find_legs(content)
         wobble = rot.from_axis_angle(np.tile(X, (content.n_frames, 1)), 0.2 * np.sin(np.arange(content.n_frames) / 9.0 + k))
         for leg in legs:
             q[:, leg.hip] = rot.multiply(q[:, leg.hip], wobble)

@@ -15,7 +15,9 @@ from PIL import Image
 import synthetic
 from msxfer import parse_bvh, read_bvh
 from msxfer.bvh import BvhError
-from msxfer.preview import PreviewError, _Scene, frames, limb_side, render, render_files
+from msxfer.preview import PreviewError, frames, render, render_files
+from msxfer.preview.geometry import limb_side
+from msxfer.preview.scene import Scene
 
 
 def clip(style="calm", frames_=45, fps=30.0, **kw):
@@ -135,8 +137,8 @@ def test_120_and_30_fps_versions_play_in_sync():
 
 def test_figure_is_upright_with_feet_on_the_ground():
     m = clip()
-    scene = _Scene([m], ["a"], fps=10, size=64, overlay=False, follow=True, joint_names=False, max_frames=20,
-                   every=None, sheet=False)
+    scene = Scene([m], ["a"], fps=10, size=64, overlay=False, follow=True, joint_names=False, max_frames=20,
+                  every=None, sheet=False)
     tr = scene.tracks[0]
     pix = tr.pixels
     head, hips = pix[:, tr.names.index("Head")], pix[:, tr.names.index("Hips")]
@@ -188,8 +190,8 @@ def test_every_readable_wild_file_renders(wild_dir):
 
 def test_bandai_root_marker_is_not_drawn(wild_dir):
     m = read_bvh(wild_dir / "bandai1_bow_active_001.bvh")
-    scene = _Scene([m], ["b"], fps=5, size=32, overlay=False, follow=True, joint_names=False, max_frames=2,
-                   every=None, sheet=False)
+    scene = Scene([m], ["b"], fps=5, size=32, overlay=False, follow=True, joint_names=False, max_frames=2,
+                  every=None, sheet=False)
     assert "joint_Root" not in scene.tracks[0].names and "Hips" in scene.tracks[0].names
 
 
@@ -231,10 +233,10 @@ def test_bad_requests_are_clear_errors(tmp_path):
 def test_output_is_atomic(tmp_path, monkeypatch):
     out = tmp_path / "a.gif"
     out.write_bytes(b"old")
-    from msxfer import preview
+    from msxfer.preview import drawing
 
     calls = []
-    real = preview._Panel.draw
+    real = drawing.Panel.draw
 
     def failing(self, k, t):
         calls.append(k)
@@ -242,7 +244,7 @@ def test_output_is_atomic(tmp_path, monkeypatch):
             raise RuntimeError("disk on fire")
         return real(self, k, t)
 
-    monkeypatch.setattr(preview._Panel, "draw", failing)
+    monkeypatch.setattr(drawing.Panel, "draw", failing)
     for name in ("a.gif", "a.png"):
         target = tmp_path / name
         with pytest.raises(RuntimeError):

@@ -360,7 +360,8 @@ def test_a_take_styled_in_small_blocks_of_frames_has_the_bytes_of_one_pass(xia_d
     long takes); blocks far smaller than the take give the same bytes as one block."""
     import importlib
 
-    from msxfer import footlock, motion
+    from msxfer import motion
+    from msxfer.footlock import solve
 
     T = importlib.import_module("msxfer.pipeline")
     clips = [read_bvh(p) for p in sorted(xia_dir.glob("neutral_*.bvh"))[:4]]
@@ -378,7 +379,7 @@ def test_a_take_styled_in_small_blocks_of_frames_has_the_bytes_of_one_pass(xia_d
     write_bvh(tmp_path / "one.bvh", transfer(m, style, ck))
     monkeypatch.setattr(T, "BLOCK", 97)
     monkeypatch.setattr(motion, "FK_BLOCK", 61)
-    monkeypatch.setattr(footlock, "IK_BLOCK", 29)
+    monkeypatch.setattr(solve, "IK_BLOCK", 29)
     write_bvh(tmp_path / "blocks.bvh", transfer(m, style, ck))
     assert m.n_frames > 10 * 97
     assert (tmp_path / "blocks.bvh").read_bytes() == (tmp_path / "one.bvh").read_bytes()

@@ -9,7 +9,7 @@ import numpy as np
 from sklearn.metrics import calinski_harabasz_score, silhouette_score
 
 from .. import features as feat
-from ..footlock import contact_mask  # the one definition of a foot contact (also M.contact_mask)
+from ..footlock.contacts import contact_mask  # the one definition of a foot contact (also M.contact_mask)
 from ..motion import Motion, local_positions, world_positions
 
 FOOT_WORDS = ("foot", "toe", "ankle")

@@ -64,7 +64,8 @@ def role_lock_job(output, content, rig: Rig):
     """A ``footlock.LockJob`` of ``output`` against ``content`` on a mapped file's own skeleton: its
     legs found by role, its own up axis and body height, and its knees turning about the training
     data's hinge as the checkpoint's do (``Rig.typical_knees``)."""
-    from ..footlock import Leg, LockJob
+    from ..footlock import LockJob
+    from ..footlock.legs import Leg
 
     j = rig.roles.joints
     legs = [Leg(side, j[f"{side}_upper_leg"], j[f"{side}_lower_leg"], j[f"{side}_foot"], j.get(f"{side}_toe"))
