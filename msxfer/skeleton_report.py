@@ -2,7 +2,7 @@
 checkpoint can style it (``pipeline.prepare`` accepts it), with the joints it would hold."""
 from __future__ import annotations
 
-from .bvh import read_bvh
+from .bvh import BvhError, read_bvh
 from .checkpoint import load_checkpoint
 from .pipeline import TransferError, held_joints, prepare
 from .rig import RigError, load_joint_map
@@ -31,14 +31,28 @@ def describe(motion, ck, joint_map: dict[str, str] | None = None, name: str = "f
 
 
 def describe_files(paths: list[str], checkpoint=None, joint_map_path=None) -> list[dict]:
-    """``describe`` of each BVH file of ``paths`` against a checkpoint (default: the shipped one)."""
+    """``describe`` of each BVH file of ``paths`` against a checkpoint (default: the shipped one). Of
+    several files, one that cannot be read is reported as such and the others still are; a single
+    one raises its error."""
     ck = load_checkpoint(checkpoint)
     joint_map = load_joint_map(joint_map_path) if joint_map_path else None
-    return [describe(read_bvh(p), ck, joint_map, p) for p in paths]
+    return [_describe_path(p, ck, joint_map, alone=len(paths) == 1) for p in paths]
+
+
+def _describe_path(path: str, ck, joint_map: dict[str, str] | None, alone: bool) -> dict:
+    try:
+        motion = read_bvh(path)
+    except (BvhError, OSError) as e:
+        if alone:
+            raise
+        return dict(file=path, humanoid=False, can_style=False, reason=" ".join(str(e).split()))
+    return describe(motion, ck, joint_map, path)
 
 
 def human(info: dict) -> str:
     """Lines for a terminal."""
+    if "joints" not in info:  # not readable
+        return f"{info['file']}\n  cannot style: {info['reason']}"
     head = f"{info['file']}: {info['joints']} joints, {info['frames']} frames at {info['fps']:g} fps"
     if not info["humanoid"]:
         return f"{head}\n  cannot style: {info['reason']}"

@@ -45,3 +45,18 @@ def test_transfer_with_a_joint_map_and_a_mapped_style(tmp_path, wild_dir):
     jmap.write_text("{not json")
     r = _invoke("skeleton", "--joint-map", jmap, wild_dir / "mixamo_freebvh.bvh")
     assert r.exit_code != 0 and "map.json: not a readable JSON joint map" in r.stderr
+
+
+def test_an_unreadable_file_among_several_is_reported_and_the_others_still_are(tmp_path):
+    bad = tmp_path / "bad.bvh"
+    bad.write_text("HIERARCHY\nROOT Hips\n{\n")
+    from pathlib import Path
+
+    good = Path(__file__).resolve().parents[1] / "examples" / "walk.bvh"
+    r = CliRunner().invoke(main, ["skeleton", "--json", str(bad), str(good)])
+    assert r.exit_code == 1
+    infos = json.loads(r.output)
+    assert not infos[0]["can_style"] and str(bad) in infos[0]["reason"]
+    assert infos[1]["can_style"] and infos[1]["humanoid"]
+    alone = CliRunner().invoke(main, ["skeleton", str(bad)])
+    assert alone.exit_code != 0 and "Error:" in alone.output and "bad.bvh" in alone.output
