@@ -138,7 +138,7 @@ def held_joints(item: Prepared, ck: Checkpoint) -> list[str]:
     if item.rig is None:
         return [ck.skeleton.names[j] for j in item.held]
     held = {int(j) for j in item.held}
-    back_from = item.rig._sources()[1]
+    back_from = item.rig.back_reads()
     return [item.original.skeleton.names[f] for f in sorted(back_from) if back_from[f] in held]
 
 

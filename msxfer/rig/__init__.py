@@ -3,7 +3,7 @@
 ``checkpoint_rig(motion, ck)`` is the one entry point the pipeline uses: a ``Rig`` whose ``onto``
 and ``back`` wrap the model. A checkpoint with motion frames (``motion_frames``) reads every file
 by them, its own skeleton's too, so the same movement on any rig gives the model the same input;
-with an older checkpoint a file already on its skeleton goes through as it is (None).
+with one without them (the shipped ones) a file already on its skeleton goes through as it is (None).
 """
 from __future__ import annotations
 

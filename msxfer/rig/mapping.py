@@ -262,6 +262,11 @@ class Rig:
             self._from = _chain_sources(*self._key)
         return self._from
 
+    def back_reads(self) -> dict[int, int | None]:
+        """Per file chain joint the one checkpoint joint whose change ``back`` gives it, None where it
+        reads the joint below the chain."""
+        return dict(self._sources()[1])
+
     def _picks(self) -> dict[str, tuple[tuple[int, ...], tuple[int, ...]]]:
         """Per chain both skeletons hold, which file joint each checkpoint joint reads (``onto``)
         and which checkpoint joint each file joint reads (``back``): ``chains.chain_picks`` by where
