@@ -20,6 +20,7 @@ from . import features as feat
 from .bvh import read_bvh
 from .motion import Motion, Skeleton
 from .fileio import atomic_path
+from .rig.motion_frames import frames_to_payload
 
 DEFAULT_PATTERN = r"(?P<style>[A-Za-z]+)_(?P<content>[0-9]+)_"
 SPLIT_COLUMNS = ("split", "aberman_split")
@@ -290,7 +291,7 @@ def preprocess(data_dirs: list[Path], fps: float = 30.0, window: int = 32, strid
                                          *(("motion frames 1",) if frames is not None else ()),
                                          *(("contents",) + tuple(holdout_contents) if holdout_contents else ())),
                 validation_files=[it.path.name for it, sp in zip(items, splits) if sp == "validation"],
-                sources=[str(Path(d)) for d in data_dirs], motion_frames=_frames_payload(frames))
+                sources=[str(Path(d)) for d in data_dirs], motion_frames=frames_to_payload(frames))
     return ClipDataset(**arr, files=[str(it.path) for it in items], style_names=styles,
                        content_names=contents, skeleton=skeleton, meta=meta,
                        x_norm=feat.Normaliser.fit(arr["x"][train]),
@@ -319,12 +320,6 @@ def read_by_motion(motions: list[Motion], training: list[bool], names: list[str]
     except RigError:
         return motions, None
     return out, frames
-
-
-def _frames_payload(frames):
-    from .rig.motion_frames import frames_to_payload
-
-    return frames_to_payload(frames)
 
 
 def _mean_rotations(motions: list[Motion]) -> np.ndarray:

@@ -132,3 +132,22 @@ def test_save_load_round_trip(tmp_path):
     assert (back.fps, back.window, back.tj, back.step, back.fingerprint) == (ck.fps, ck.window, ck.tj, ck.step,
                                                                              ck.fingerprint)
     assert back.train_config == ck.train_config and back.extra == ck.extra
+
+
+def test_motion_frames_survive_saving_and_broken_ones_are_refused(tmp_path):
+    import copy
+
+    ck = copy.copy(load_checkpoint())
+    assert ck.motion_frames is None  # the shipped checkpoints read files by their rest pose
+    rng = np.random.default_rng(0)
+    q = rng.normal(size=(3, 2, 4))
+    ck.motion_frames = {j: q[k] / np.linalg.norm(q[k], axis=-1, keepdims=True) for k, j in enumerate((0, 2, 5))}
+    save_checkpoint(ck, tmp_path / "mf.pt")
+    back = load_checkpoint(tmp_path / "mf.pt")
+    assert sorted(back.motion_frames) == [0, 2, 5]
+    assert all(np.array_equal(back.motion_frames[j], ck.motion_frames[j]) for j in ck.motion_frames)
+    p = torch.load(tmp_path / "mf.pt", weights_only=True)
+    p["motion_frames"]["frames"][0][0][0] = float("nan")
+    path = _save(tmp_path, "nan.pt", p)
+    with pytest.raises(CheckpointError, match="motion frames"):
+        load_checkpoint(path)

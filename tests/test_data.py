@@ -231,3 +231,29 @@ def test_windows_end_flush_with_the_clip():
     assert windows(32, 32, 8) == [0]
     assert windows(40, 32, 8) == [0, 8]
     assert windows(45, 32, 8) == [0, 8, 13]
+
+
+def test_reading_by_motion_frames_is_stored_and_read_back(xia_dir, tmp_path):
+    """``preprocess(reading="motion")``: the training clips' motion frames go into the dataset (and its
+    fingerprint), every chain joint has one, and a checkpoint keeps them through saving; the default
+    reading stores none."""
+    import shutil
+
+    from msxfer.rig import find_roles
+    from msxfer.rig.motion_frames import frames_from_payload
+
+    for style in ("old", "proud", "angry", "neutral"):
+        for f in sorted(xia_dir.glob(f"{style}_0[12]_00[01].bvh")):
+            shutil.copy(f, tmp_path / f.name)
+    motion = preprocess([tmp_path], test_fraction=0.25, progress=False, reading="motion")
+    rest = preprocess([tmp_path], test_fraction=0.25, progress=False)
+    assert rest.meta["motion_frames"] is None
+    frames = frames_from_payload(motion.meta["motion_frames"])
+    roles = find_roles(motion.skeleton)
+    assert set(frames) == roles.mapped()
+    assert all(np.allclose(np.linalg.norm(f, axis=-1), 1.0) for f in frames.values())
+    assert motion.meta["fingerprint"] != rest.meta["fingerprint"]
+    assert not np.allclose(motion.x, rest.x)  # the clips themselves are read through the frames
+    motion.save(tmp_path / "m.npz")
+    again = frames_from_payload(ClipDataset.load(tmp_path / "m.npz").meta["motion_frames"])
+    assert all(np.array_equal(again[j], frames[j]) for j in frames)

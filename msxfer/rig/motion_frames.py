@@ -217,11 +217,6 @@ def _told(sums: dict, roles: Roles, n: int) -> np.ndarray:
     return told
 
 
-def pick(frames: dict[int, np.ndarray], told: np.ndarray, joints) -> dict[int, np.ndarray]:
-    """Per joint of ``joints`` its frame ``(4,)``: the hinge reading where ``told``, else the body's."""
-    return {j: frames[j][HINGE if told[j] else BODY] for j in joints if j in frames}
-
-
 def _sampled(motion: Motion) -> tuple[np.ndarray, np.ndarray]:
     """World rotations and positions of up to ``MAX_FRAMES`` frames spread evenly over ``motion``."""
     t = motion.n_frames
