@@ -12,8 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..motion import Motion, forward_kinematics
+from ..motion import Motion
 from .roles import SIDES, Roles, find_roles
+from .world import sampled_kinematics
 
 RIGID = 1e-3  # a distance that changes by less than this share of itself over the clip is a bone's (BVH text: 1e-6)
 MAX_FRAMES = 128
@@ -26,7 +27,9 @@ def confirm_roles(motion: Motion, roles: Roles, joint_map: dict[str, str] | None
     role moved the joint its name gave and the joint the geometry gives. Roles a joint map names
     are kept."""
     sk = roles.skeleton
-    pos = _positions(motion)
+    lows = [roles.joints[f"{side}_{lower}"] for side in SIDES for _, lower, _ in _SEGMENTS
+            if f"{side}_{lower}" in roles.joints]
+    pos = sampled_kinematics(motion, MAX_FRAMES, lows)[1]  # the limbs down to the knees and elbows
     moved = {}
     for side in SIDES:
         for upper, lower, top in _SEGMENTS:
@@ -40,13 +43,6 @@ def confirm_roles(motion: Motion, roles: Roles, joint_map: dict[str, str] | None
         return roles, {}
     confirmed = find_roles(sk, {**(joint_map or {}), **{r: sk.names[j] for r, j in moved.items()}}, name)
     return confirmed, {r: (sk.names[roles.joints[r]], sk.names[j]) for r, j in moved.items()}
-
-
-def _positions(motion: Motion) -> np.ndarray:
-    t = motion.n_frames
-    frames = np.unique(np.linspace(0, max(t - 1, 0), min(t, MAX_FRAMES)).round().astype(int))
-    sub = motion.copy(rotations=motion.rotations[frames], translations=motion.translations[frames])
-    return forward_kinematics(sub)[1]
 
 
 def _rigid_top(pos: np.ndarray, parents: np.ndarray, low: int, top: int) -> int | None:

@@ -105,6 +105,14 @@ def skeleton_key(sk: Skeleton) -> tuple[tuple[str, ...], bytes, bytes]:
     return sk.names, np.asarray(sk.parents, np.int64).tobytes(), np.asarray(sk.offsets, np.float64).tobytes()
 
 
+@functools.lru_cache(maxsize=64)
+def _rest_positions(names: tuple[str, ...], parents: bytes, offsets: bytes) -> np.ndarray:
+    """``rest_positions`` of a skeleton by its ``skeleton_key``, once per skeleton (read-only)."""
+    p = rest_positions(_from_key(names, parents, offsets))
+    p.flags.writeable = False
+    return p
+
+
 def _from_key(names: tuple[str, ...], parents: bytes, offsets: bytes) -> Skeleton:
     """The skeleton of a ``skeleton_key`` (no channels: roles and axes do not read them)."""
     return Skeleton(names, np.frombuffer(parents, dtype=np.int64).copy(),
@@ -257,7 +265,7 @@ def _end_frames(roles: Roles, ck_roles: Roles, g_ref: np.ndarray | None, frames_
         if not after_c[c] or p not in frames_f or cp not in frames_c:
             continue
         if after_f[j]:  # a joint after it along its limb, unless all at its place (as ``bone_frames`` reads it)
-            rest_f = rest_positions(sk_f) if rest_f is None else rest_f
+            rest_f = _rest_positions(*skeleton_key(sk_f)) if rest_f is None else rest_f
             tiny = 1e-6 * (float(np.ptp(rest_f, axis=0).max()) or 1.0)
             if any(np.linalg.norm(rest_f[k] - rest_f[j]) > tiny for k in after_f[j]):
                 continue

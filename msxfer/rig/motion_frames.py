@@ -34,9 +34,10 @@ from __future__ import annotations
 import numpy as np
 
 from .. import rotations as rot
-from ..motion import Motion, forward_kinematics
+from ..motion import Motion
 from .frames import limb_order
 from .roles import CHAINS, SIDES, Roles
+from .world import sampled_kinematics
 
 HINGE, BODY = 0, 1  # the two readings of a limb joint: by its hinge, or by the body's axes
 MIN_HINGE = 0.02  # a limb's mean squared sine of its bend below this: its hinge is not told
@@ -155,7 +156,7 @@ def clip_frames(motion: Motion, roles: Roles) -> tuple[dict[int, np.ndarray], np
     """Per chain joint of ``motion`` its motion frame in its own joint coordinates, ``(2, 4)``:
     the hinge reading and the body reading (the same for joints with one reading), and per limb
     chain joint whether the clip tells its hinge (``(J,)`` bool, True for the others)."""
-    return frames_of(*_sampled(motion), roles)
+    return frames_of(*sampled_kinematics(motion, MAX_FRAMES), roles)
 
 
 def frames_of(world: np.ndarray, pos: np.ndarray, roles: Roles) -> tuple[dict[int, np.ndarray], np.ndarray]:
@@ -217,20 +218,13 @@ def _told(sums: dict, roles: Roles, n: int) -> np.ndarray:
     return told
 
 
-def _sampled(motion: Motion) -> tuple[np.ndarray, np.ndarray]:
-    """World rotations and positions of up to ``MAX_FRAMES`` frames spread evenly over ``motion``."""
-    t = motion.n_frames
-    frames = np.unique(np.linspace(0, max(t - 1, 0), min(t, MAX_FRAMES)).round().astype(int))
-    return forward_kinematics(motion.copy(rotations=motion.rotations[frames], translations=motion.translations[frames]))
-
-
 def fit_checkpoint_frames(motions: list[Motion], roles: Roles) -> dict[int, np.ndarray]:
     """The checkpoint's side: per chain joint its motion frame ``(2, 4)`` (hinge and body readings)
     averaged over all of ``motions`` (its training clips, on its own skeleton), each clip read as
     ``clip_frames`` reads one."""
     total: dict[int, np.ndarray] = {}
     for m in motions:
-        for j, (ms, _) in frame_sums(*_sampled(m), roles).items():
+        for j, (ms, _) in frame_sums(*sampled_kinematics(m, MAX_FRAMES), roles).items():
             total[j] = total[j] + ms if j in total else ms
     return {j: np.stack([_polar(m) for m in ms]) for j, ms in total.items()}
 

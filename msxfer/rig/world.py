@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import planar as pq
-from ..motion import Motion, Skeleton, _levels, chain_kinematics
+from ..motion import Motion, Skeleton, _levels, chain_kinematics, forward_kinematics
 
 
 def world_by_joint(rotations: np.ndarray, parents: np.ndarray, need: np.ndarray | None = None,
@@ -127,3 +127,13 @@ def _below(parent: np.ndarray, world: np.ndarray, roots: np.ndarray) -> np.ndarr
     out = world.copy()
     out[:, inner] = pq.multiply(pq.conjugate(pq.pick(parent, inner)), pq.pick(world, inner))
     return out
+
+
+def sampled_kinematics(motion: Motion, most: int, joints=None) -> tuple[np.ndarray, np.ndarray]:
+    """World rotations ``(N, J, 4)`` and positions ``(N, J, 3)`` of up to ``most`` frames of ``motion``
+    spread evenly over it, first and last included: what the fit reads of a clip's motion; of
+    ``joints`` and their ancestors only when given (``forward_kinematics``)."""
+    t = motion.n_frames
+    frames = np.unique(np.linspace(0, max(t - 1, 0), min(t, most)).round().astype(int))
+    return forward_kinematics(motion.copy(rotations=motion.rotations[frames], translations=motion.translations[frames]),
+                              joints)
