@@ -4,7 +4,8 @@ It carries everything a transfer needs: format name and version, msxfer version,
 training configs, weights, normaliser statistics, the skeleton, fps and window, the trajectory
 joint, style names with a style bank (latent mean/std per named style), the style offsets (when the
 model was trained for them), the fill of the joints without a role for files from other skeletons
-(``rig.fill``), step and data fingerprint.
+(``rig.fill``), the exemplar bank (``msxfer.exemplars``: latents of real clips of each style that
+a transfer aligns to its content), step and data fingerprint.
 """
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ import torch
 
 from . import __version__
 from .data import skeleton_from_dict, skeleton_to_dict
+from .exemplars import ExemplarBank
 from .features import Normaliser
 from .fileio import atomic_path
 from .model import FlowConfig, MPFN
@@ -108,6 +110,7 @@ class Checkpoint:
     # joint -> (2, 4): its bone frame read from the training clips' joint positions (``rig.motion_frames``);
     # None in a checkpoint trained on rotations as the files had them
     motion_frames: dict[int, np.ndarray] | None = None
+    exemplars: ExemplarBank | None = None  # real clips' latents for aligned targets (``msxfer exemplars``)
 
 
 def to_payload(ck: Checkpoint) -> dict:
@@ -125,6 +128,7 @@ def to_payload(ck: Checkpoint) -> dict:
         "style_map": ck.style_map.to_payload() if ck.style_map is not None else None,
         "fill": ck.fill.to_payload() if ck.fill is not None else None,
         "motion_frames": frames_to_payload(ck.motion_frames),
+        "exemplars": ck.exemplars.to_payload() if ck.exemplars is not None else None,
     }
 
 
@@ -176,8 +180,12 @@ def from_payload(p: dict, path: str = "") -> Checkpoint:
         frames = frames_from_payload(p.get("motion_frames"))
     except (KeyError, TypeError, ValueError):
         raise CheckpointError(f"{path}: its motion frames are not in the form this msxfer reads") from None
+    try:
+        exemplars = ExemplarBank.from_payload(p.get("exemplars"))
+    except (KeyError, TypeError, ValueError, AttributeError):
+        raise CheckpointError(f"{path}: its exemplar bank is not in the form this msxfer reads") from None
     return Checkpoint(model, cfg, Normaliser.from_dict(p["x_norm"]), Normaliser.from_dict(p["r_norm"]),
                       skeleton_from_dict(p["skeleton"]), p["fps"], p["window"], p["trajectory_joint"],
                       list(p["style_names"]), bank, p.get("train_config", {}), p.get("step", 0),
                       p.get("data_fingerprint", ""), p.get("extra", {}), path,
-                      style_map, fill, frames)
+                      style_map, fill, frames, exemplars)

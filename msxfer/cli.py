@@ -402,6 +402,44 @@ def styles(checkpoint, as_json):
     _print_styles(_load(checkpoint), as_json)
 
 
+@main.command(epilog=_examples(
+    "msxfer exemplars ../shared/data/xia --checkpoint xia -o xia-bank.pt",
+    "msxfer transfer walk.bvh --style old --checkpoint xia-bank.pt -o walk_old.bvh"))
+@click.argument("data_dir", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--checkpoint", default=None, type=click.Path(path_type=Path), help="Default: the shipped checkpoint.")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="Checkpoint to write: the given one with the exemplar bank.")
+@click.option("--pattern", default=None, help="File-name regex with (?P<style>...) and (?P<content>...); "
+              "default: the folder's MANIFEST.tsv.")
+@click.option("--split-column", default=None, help="Manifest column with train/test (default: split or aberman_split).")
+@click.option("--test-fraction", default=0.1, show_default=True, help="Test share when no split column exists.")
+@click.option("--force", is_flag=True, help="Overwrite an existing output file.")
+@click.option("--json", "as_json", is_flag=True, help="Machine-readable summary on stdout.")
+@friendly
+def exemplars(data_dir, checkpoint, output, pattern, split_column, test_fraction, force, as_json):
+    """Add an exemplar bank to a checkpoint: half of each style and action's training clips, which
+    transfers align to their content (docs/transfer.md); evaluate's judges train on the other half."""
+    from .checkpoint import save_checkpoint
+    from .exemplar_build import bank_files, build_bank, with_bank
+
+    if output.exists() and not force:
+        raise click.ClickException(f"{output}: already exists (use --force to overwrite)")
+    ck = _load(checkpoint)
+    chosen, rest = bank_files(data_dir, ck, pattern, split_column, test_fraction)
+    if not chosen:
+        raise click.ClickException(f"{data_dir}: no labelled training files with an action for the bank")
+    bank, skipped = build_bank(ck, chosen, lambda m: click.echo(m, err=True))
+    if not bank.exemplars:
+        raise click.ClickException(f"{data_dir}: none of the {len(chosen)} bank files could be encoded")
+    save_checkpoint(with_bank(ck, bank), output)
+    info = dict(output=str(output), exemplars=len(bank.exemplars), styles=bank.styles,
+                actions=sorted({e.action for e in bank.exemplars}), bank_files=bank.files,
+                judge_files=len(rest), skipped=skipped, megabytes=round(output.stat().st_size / 1e6, 1))
+    _emit(info, as_json, f"{output}: {len(bank.exemplars)} exemplars of {len(bank.styles)} styles and "
+          f"{len(info['actions'])} actions ({info['megabytes']} MB); evaluate trains its judges on the other "
+          f"{len(rest)} training files" + (f"; {len(skipped)} skipped" if skipped else ""))
+
+
 @main.command("blender-addon", epilog=_examples(
     "msxfer blender-addon -o msxfer_blender.zip   # Blender: Preferences > Get Extensions > Install from Disk"))
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),

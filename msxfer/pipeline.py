@@ -26,9 +26,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from . import exemplars as ex
 from . import features as feat
 from . import rotations as rot
 from .checkpoint import Checkpoint
+from .exemplars import Exemplar
 from .footlock import LockJob, lock_feet_many
 from .model import adain, style_stats
 from .motion import Motion, Skeleton
@@ -71,6 +73,10 @@ class StyleStats:
     std: np.ndarray
     source: str
     weights: np.ndarray | None = None  # its style weights over the style map's styles, if the checkpoint has one
+    # the style of the checkpoint's exemplar bank it is (``msxfer.exemplars``), when the bank holds it
+    # and the style is named or the style clip reads as it; then a transfer aligns its exemplars
+    bank_style: str | None = None
+    own: Exemplar | None = None  # the style clip itself, aligned where its action is the content's
 
 
 def min_frames(ck: Checkpoint) -> int:
@@ -222,13 +228,25 @@ def encode_motion(motion: Motion, ck: Checkpoint, name: str, joint_map: dict[str
 
 def style_from_motions(motions: list[tuple[Motion, str]], ck: Checkpoint,
                        joint_map: dict[str, str] | None = None) -> StyleStats:
-    """Style statistics pooled over the latents of one or more clips of one style."""
-    zs = [encode_motion(motion, ck, name, joint_map) for motion, name in motions]
+    """Style statistics pooled over the latents of one or more clips of one style; with an exemplar
+    bank, the bank's style the clips read as (``exemplars.KNOWN``), and a single clip kept whole to
+    be aligned itself."""
+    items = [prepare(motion, ck, name, joint_map) for motion, name in motions]
+    zs = [z[None] for z in encode_many(ck, [(p.x, p.r) for p in items])]
     mean, std = style_stats(torch.cat(zs, dim=-1))
     mean, std = mean[0, :, 0].double().numpy(), std[0, :, 0].double().numpy()
     src = motions[0][1] if len(motions) == 1 else f"{len(motions)} clips"
     weights = ck.style_map.weights(mean, std) if ck.style_map is not None else None
-    return StyleStats(mean, std, src, weights)
+    stats = StyleStats(mean, std, src, weights)
+    if ck.exemplars is not None and weights is not None and float(weights.max()) >= ex.KNOWN:
+        name = ck.style_map.classes[int(np.argmax(weights))]
+        if ck.exemplars.of(name):
+            stats.bank_style = name
+            if len(items) == 1:
+                z = zs[0][0].double().numpy()
+                stats.own = Exemplar(name, ex.action_of(ck.style_map, z), src, z,
+                                     ex.pose_features(items[0].resampled))
+    return stats
 
 
 def style_from_bank(name: str, ck: Checkpoint) -> StyleStats:
@@ -236,7 +254,8 @@ def style_from_bank(name: str, ck: Checkpoint) -> StyleStats:
         raise TransferError(f"unknown style {name!r}; this checkpoint knows: {', '.join(sorted(ck.style_bank))}")
     mean, std = ck.style_bank[name]
     weights = ck.style_map.named(name) if ck.style_map is not None and name in ck.style_map.classes else None
-    return StyleStats(np.asarray(mean), np.asarray(std), f"style bank: {name}", weights)
+    known = ck.exemplars is not None and bool(ck.exemplars.of(name))
+    return StyleStats(np.asarray(mean), np.asarray(std), f"style bank: {name}", weights, name if known else None)
 
 
 def target_stats(z_c: torch.Tensor, style: StyleStats, ck: Checkpoint) -> tuple[torch.Tensor, torch.Tensor]:
@@ -283,8 +302,28 @@ def stylize(items: list[Prepared], style: StyleStats, ck: Checkpoint, strength: 
         return [encoded_features(p, ck) for p in items]
     z_cs = encode_many(ck, [(p.x, p.r) for p in items])
     mask = style_channel_mask(ck)
-    zs = [adain(z_c[None], *target_stats(z_c[None], style, ck), strength, channels=mask)[0] for z_c in z_cs]
+    zs = []
+    for p, z_c in zip(items, z_cs):
+        whole = adain(z_c[None], *target_stats(z_c[None], style, ck), strength, channels=mask)[0]
+        aligned = _aligned(p, z_c, style, ck, strength, mask)
+        zs.append(whole if aligned is None else ex.BLEND * aligned + (1.0 - ex.BLEND) * whole)
     return decode_many(ck, [(z, p.r, p.x.shape[-1]) for z, p in zip(zs, items)])
+
+
+def _aligned(item: Prepared, z_c: torch.Tensor, style: StyleStats, ck: Checkpoint, strength: float,
+             mask: torch.Tensor | None) -> torch.Tensor | None:
+    """The content latent ``z_c (C', T')`` restyled by the checkpoint's exemplars of the style
+    aligned to it (``exemplars.restyle``), or None where they cannot (no bank, a style it does not
+    hold, no exemplar of the content's action): the whole-clip rule alone then. Where they can, the
+    latent is ``exemplars.BLEND`` of this and the rest of the whole-clip rule's (``stylize``)."""
+    if ck.exemplars is None or style.bank_style is None:
+        return None
+    z = ex.restyle(z_c.double().numpy(), ex.pose_features(item.resampled), ck.exemplars, style.bank_style,
+                   ck.style_map, strength, style.own)
+    if z is None:
+        return None
+    z = torch.as_tensor(z, dtype=z_c.dtype)
+    return z if mask is None else torch.where(mask[:, None], z, z_c)
 
 
 def encoded_features(item: Prepared, ck: Checkpoint) -> np.ndarray:

@@ -8,6 +8,7 @@ import numpy as np
 
 from msxfer import features as feat
 from msxfer import read_bvh
+from msxfer.alignment import dtw_match
 from msxfer.evaluation import ceiling as C
 from msxfer.evaluation.dataset import Clip
 from msxfer.motion import world_positions
@@ -16,12 +17,12 @@ from msxfer.motion import world_positions
 def test_dtw_matches_a_sequence_to_itself_and_to_its_slowed_copy():
     t = np.linspace(0, 4 * np.pi, 60)
     a = np.stack([np.sin(t), np.cos(0.5 * t)], 1)
-    np.testing.assert_allclose(C.dtw_match(a, a), np.arange(60))
+    np.testing.assert_allclose(dtw_match(a, a)[0], np.arange(60))
     slow = np.repeat(a, 2, axis=0)  # every frame twice: frame i is slow's 2i and 2i + 1
-    m = C.dtw_match(a, slow)
+    m = dtw_match(a, slow)[0]
     np.testing.assert_allclose(m, 2 * np.arange(60) + 0.5)
     # the check can tell: a reversed sequence is not matched as the identity
-    assert not np.allclose(C.dtw_match(a, a[::-1]), np.arange(60))
+    assert not np.allclose(dtw_match(a, a[::-1])[0], np.arange(60))
 
 
 def test_oracle_of_a_clip_onto_itself_is_the_clip(xia_dir):

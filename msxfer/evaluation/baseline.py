@@ -6,7 +6,8 @@ same AdaIN and strength dial, the change applied to the content as a per-joint d
 foot lock. Only where AdaIN acts differs: on the input features instead of the latent. Where the
 checkpoint moves statistics by style offsets (a ``StyleMap``), the baseline gets offsets of its own,
 fitted the same way (``style_offsets.fit_style_map``) on the input statistics of the training files
-of the checkpoint's styles; without a style map it is plain AdaIN, as the checkpoint is.
+of the checkpoint's styles; without a style map it is plain AdaIN, as the checkpoint is. Where the
+checkpoint has an exemplar bank, the baseline has one of the same files, read as its input features.
 """
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ import torch
 from torch import nn
 
 from ..checkpoint import Checkpoint
+from ..exemplar_build import build_bank
 from ..data import Labelled
 from ..motion import Motion
 from ..style_offsets import fit_style_map
@@ -51,7 +53,7 @@ class IdentityFlow(nn.Module):
 def no_flow_checkpoint(ck: Checkpoint, items: list[Labelled], motions: list[Motion] | None) -> Checkpoint:
     """``ck`` with the identity for its flow, and style offsets of the input statistics when ``ck``
     has a style map (fitted on ``motions``, the training files ``items``; unused without one)."""
-    base = replace(ck, model=IdentityFlow(), style_map=None, style_bank={},
+    base = replace(ck, model=IdentityFlow(), style_map=None, style_bank={}, exemplars=None,
                    extra={**ck.extra, "style_channels": 0}, path=f"{ck.path} ({NAME})")
     if ck.style_map is None:
         return base
@@ -72,4 +74,11 @@ def no_flow_checkpoint(ck: Checkpoint, items: list[Labelled], motions: list[Moti
         s_idx.append(styles.index(it.style))
         c_idx.append(contents.index(it.content) if it.content else -1)
     style_map = fit_style_map(np.stack(mean), np.stack(std), np.array(s_idx), np.array(c_idx), styles, contents)
-    return replace(base, style_map=style_map)
+    base = replace(base, style_map=style_map)
+    if ck.exemplars is None:
+        return base
+    # the checkpoint's exemplar files as the baseline reads them: the same mechanism on the input features
+    files = set(ck.exemplars.files)
+    kept = [(it, m) for it, m in zip(items, motions or []) if it.path.name in files]
+    bank, _ = build_bank(base, [it for it, _ in kept], motions=[m for _, m in kept])
+    return replace(base, exemplars=bank)

@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import features as feat
+from ..alignment import dtw_match
 from .. import rotations as rot
 from ..footlock import lock_feet
 from ..judge import clip_features
@@ -31,36 +32,12 @@ NAME = "ceiling: a real clip of the style on the content's timing, path and step
 FPS = 30.0  # the alignment's frame rate (the judges')
 
 
-def dtw_match(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """For each row of ``a (Ta, D)``, the (mean) row of ``b (Tb, D)`` that dynamic time warping
-    (Euclidean cost, monotone, first to first and last to last) matches it with: ``(Ta,)``."""
-    cost = np.sqrt(((a[:, None] - b[None]) ** 2).sum(-1))
-    ta, tb = cost.shape
-    acc = np.full((ta + 1, tb + 1), np.inf)
-    acc[0, 0] = 0.0
-    for i in range(1, ta + 1):
-        diag_up = np.minimum(acc[i - 1, 1:], acc[i - 1, :-1]) + cost[i - 1]
-        row = acc[i]
-        c = cost[i - 1]
-        for j in range(1, tb + 1):  # from the left is sequential
-            row[j] = min(diag_up[j - 1], row[j - 1] + c[j - 1])
-    i, j, pairs = ta, tb, []
-    while i > 0 and j > 0:
-        pairs.append((i - 1, j - 1))
-        step = int(np.argmin((acc[i - 1, j - 1], acc[i - 1, j], acc[i, j - 1])))
-        i, j = (i - 1, j - 1) if step == 0 else (i - 1, j) if step == 1 else (i, j - 1)
-    pairs = np.array(pairs[::-1])
-    total = np.zeros(ta)
-    np.add.at(total, pairs[:, 0], pairs[:, 1])
-    return total / np.bincount(pairs[:, 0], minlength=ta)
-
-
 def oracle(content: Motion, style: Motion) -> Motion:
     """``style``'s joint rotations aligned onto ``content``'s frames, with the content's root
     translations, heading and foot contacts (same skeleton). The content's own clip gives itself."""
     a, b = clip_features(content, FPS, 1), clip_features(style, FPS, 1)
-    half = a.shape[1] // 2  # positions, not velocities: the pace differs by design
-    match = dtw_match(a[:, :half], b[:, :half])  # content's 30 fps frame -> style's 30 fps frame
+    half = a.shape[1] // 2  # the first half of the judge's columns: the root's and the first joints' positions and speeds
+    match, _ = dtw_match(a[:, :half], b[:, :half])  # content's 30 fps frame -> style's 30 fps frame
     t = np.arange(content.n_frames) * content.frame_time
     # 30 fps knots, and the last frames to the last frames (a 120 fps clip ends between two knots)
     knots_c = np.append(np.arange(len(match)) / FPS, t[-1])

@@ -143,9 +143,12 @@ def train_panel_judge(spec: JudgeSpec, items: list[Labelled], motions: list[Moti
                       fingerprint(spec, items), info)
 
 
-def panel_path(data_root: str | Path, spec: JudgeSpec) -> Path:
-    """Where a judge trained on the folder ``data_root`` is cached (the user's cache directory)."""
-    return cache_file("panel", Path(data_root) / spec.name, suffix=".pkl")
+def panel_path(data_root: str | Path, spec: JudgeSpec, items: list[Labelled] | None = None) -> Path:
+    """Where a judge trained on the folder ``data_root`` is cached (the user's cache directory); with
+    its training ``items``, one file per training set, so that judges trained on all of a folder's
+    training files and on part of them (without an exemplar bank's files) do not replace each other."""
+    key = None if items is None else f"{Path(data_root).resolve() / spec.name}|{fingerprint(spec, items)}"
+    return cache_file("panel", Path(data_root) / spec.name, suffix=".pkl", key=key)
 
 
 def load_cached(path: Path, expected: str) -> PanelJudge | None:
@@ -211,7 +214,7 @@ def build_panel(split, conv_path: Path | None, conv_config, motions: Callable[[]
     conv, status = conv_judge.load_or_train(conv_path, split.train, motions, conv_config, log)
     members = [Member(CONV_NAME, CONV_WHY, conv, status, str(conv_path), conv.fingerprint, conv.info)]
     for spec in specs:
-        path = panel_path(split.root, spec)
+        path = panel_path(split.root, spec, split.train)
         judge, status = load_or_train(spec, path, split.train, motions, log)
         members.append(Member(spec.name, f"{spec.family} on {spec.representation}: {spec.why}", judge, status,
                               str(path), judge.fingerprint, judge.info))

@@ -11,7 +11,8 @@ WORST = "**worst judge**"
 def summary_rows(panel: dict) -> list[tuple[str, str]]:
     """(metric, value) pairs of the headline: the worst judge per strength, model and baseline."""
     out = []
-    for key, label in (("headline", "checkpoint"), ("no_flow_headline", "no-flow baseline"),
+    for key, label in (("headline", "checkpoint"), ("whole_clip_headline", "whole-clip rule"),
+                       ("no_flow_headline", "no-flow baseline"),
                        ("ceiling_headline", "ceiling of the invariants")):
         for h in panel.get(key, []):
             out.append((f"{label}, strength {h['strength']:g}: worst judge's style / content kept ({panel['split']})",
@@ -28,6 +29,8 @@ def markdown(panel: dict) -> list[str]:
              "taken separately for style and for content, per strength and per target style.", ""]
     lines += _judges_md(panel["judges"])
     models = [("checkpoint", panel["model"])]
+    if "whole_clip" in panel:
+        models.append(("whole-clip rule: the flow, AdaIN to whole-clip statistics", panel["whole_clip"]))
     if "no_flow" in panel:
         models.append(("no flow: AdaIN on the input features (baseline)", panel["no_flow"]))
     if "ceiling" in panel:
@@ -39,6 +42,11 @@ def markdown(panel: dict) -> list[str]:
                   "root path and foot contacts could score: that real clip's joint rotations, time-warped onto the "
                   "content's frames, on the content's root path and heading, feet locked "
                   "(`msxfer/evaluation/ceiling.py`). Read a transfer's figures against it."]
+    if panel.get("ceiling_share"):
+        lines += ["", "### Style as a share of the ceiling", "",
+                  "On the ceiling's pairs whose target is not the content's own style, at strength 1: each judge's "
+                  "style figure for the model over its figure for the ceiling row (model / ceiling), and per target "
+                  "style the worst judge's share.", ""] + _shares(panel["judges"], panel["ceiling_share"])
     lines += ["", "### Style per target style", "",
               "Share of the transfers to each target style that the judge reads as that style.", ""]
     lines += _per_style(panel["judges"], models)
@@ -81,3 +89,15 @@ def _per_style(judges: list[dict], models: list[tuple[str, list[dict]]]) -> list
             worst = t["worst"]["per_target_style"]
             rows.append([label, f"{t['strength']:g}", WORST] + [f"**{pct(worst[s]['value'])}**" for s in styles])
     return table(["model", "strength", "judge"] + styles, rows)
+
+
+def _shares(judges: list[dict], shares: dict) -> list[str]:
+    names = [j["name"] for j in judges]
+    styles = sorted({s for v in shares.values() for s in v["per_target_style"]})
+    rows = []
+    for label, v in shares.items():
+        cells = [f"{pct(v['judges'][n]['share'])} ({pct(v['judges'][n]['model'])} / {pct(v['judges'][n]['ceiling'])})"
+                 for n in names]
+        per = [pct(v["per_target_style"][s]["value"]) for s in styles]
+        rows.append([label, str(v["pairs"])] + cells + [f"**{pct(v['worst']['value'])}**"] + per)
+    return table(["model", "pairs"] + [f"`{n}`" for n in names] + [WORST] + styles, rows)

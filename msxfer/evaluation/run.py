@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -26,6 +26,7 @@ from .baseline import NAME as NO_FLOW, no_flow_checkpoint
 from .panel import PANEL, JudgeSpec, build_panel
 from .dataset import Clip, Split, load_split
 
+WHOLE_CLIP = "whole-clip rule: the flow, AdaIN to whole-clip statistics"
 FORMAT = "msxfer-evaluation"
 VERSION = 1
 
@@ -79,12 +80,19 @@ def _evaluate(data_dir: Path, out: Path, checkpoint, config: EvalConfig, progres
     log(f"evaluate: {len(split.test)} {split.name} clips, {len(split.train)} training files ({split.source})")
     clock.lap("read")
     read = _memo(lambda: _read_all(split, log))
-    members = build_panel(split, judge_path(ck.path, split.train, config.judge), config.judge, read, log, config.panel)
+    judged, judged_read = judge_split(split, ck, read)
+    if ck.exemplars is not None:
+        log(f"evaluate: the judges train on the {len(judged.train)} training files that are not the checkpoint's "
+            f"{len(split.train) - len(judged.train)} exemplars")
+    members = build_panel(judged, judge_path(ck.path, judged.train, config.judge), config.judge, judged_read, log,
+                          config.panel)
     judge = members[0].judge
     clock.lap("judges")
     result = _header(ck, split, config)
     result["data"]["skipped_short"] = skipped
-    result["judge"] = judge_ceiling(judge, split.test, members[0].status, judge_path(ck.path, split.train, config.judge))
+    result["data"]["judge_training_files"] = len(judged.train)
+    result["data"]["exemplar_files"] = len(split.train) - len(judged.train)
+    result["judge"] = judge_ceiling(judge, split.test, members[0].status, judge_path(ck.path, judged.train, config.judge))
     stats = transfers.clip_stats(split.test, ck)
     result["style_separation"] = style_separation(split.test, stats, ck)
     clock.lap("separation")
@@ -97,10 +105,18 @@ def _evaluate(data_dir: Path, out: Path, checkpoint, config: EvalConfig, progres
     result["transfer"]["identity_error_max"] = float(ident.max())
     result["transfer"]["foot_lock"] = config.foot_lock
     clock.lap("transfer matrix")
+    whole_rows = []
+    if ck.exemplars is not None:  # today's rule beside the aligned exemplars: the flow, whole-clip statistics
+        whole_rows = transfers.transfer_matrix(split.test, stats, replace(ck, exemplars=None), members,
+                                               config.strengths, config.seed, progress, config.foot_lock,
+                                               desc="whole-clip rule")
+        for r in whole_rows:
+            r["model"] = WHOLE_CLIP
+        clock.lap("whole-clip rule")
     base_rows = _no_flow_rows(split, ck, members, read, config, progress) if config.no_flow_baseline else []
     clock.lap("no-flow baseline")
     top_rows = ceiling.rows(split.test, members) if config.ceiling else []
-    result["panel"] = panel_result(members, split, rows, base_rows, config, top_rows)
+    result["panel"] = panel_result(members, split, rows, base_rows, config, top_rows, whole_rows)
     clock.lap("ceiling")
     result["content_consistency"] = transfers.content_consistency(
         split.test, stats, ck, config.cc_fps, config.cc_max_frames, progress=progress, foot_lock=config.foot_lock)
@@ -108,7 +124,7 @@ def _evaluate(data_dir: Path, out: Path, checkpoint, config: EvalConfig, progres
     result["figures"] = _figures(out, split, stats, ck, rows, config)
     clock.lap("figures")
     result["seconds"] = clock.laps | {"total": clock.total}
-    report.write(out, result, rows + base_rows + top_rows)
+    report.write(out, result, rows + whole_rows + base_rows + top_rows)
     log(f"evaluate: report in {out} ({clock.total} s)")
     return result
 
@@ -128,6 +144,18 @@ def _drop_short(split: Split, ck: Checkpoint, log: Callable[[str], None]) -> lis
     if len({c.style for c in split.test}) < 2:
         raise DataError(f"{split.root}: fewer than 2 styles left in the test split after leaving out short clips")
     return names
+
+
+def judge_split(split: Split, ck: Checkpoint, read: Callable[[], list]) -> tuple[Split, Callable[[], list]]:
+    """The split the judges train on, and the reader of its training files: without the files of
+    the checkpoint's exemplar bank (a judge recognises a clip it trained on, so exemplars it had
+    seen would read as their style better than any new performance), else ``split`` itself."""
+    if ck.exemplars is None:
+        return split, read
+    bank = set(ck.exemplars.files)
+    keep = [it.path.name not in bank for it in split.train]
+    return (replace(split, train=[it for it, k in zip(split.train, keep) if k]),
+            lambda: [m for m, k in zip(read(), keep) if k])
 
 
 def _memo(fn: Callable[[], list]) -> Callable[[], list]:
@@ -154,7 +182,7 @@ def _no_flow_rows(split: Split, ck: Checkpoint, members: list, read: Callable[[]
 
 
 def panel_result(members: list, split: Split, rows: list[dict], base_rows: list[dict], config: EvalConfig,
-                 ceiling_rows: list[dict] | None = None) -> dict:
+                 ceiling_rows: list[dict] | None = None, whole_rows: list[dict] | None = None) -> dict:
     """``report.json``'s ``panel``: the judges (with their ceilings on real clips of the split), the
     tables of the model, of the no-flow baseline and of the invariants' ceiling (strength 1 only),
     and the worst judge per strength (the headline)."""
@@ -164,6 +192,9 @@ def panel_result(members: list, split: Split, rows: list[dict], base_rows: list[
                    copy_content=verdicts.copy_scores(m, split.test)) for m in members]
     model = verdicts.panel_tables(rows, names, config.strengths)
     out = dict(split=split.name, judges=judges, model=model, headline=verdicts.headline(model))
+    if whole_rows:
+        out["whole_clip"] = verdicts.panel_tables(whole_rows, names, config.strengths)
+        out["whole_clip_headline"] = verdicts.headline(out["whole_clip"])
     if base_rows:
         out["no_flow"] = verdicts.panel_tables(base_rows, names, config.strengths)
         out["no_flow_headline"] = verdicts.headline(out["no_flow"])
@@ -171,6 +202,9 @@ def panel_result(members: list, split: Split, rows: list[dict], base_rows: list[
         out["ceiling"] = verdicts.panel_tables(ceiling_rows, names, (1.0,))
         out["ceiling_headline"] = verdicts.headline(out["ceiling"])
         out["ceiling_pairs"] = len(ceiling_rows)
+        out["ceiling_share"] = {label: verdicts.ceiling_share(r, ceiling_rows, names)
+                                for label, r in (("checkpoint", rows), (WHOLE_CLIP, whole_rows or []),
+                                                 (NO_FLOW, base_rows)) if r}
     return out
 
 

@@ -79,3 +79,27 @@ def headline(tables: list[dict]) -> list[dict]:
                  style_judge=t["worst"]["style_accuracy"]["judge"], content=t["worst"]["content_kept"]["value"],
                  content_judge=t["worst"]["content_kept"]["judge"], mean_style=t["mean_style_accuracy"])
             for t in tables]
+
+
+def ceiling_share(rows: list[dict], ceiling_rows: list[dict], judges: list[str], strength: float = 1.0) -> dict:
+    """A model's style figures as a share of the ceiling row's, on the ceiling's own (content,
+    target) pairs and the model's transfers at ``strength``, over the pairs whose target is not the
+    content's own style: per judge (``model / ceiling``, with both figures), and per target style
+    the worst judge's share. A share of 1 is the style of a real performance on the content's timing."""
+    mine = {(r["content"], r["target"]): r for r in rows if r["strength"] == strength}
+    pairs = [(c, mine[(c["content"], c["target"])]) for c in ceiling_rows
+             if (c["content"], c["target"]) in mine and c["target"] != c["content_style"]]
+    out: dict = dict(pairs=len(pairs), strength=strength, judges={}, per_target_style={})
+    for j in judges:
+        top, got = frac([c["panel"][j]["style_hit"] for c, _ in pairs]), frac([r["panel"][j]["style_hit"] for _, r in pairs])
+        out["judges"][j] = dict(model=got, ceiling=top, share=(got / top) if top else None)
+    for s in sorted({c["target"] for c, _ in pairs}):
+        sel = [(c, r) for c, r in pairs if c["target"] == s]
+        shares = {}
+        for j in judges:
+            top = frac([c["panel"][j]["style_hit"] for c, _ in sel])
+            got = frac([r["panel"][j]["style_hit"] for _, r in sel])
+            shares[j] = (got / top) if top else None
+        out["per_target_style"][s] = _worst(shares)
+    out["worst"] = _worst({j: v["share"] for j, v in out["judges"].items()})
+    return out

@@ -1,0 +1,90 @@
+"""Dynamic time warping of two sequences of frames, and Gaussian moving statistics along time.
+
+``dtw_match`` gives, for each frame of one sequence, the frame of the other that a monotone
+alignment of least total Euclidean cost pairs it with (the mean, where it pairs several). The
+recurrence is filled one anti-diagonal at a time, so each step is one vectorised numpy operation
+over the whole diagonal rather than one Python step per cell: a 90 x 150 alignment takes about a
+millisecond. With ``open_ends`` the second sequence may be entered and left anywhere (subsequence
+alignment: a short stretch of content against a longer performance).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def dtw_match(a: np.ndarray, b: np.ndarray, open_ends: bool = False) -> tuple[np.ndarray, float]:
+    """For each row of ``a (Ta, D)`` the (mean) row index of ``b (Tb, D)`` it is aligned with,
+    ``(Ta,)`` float, and the alignment's mean cost per step. Without ``open_ends`` the alignment
+    runs first to first and last to last; with it, ``a``'s first and last rows may meet any rows of
+    ``b``."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    ta, tb = len(a), len(b)
+    if ta == 0 or tb == 0:
+        raise ValueError("dtw_match needs two non-empty sequences")
+    sq = (a * a).sum(1)[:, None] + (b * b).sum(1)[None] - 2.0 * a @ b.T
+    cost = np.sqrt(np.maximum(sq, 0.0))
+    acc = np.full((ta + 1, tb + 1), np.inf)
+    acc[0, 0] = 0.0
+    if open_ends:
+        acc[0, :] = 0.0
+    flat, width = acc.reshape(-1), tb + 1
+    for d in range(2, ta + tb + 1):
+        i = np.arange(max(1, d - tb), min(ta, d - 1) + 1)
+        at = i * width + (d - i)  # flat index of cell (i, d - i)
+        best = np.minimum(np.minimum(flat[at - width - 1], flat[at - width]), flat[at - 1])
+        flat[at] = cost[i - 1, d - i - 1] + best
+    i, j = ta, (int(np.argmin(acc[ta, 1:])) + 1 if open_ends else tb)
+    total = acc[i, j]
+    rows, cols = [], []
+    while i > 0 and j > 0:  # back along the least-cost predecessors
+        rows.append(i - 1)
+        cols.append(j - 1)
+        if open_ends and i == 1:
+            break
+        k = int(np.argmin((acc[i - 1, j - 1], acc[i - 1, j], acc[i, j - 1])))
+        i, j = (i - 1, j - 1) if k == 0 else (i - 1, j) if k == 1 else (i, j - 1)
+    rows, cols = np.array(rows), np.array(cols, dtype=np.float64)
+    match = np.bincount(rows, weights=cols, minlength=ta) / np.maximum(np.bincount(rows, minlength=ta), 1)
+    return match, float(total / len(rows))
+
+
+def gaussian_kernel(sigma: float) -> np.ndarray:
+    """A normalised Gaussian of ``sigma`` frames, cut at three sigmas."""
+    r = max(1, int(np.ceil(3.0 * sigma)))
+    k = np.exp(-0.5 * (np.arange(-r, r + 1) / max(sigma, 1e-6)) ** 2)
+    return k / k.sum()
+
+
+def smooth(x: np.ndarray, sigma: float) -> np.ndarray:
+    """``x (C, T)`` low-passed along time by a Gaussian of ``sigma`` frames, the edges reflected."""
+    t = x.shape[-1]
+    if sigma <= 0 or t < 2:
+        return x.copy()
+    k = gaussian_kernel(sigma)
+    r = len(k) // 2
+    idx = np.arange(-r, t + r)
+    period = 2 * (t - 1)
+    idx = np.abs(idx) % period
+    idx = np.where(idx >= t, period - idx, idx)
+    padded = x[..., idx]
+    out = np.zeros_like(x, dtype=np.float64)
+    for n, w in enumerate(k):
+        out += w * padded[..., n:n + t]
+    return out
+
+
+def moving_stats(z: np.ndarray, sigma: float, eps: float = 1e-5) -> tuple[np.ndarray, np.ndarray]:
+    """Gaussian-weighted moving mean and std ``(C, T)`` of ``z (C, T)`` over ``sigma`` frames."""
+    z = np.asarray(z, dtype=np.float64)
+    mean = smooth(z, sigma)
+    var = np.maximum(smooth(z * z, sigma) - mean * mean, 0.0)
+    return mean, np.sqrt(var + eps)
+
+
+def sample_at(x: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """``x (C, T)`` linearly interpolated at fractional frame indices ``at (N,)`` -> ``(C, N)``."""
+    at = np.clip(np.asarray(at, dtype=np.float64), 0.0, x.shape[-1] - 1)
+    lo = np.floor(at).astype(np.int64)
+    hi = np.minimum(lo + 1, x.shape[-1] - 1)
+    w = at - lo
+    return x[..., lo] * (1.0 - w) + x[..., hi] * w
