@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -183,7 +184,8 @@ def _recon(model, z_c: Tensor, batch: dict[str, Tensor], mean: Tensor, std: Tens
     return (project_valid(y, mean, std) - batch["x"]).abs().mean()
 
 
-SEPARATIONS = ("paper", "silhouette")
+SEPARATIONS = ("paper", "silhouette", "ratio")
+RATIO = 3.0  # --separation ratio: another style's clip at least this many times farther than one's own
 
 
 def separation_loss(f_a: Tensor, f_p: Tensor, f_n: Tensor, s_a: Tensor | None, s_n: Tensor | None,
@@ -207,7 +209,22 @@ def separation_loss(f_a: Tensor, f_p: Tensor, f_n: Tensor, s_a: Tensor | None, s
     d = (f[:, None] - f[None]).pow(2).sum(-1).add(1e-8).sqrt()  # (3B, 3B); eps: a window drawn twice
     eye = torch.eye(len(f), dtype=torch.bool, device=f.device)
     same = (s[:, None] == s[None]) & ~eye
+    if w.separation == "ratio":
+        return _ratio_triplets(d, same, (s[:, None] != s[None]))
     return torch.relu(w.silhouette_target - _soft_silhouette(d, s, same)).mean()
+
+
+def _ratio_triplets(d: Tensor, same: Tensor, other: Tensor) -> Tensor:
+    """Eq. 6 with a relative margin, over every triplet of the batch: ``relu(log d_ij - log d_ik +
+    log RATIO)`` for each point ``i``, each ``j`` of its style and each ``k`` of another, averaged over
+    the triplets that violate it. A ratio of distances, so scaling the latent cannot meet it; it is
+    not the silhouette (no cluster means, no nearest other cluster), which stays a measure."""
+    log_d = d.log()
+    viol = torch.relu(log_d[:, :, None] - log_d[:, None, :] + float(np.log(RATIO)))  # (i, j, k)
+    valid = same[:, :, None] & other[:, None, :]
+    viol = viol * valid
+    active = (viol > 0).sum().clamp_min(1)
+    return viol.sum() / active
 
 
 def _soft_silhouette(d: Tensor, s: Tensor, same: Tensor) -> Tensor:
