@@ -17,6 +17,7 @@ clip of another content, foot lock on), scored by ``style_bands.score``. Rules:
   ex...-lat         aligned on the latents instead of root-local poses
   ex...-pre         the exemplars aligned only among the ``exemplars.PRESELECT`` of nearest mean pose
   ex...-mixB        B of the exemplars' latent and 1 - B of the whole-clip rule's
+  ex...-feetW        the feet's and toes' positions weighted W in the alignment
   ex...-own         the style clip itself joins the exemplars when its estimated action is the content's
   ceiling           the evaluation's ceiling row (``evaluation.ceiling``): another clip of the split of the
                     target style and the content's action, on the content's timing, path and steps; over
@@ -70,6 +71,8 @@ def run_exemplars(rule, ck, bank, clips, pick, styles, strength):
     top = int(next(p[1:] for p in parts if p.startswith("k") and p[1:].isdigit()))
     true, on_latent, replace_z, own = "true" in parts, "lat" in parts, parts[0] == "exr", "own" in parts
     mix = float(next((p[3:] for p in parts if p.startswith("mix")), 1.0))
+    feet = float(next((p[4:] for p in parts if p.startswith("feet")), 1.0))
+    wcol = foot_weights(ck.skeleton, feet)
     prepared = [latent(ck, c.motion, c.name) for c in clips]
     stats = [TR.style_from_motions([(c.motion, c.name)], ck) for c in clips]
     names = list(ck.style_map.classes)
@@ -88,6 +91,8 @@ def run_exemplars(rule, ck, bank, clips, pick, styles, strength):
             cands = bank.of(style, actions[i])
             if "pre" in parts:
                 cands = EX.nearest(cands, pc)
+            if feet != 1.0:
+                cands = [replace(e, poses=e.poses * wcol) for e in cands]
             if on_latent:
                 cands = [replace(e, poses=e.z.T) for e in cands]
             if own and actions[j] == actions[i]:
@@ -97,7 +102,7 @@ def run_exemplars(rule, ck, bank, clips, pick, styles, strength):
                 mean_t, std_t = TR.target_stats(z[None], st, ck)
                 zs.append(TR.adain(z[None], mean_t, std_t, strength)[0])
                 continue
-            mean_t, std_t = EX.target_frames(zn, pc, cands, top, sigma)
+            mean_t, std_t = EX.target_frames(zn, pc * wcol, cands, top, sigma)
             if replace_z:
                 zz = strength * mean_t + (1 - strength) * zn
             else:
@@ -122,6 +127,25 @@ def run_product(ck, clips, pick, styles, strength):
             outs.append(TR.finish(p, d, ck, style_bands.FOOT_LOCK, check=False))
             rows.append((c, s))
     return outs, rows
+
+
+def foot_weights(sk, w: float) -> np.ndarray:
+    """Per column of ``exemplars.pose_features`` its weight: ``w`` for the feet and toes, 1 elsewhere."""
+    joints = [0] + [j for j in range(1, sk.n_joints) if np.linalg.norm(sk.offsets[j]) > 1e-9]
+    per = np.array([w if any(k in sk.names[j].lower() for k in ("foot", "toe")) else 1.0 for j in joints])
+    return np.repeat(per, 3).astype(np.float32)
+
+
+def jerk_ratios(outs, rows) -> np.ndarray:
+    """Each output's jerk over its content's (``evaluation.metrics.jerk``, world positions)."""
+    from msxfer.evaluation.metrics import jerk
+    from msxfer.motion import skeleton_height, world_positions
+
+    out = []
+    for o, (c, _) in zip(outs, rows):
+        h = skeleton_height(c.motion.skeleton)
+        out.append(jerk(world_positions(o), c.motion.fps, h) / jerk(world_positions(c.motion), c.motion.fps, h))
+    return np.array(out)
 
 
 def main() -> None:
@@ -166,6 +190,8 @@ def main() -> None:
         else:
             outs, rows = run_rule(rule, ck, clips, split, None, pick, styles, args.strength)
         score(rule, members, outs, rows, styles, time.time() - t1, ck)
+        print(f"   {rule}: jerk / the content's, median {np.median(jerk_ratios(outs, rows)):.2f}, "
+              f"90th percentile {np.percentile(jerk_ratios(outs, rows), 90):.2f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -37,6 +37,7 @@ class Result:
     error: str = ""
     warning: str = ""
     held: list[str] = field(default_factory=list)  # joints kept as the content's own (``pipeline.held_joints``)
+    target: str = ""  # what AdaIN aimed at (``pipeline.ALIGNED`` or ``WHOLE_CLIP``, and why)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -233,8 +234,8 @@ def _run_group(group: list[Job], setup: tuple | None = None) -> list[Result]:
     its warnings stay with its own result, and its seconds are its own: its reading, preparing,
     finishing and writing, and its share of each pass over the group (they add up to the group's
     time). A worker's task carries its ``setup`` (``_configure``)."""
-    from .pipeline import (TransferError, held_joints, implausible_many, lock_outputs, prepare, styled, stylize,
-                           warn_unlocked)
+    from .pipeline import (ALIGNED, TransferError, held_joints, implausible_many, lock_outputs,
+                           prepare, restyle_whole_clip, styled, stylize, warn_unlocked)
 
     if setup is not None:
         _configure(setup)
@@ -296,12 +297,23 @@ def _run_group(group: list[Job], setup: tuple | None = None) -> list[Result]:
     if finished:
         shared([f[0] for f in finished], t0)
     for (k, job, item, out, caught), wrong in zip(finished, verdicts):
-        results[k] = _failed(job, spent[k], wrong) if wrong is not None else _write_one(job, out, caught, spent[k],
-                                                                                     held_joints(item, ck))
+        if wrong is not None and item.target == ALIGNED:  # the whole-clip rule alone, before refusing
+            t0 = time.time()
+            try:
+                with warnings.catch_warnings(record=True) as more:
+                    warnings.simplefilter("always")
+                    out, wrong = restyle_whole_clip(item, _WORKER["style"], ck, _WORKER["strength"],
+                                                    _WORKER["foot_lock"]), None
+                caught += list(more)
+            except errors as e:  # ImplausibleError among them: refused after all
+                wrong = e
+            spent[k] += time.time() - t0
+        results[k] = _failed(job, spent[k], wrong) if wrong is not None else _write_one(
+            job, out, caught, spent[k], held_joints(item, ck), item.target)
     return [results[k] for k in range(len(group))]
 
 
-def _write_one(job: Job, out, caught: list, spent: float, held: list[str]) -> Result:
+def _write_one(job: Job, out, caught: list, spent: float, held: list[str], target: str = "") -> Result:
     """Write one output; its result's seconds are ``spent`` and the writing's, ``held`` its held joints."""
     t0 = time.time()
     try:
@@ -311,7 +323,7 @@ def _write_one(job: Job, out, caught: list, spent: float, held: list[str]) -> Re
         return _failed(job, spent + time.time() - t0, e)
     note = " ".join(str(w.message) for w in caught)
     return Result(job.input, job.output, "done", out.n_frames, round(spent + time.time() - t0, 3), warning=note,
-                  held=held)
+                  held=held, target=target)
 
 
 def run_jobs(jobs: list[Job], ck, stats, strength: float, workers: int = 1,

@@ -9,7 +9,7 @@ its root-local poses (``pose_features``). A transfer then
 
 1. estimates the content's action (the style map's action estimator on its latent statistics);
 2. aligns each of the bank's exemplars of the target style and that action to the content by
-   dynamic time warping of root-local poses (``alignment.dtw_match``) and keeps the ``TOP`` of least
+   dynamic time warping of root-local poses (``alignment.dtw_best``) and keeps the ``TOP`` of least
    cost;
 3. takes, at each content frame, the moving mean and std (a Gaussian of ``SIGMA`` latent frames) of
    those exemplars' latents at the frames aligned with it, averaged over them: a target per frame;
@@ -18,7 +18,7 @@ its root-local poses (``pose_features``). A transfer then
    rule's (``pipeline.stylize``): the whole-clip offsets keep the content's own action where the
    exemplar's performance of it differs.
 
-A content longer than ``SEGMENT`` latent frames is aligned in overlapping stretches, each with its
+A content longer than 1.5 ``SEGMENT_SECONDS`` is aligned in overlapping stretches, each with its
 own action estimate and subsequence alignment, cross-faded. Where the bank holds no exemplar of the
 content's action in the target style, the transfer keeps the whole-clip rule. The bank records its
 files (``ExemplarBank.files``): a judge trained on a clip recognises that clip, so ``evaluate``
@@ -31,14 +31,15 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .alignment import dtw_match, moving_stats, sample_at
+from .alignment import dtw_best, moving_stats, sample_at, smooth_path
 from .motion import Motion, local_positions, skeleton_height
 from .style_offsets import StyleMap, stat_vector
 
 SIGMA = 1.0  # latent frames (the latent runs at twice the model's 30 fps: a window of about 0.07 s)
 TOP = 1  # exemplars blended per stretch (validation: the single best-aligned reads best)
-SEGMENT = 96  # latent frames a stretch is aligned in, in a content longer than 1.5 times this
+SEGMENT_SECONDS = 4.0  # a content longer than 1.5 times this is aligned in stretches of this length
 MIN_FRAMES = 8  # exemplars shorter than this (latent frames) are not kept
+MATCH_SIGMA = 1.5  # pose frames the alignment is smoothed over
 BLEND = 0.7  # of the aligned target; the rest the whole-clip rule's (validation: the same style, 3.6 points more content)
 PRESELECT = 8  # exemplars aligned per stretch: those whose mean pose is nearest the stretch's
 KNOWN = 0.5  # a style clip is taken for a style of the bank when the style map gives it this much
@@ -129,11 +130,8 @@ def target_frames(z_c: np.ndarray, poses_c: np.ndarray, exemplars: list[Exemplar
     """The per-frame target ``(mean, std)``, each ``(C', T)``, for a content of latent
     ``z_c (C', T)`` and poses ``poses_c (T, D)``: the ``top`` exemplars of least alignment cost,
     each's moving statistics at the frames aligned with the content's, averaged."""
-    scored = []
-    for e in exemplars:
-        match, cost = dtw_match(poses_c, e.poses, open_ends)
-        scored.append((cost, match, e))
-    scored.sort(key=lambda s: s[0])
+    best = dtw_best(poses_c, [e.poses for e in exemplars], open_ends, top)
+    scored = [(cost, match, exemplars[k]) for k, match, cost in best]
     t = z_c.shape[1]
     means, stds = [], []
     for _, match, e in scored[:top]:
@@ -148,6 +146,7 @@ def _latent_match(match: np.ndarray, t_c: int, n_c: int, t_e: int, n_e: int) -> 
     """A pose-frame alignment ``match (n_c,)`` (content pose frame -> exemplar pose frame) as one of
     latent frames: for each of the content's ``t_c`` latent frames the exemplar's latent frame
     (the latent may run at a multiple of the poses' rate)."""
+    match = smooth_path(match, MATCH_SIGMA)  # no staircase: a held frame, then a jump, is jerk
     u = np.arange(t_c) * (n_c / t_c)  # content latent frame -> content pose frame (the last ones past the last pose)
     ends = np.append(match, 2 * match[-1] - match[-2] if n_c > 1 else match[-1])  # one step on, at the match's pace
     return np.interp(u, np.arange(n_c + 1), ends) * (t_e / n_e)
@@ -162,7 +161,7 @@ def local_adain(z_c: np.ndarray, mean_t: np.ndarray, std_t: np.ndarray, strength
     return strength * styled + (1.0 - strength) * z_c
 
 
-def stretches(t: int, segment: int = SEGMENT) -> list[tuple[int, int]]:
+def stretches(t: int, segment: int) -> list[tuple[int, int]]:
     """``[start, end)`` of the overlapping stretches a content of ``t`` latent frames is aligned in:
     the whole of it up to 1.5 ``segment``, else stretches of ``segment`` frames, half overlapping."""
     if t <= 1.5 * segment:
@@ -207,16 +206,16 @@ def nearest(exemplars: list[Exemplar], poses: np.ndarray, n: int = PRESELECT) ->
     return [exemplars[k] for k in np.argsort(d, kind="stable")[:n]]
 
 
-def restyle(z_c: np.ndarray, poses_c: np.ndarray, bank: ExemplarBank, style: str, style_map: StyleMap | None,
-            strength: float, own: Exemplar | None = None, top: int = TOP, sigma: float = SIGMA
-            ) -> np.ndarray | None:
+def restyle(z_c: np.ndarray, poses_c: np.ndarray, fps: float, bank: ExemplarBank, style: str,
+            style_map: StyleMap | None, strength: float, own: Exemplar | None = None, top: int = TOP,
+            sigma: float = SIGMA) -> np.ndarray | None:
     """The content's latent ``z_c (C', T)`` (poses ``poses_c (N, D)`` at the model's frame rate)
-    restyled toward the bank's exemplars of ``style`` aligned to it, stretch by stretch, at
+    (``fps`` poses a second) restyled toward the bank's exemplars of ``style`` aligned to it, at
     ``strength``; ``own`` (the user's style clip) joins them where its action is the stretch's.
     None when some stretch has no exemplar of its action in that style: the caller keeps the
     whole-clip rule for the whole clip."""
     t, n = z_c.shape[1], len(poses_c)
-    spans = stretches(t)
+    spans = stretches(t, max(2, int(round(SEGMENT_SECONDS * fps * t / n))))
     mean_t, log_std_t = np.zeros_like(z_c, dtype=np.float64), np.zeros_like(z_c, dtype=np.float64)
     for (a, b), w in zip(spans, crossfade(t, spans)):
         zs = z_c[:, a:b]

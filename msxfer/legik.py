@@ -54,8 +54,10 @@ def solve_legs(ph: np.ndarray, pk: np.ndarray, pa: np.ndarray, above: np.ndarray
     unreachable = np.abs(want) > 1.0
     phi = np.arctan2(c, b)
     turn = np.arccos(np.clip(want, -1.0, 1.0))
-    options = np.stack([_wrap(phi + turn), _wrap(phi - turn)])
-    bend = np.where(r > _TINY, options[np.argmin(np.abs(options), axis=0), np.arange(len(r))], 0.0)
+    # of the two knee angles that give that distance, the one bent the hinge's own way (the turn ``phi``
+    # straightens the leg, ``turn`` past it bends it forward): choosing the nearer of the two instead
+    # flips a nearly straight or overstretched knee backwards and forwards from frame to frame
+    bend = np.where(r > _TINY, _wrap(phi + turn), 0.0)
     d_knee = rot.from_axis_angle(h, bend)  # in the world, about the knee
     new_ankle = pk + rot.rotate(d_knee, sh)
     d_hip = _arc(_unit(new_ankle - ph, -k, _TINY), _unit(target - ph, new_ankle - ph, _TINY), h)

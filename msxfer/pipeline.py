@@ -54,6 +54,8 @@ class FootLockWarning(UserWarning):
     """Feet that could not be locked (no legs found by joint name)."""
 
 
+ALIGNED = "aligned exemplars"  # the target taken from the checkpoint's exemplars aligned to the content
+WHOLE_CLIP = "whole-clip statistics"
 OOD_SIGMA = 16.0  # normalised units; real Xia test clips reach about 10 (heavy tails)
 # a channel that never moved in training (normaliser std floored to 1) is held once the clip's
 # value leaves the training value by this much (raw quaternion units; training varied < 1e-4)
@@ -114,6 +116,7 @@ class Prepared:
     held: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # joints kept as the content's
     rig: Rig | None = None  # the mapping from the file's own skeleton (``content`` is then on the checkpoint's)
     original: Motion | None = None  # the file's own motion, when mapped
+    target: str = ""  # what AdaIN aimed at (``stylize``): ALIGNED or WHOLE_CLIP
 
 
 def prepare(motion: Motion, ck: Checkpoint, name: str, joint_map: dict[str, str] | None = None) -> Prepared:
@@ -284,7 +287,24 @@ def transfer(content: Motion, style: StyleStats, ck: Checkpoint, strength: float
     ``joint_map``: role -> joint name, overriding the roles ``msxfer.rig`` finds. ``check``: refuse
     (``ImplausibleError``) an output whose body is not plausible (``finish``)."""
     item = prepare(content, ck, name, joint_map)
-    return finish(item, stylize([item], style, ck, strength)[0], ck, foot_lock, check)
+    try:
+        return finish(item, stylize([item], style, ck, strength)[0], ck, foot_lock, check)
+    except ImplausibleError:
+        if item.target != ALIGNED:
+            raise
+        return restyle_whole_clip(item, style, ck, strength, foot_lock)
+
+
+def restyle_whole_clip(item: Prepared, style: StyleStats, ck: Checkpoint, strength: float,
+                       foot_lock: bool = True) -> Motion:
+    """``item`` styled again with the whole-clip rule alone, for an output of the aligned exemplars'
+    target that was refused as implausible (the exemplar's performance can ask more of the body than
+    the content's path and steps allow); ``ImplausibleError`` if that is not plausible either."""
+    from dataclasses import replace
+
+    decoded = stylize([item], style, replace(ck, exemplars=None), strength)[0]
+    item.target = WHOLE_CLIP + " (the aligned exemplars' output was not plausible)"
+    return finish(item, decoded, ck, foot_lock, True)
 
 
 def stylize(items: list[Prepared], style: StyleStats, ck: Checkpoint, strength: float = 1.0
@@ -299,6 +319,8 @@ def stylize(items: list[Prepared], style: StyleStats, ck: Checkpoint, strength: 
     if not np.isfinite(strength):
         raise TransferError(f"strength must be a number, got {strength}")
     if strength == 0:
+        for p in items:
+            p.target = WHOLE_CLIP
         return [encoded_features(p, ck) for p in items]
     z_cs = encode_many(ck, [(p.x, p.r) for p in items])
     mask = style_channel_mask(ck)
@@ -306,6 +328,7 @@ def stylize(items: list[Prepared], style: StyleStats, ck: Checkpoint, strength: 
     for p, z_c in zip(items, z_cs):
         whole = adain(z_c[None], *target_stats(z_c[None], style, ck), strength, channels=mask)[0]
         aligned = _aligned(p, z_c, style, ck, strength, mask)
+        p.target = WHOLE_CLIP if aligned is None else ALIGNED
         zs.append(whole if aligned is None else ex.BLEND * aligned + (1.0 - ex.BLEND) * whole)
     return decode_many(ck, [(z, p.r, p.x.shape[-1]) for z, p in zip(zs, items)])
 
@@ -318,8 +341,8 @@ def _aligned(item: Prepared, z_c: torch.Tensor, style: StyleStats, ck: Checkpoin
     latent is ``exemplars.BLEND`` of this and the rest of the whole-clip rule's (``stylize``)."""
     if ck.exemplars is None or style.bank_style is None:
         return None
-    z = ex.restyle(z_c.double().numpy(), ex.pose_features(item.resampled), ck.exemplars, style.bank_style,
-                   ck.style_map, strength, style.own)
+    z = ex.restyle(z_c.double().numpy(), ex.pose_features(item.resampled), ck.fps, ck.exemplars,
+                   style.bank_style, ck.style_map, strength, style.own)
     if z is None:
         return None
     z = torch.as_tensor(z, dtype=z_c.dtype)

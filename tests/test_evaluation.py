@@ -15,6 +15,7 @@ from msxfer.bvh import read_bvh
 from msxfer.checkpoint import DEFAULT_CHECKPOINT
 from msxfer.cli import main
 from msxfer.data import DataError
+from msxfer import load_checkpoint
 from msxfer.evaluation import EvalConfig, evaluate, load_split
 from msxfer.evaluation import metrics as M
 from msxfer.evaluation.dataset import Clip
@@ -230,8 +231,20 @@ def test_report_files_exist_and_parse(run):
         assert im.size[1] == 3 * 200
     assert len(report["figures"]["curves"]) == 2
     tsv = (out / "transfers.tsv").read_text().splitlines()
-    # the checkpoint's, the no-flow baseline's, then the ceiling's (strength 1, pairs with a same-action clip)
-    assert len(tsv) == 1 + 2 * result["transfer"]["transfers"] + result["panel"]["ceiling_pairs"]
+    # the checkpoint's, the whole-clip rule's (a checkpoint with an exemplar bank), the no-flow
+    # baseline's, then the ceiling's (strength 1, pairs with a same-action clip)
+    models = 3 if "whole_clip" in result["panel"] else 2
+    assert len(tsv) == 1 + models * result["transfer"]["transfers"] + result["panel"]["ceiling_pairs"]
+
+
+def test_the_judges_never_train_on_the_checkpoints_exemplars(run, setup):
+    result, _ = run
+    bank = set(load_checkpoint(setup[2]).exemplars.files)
+    train = {it.path.name for it in load_split(setup[1]).train}
+    data = result["data"]
+    assert data["exemplar_files"] == len(train & bank) > 0
+    assert data["judge_training_files"] == len(train - bank) > 0
+    assert "whole_clip" in result["panel"] and result["panel"]["ceiling_share"]["checkpoint"]["pairs"] > 0
 
 
 # ------------------------------------------------------------------------------------ the CLI
@@ -291,7 +304,8 @@ def test_cli_scores_the_validation_split_with_judges_trained_without_it(run, set
     assert {j["status"] for j in report["panel"]["judges"]} == {"reused"}
     train = {it.path.name for it in load_split(data, split="validation").train}
     assert not train & (validation | test)
-    assert {j["trained"]["clips"] for j in report["panel"]["judges"]} == {len(train)}
+    judged = train - set(load_checkpoint(ck).exemplars.files)  # never the checkpoint's exemplars
+    assert {j["trained"]["clips"] for j in report["panel"]["judges"]} == {len(judged)} and len(judged) < len(train)
 
 
 @pytest.mark.parametrize("case", ["missing", "unlabelled", "empty", "strengths"])

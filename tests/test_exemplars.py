@@ -69,12 +69,12 @@ def test_restyle_is_exact_at_strength_zero_and_an_exemplar_of_the_content_itself
     content = _exemplar("old", "walk", 0)
     bank = EX.ExemplarBank([content, _exemplar("old", "walk", 1)])
     z = content.z.astype(np.float64)
-    same = EX.restyle(z, content.poses, EX.ExemplarBank([content]), "old", None, 1.0)
+    same = EX.restyle(z, content.poses, 30.0, EX.ExemplarBank([content]), "old", None, 1.0)
     np.testing.assert_allclose(same, z, atol=1e-4)
-    np.testing.assert_array_equal(EX.restyle(z, content.poses, bank, "old", None, 0.0), z)
-    other = EX.restyle(z, content.poses, EX.ExemplarBank([bank.exemplars[1]]), "old", None, 1.0)
+    np.testing.assert_array_equal(EX.restyle(z, content.poses, 30.0, bank, "old", None, 0.0), z)
+    other = EX.restyle(z, content.poses, 30.0, EX.ExemplarBank([bank.exemplars[1]]), "old", None, 1.0)
     assert np.abs(other - z).mean() > 0.3  # the check can tell: another performance changes it
-    assert EX.restyle(z, content.poses, bank, "proud", None, 1.0) is None  # no exemplar of the style
+    assert EX.restyle(z, content.poses, 30.0, bank, "proud", None, 1.0) is None  # no exemplar of the style
 
 
 def test_long_contents_are_aligned_in_stretches_that_sum_to_one():
@@ -85,6 +85,17 @@ def test_long_contents_are_aligned_in_stretches_that_sum_to_one():
         total[a:b] += w
     np.testing.assert_allclose(total, 1.0)
     assert EX.stretches(120, 96) == [(0, 120)]
+
+
+def test_a_long_content_is_restyled_stretch_by_stretch_and_exactly_at_strength_zero():
+    rng = np.random.default_rng(3)
+    long = EX.Exemplar("old", "walk", "long.bvh", rng.normal(size=(6, 1200)).astype(np.float32),
+                       np.cumsum(rng.normal(size=(600, 9)), 0).astype(np.float32))  # 20 s of poses at 30 fps
+    bank = EX.ExemplarBank([_exemplar("old", "walk", k, t=120) for k in range(3)])
+    z = long.z.astype(np.float64)
+    out = EX.restyle(z, long.poses, 30.0, bank, "old", None, 1.0)
+    assert out.shape == z.shape and np.all(np.isfinite(out)) and np.abs(out - z).mean() > 0.3
+    np.testing.assert_array_equal(EX.restyle(z, long.poses, 30.0, bank, "old", None, 0.0), z)
 
 
 @pytest.fixture(scope="module")
@@ -155,3 +166,32 @@ def test_evaluate_trains_its_judges_without_the_bank(xia_dir, banked):
     assert [it.path.name for it in judged.train] == ["old_99_x.bvh"] and read() == ["d"]
     same, _ = judge_split(split, replace(banked, exemplars=None), lambda: [])
     assert same.train == items
+
+
+def test_an_implausible_aligned_output_falls_back_to_the_whole_clip_rule(xia_dir, tmp_path):
+    """The shipped checkpoint's exemplars styled this old kick as proud past the floor (a joint 0.072
+    body heights below it); the whole-clip rule's output is plausible, and that is what is written."""
+    from msxfer.batch import Job, StyleRequest, run_jobs
+    from msxfer.pipeline import ALIGNED, ImplausibleError, finish, prepare, style_from_motions, stylize
+
+    ck = load_checkpoint()
+    content = read_bvh(xia_dir / "old_13_000.bvh")
+    proud = sorted(p for p in xia_dir.glob("proud_*.bvh") if p.name in _test_names(xia_dir))[0]
+    style = style_from_motions([(read_bvh(proud), proud.name)], ck)
+    item = prepare(content, ck, "kick")
+    decoded = stylize([item], style, ck, 1.0)[0]
+    assert item.target == ALIGNED
+    with pytest.raises(ImplausibleError):
+        finish(item, decoded, ck)
+    out = transfer(content, style, ck, 1.0, name="kick")
+    whole = transfer(content, style, replace(ck, exemplars=None), 1.0, name="kick")
+    np.testing.assert_array_equal(out.rotations, whole.rotations)
+    results = run_jobs([Job(str(xia_dir / "old_13_000.bvh"), str(tmp_path / "out.bvh"))], ck, style, 1.0,
+                       progress=False)
+    assert results[0].status == "done" and results[0].target.startswith("whole-clip statistics (the aligned")
+
+
+def _test_names(xia_dir) -> set[str]:
+    rows = [r.split("\t") for r in (xia_dir / "MANIFEST.tsv").read_text().splitlines()]
+    fi, si = rows[0].index("file"), rows[0].index("aberman_split")
+    return {r[fi] for r in rows[1:] if r[si] == "test"}

@@ -421,9 +421,9 @@ def test_a_reexpressed_clip_is_styled_as_the_clip_itself(xia_dir, ck, content, s
     """The whole transfer, fill, foot lock and plausibility check included, of a Xia clip and of its
     re-expressions (Mixamo names, A-pose, centimetres; Biped names, a Z-up world, inches), the style
     clip re-expressed too: the joints with roles land where the clip's own transfer puts them to
-    float error (measured 2e-6 body heights), the fingers within 3e-4 (measured 1.9e-4: a mapped
-    file keeps its fingers as they are, and the clip's own transfer gives them the model's small
-    change). Before, the lock turned a mapped file's knees about its clip's own hinge (0.15 body
+    float error (measured 2e-6 body heights), the fingers within 1e-3 (measured 4.6e-4 with the
+    targets from aligned exemplars, 1.9e-4 with whole-clip statistics: a mapped file keeps its
+    fingers as they are, and the clip's own transfer gives them the model's small change). Before, the lock turned a mapped file's knees about its clip's own hinge (0.15 body
     heights apart on a validation transfer) and the check read a Z-up world's up from its Y-up
     rest pose (the first case refused: "sinks 0.105 body heights below the content's floor")."""
     m, s = read_bvh(xia_dir / content), read_bvh(xia_dir / style_clip)
@@ -434,7 +434,7 @@ def test_a_reexpressed_clip_is_styled_as_the_clip_itself(xia_dir, ck, content, s
         out = world_positions(transfer(f, style, ck))
         d = np.linalg.norm(out - to_file(ref, opts.get("up", "Y"), opts["scale"]), axis=-1) / (HEIGHT * opts["scale"])
         roles = sorted(checkpoint_rig(f, ck).roles.mapped())
-        assert d[:, roles].max() < 1e-5 and d.max() < 3e-4, (opts, d[:, roles].max(), d.max())
+        assert d[:, roles].max() < 1e-5 and d.max() < 1e-3, (opts, d[:, roles].max(), d.max())
 
 
 def test_the_check_reads_a_mapped_file_up_its_world_up(xia_dir, ck):

@@ -26,9 +26,9 @@ MALFORMED = ("broken_head_double_offset.bvh",)
 MOSTLY_UNSEEN = ("dme_demo_3d_2_raw.bvh",)  # another model's output: 17 of 25 body joints outside the data
 MAX_FRAMES = 360  # long takes are cut (in memory) to keep the suite quick
 # bounds a little above what the checkpoint does to the Xia test clips themselves (every 4th test clip,
-# styled old and with the proud clip: torso up to 46 degrees, a joint up to 0.544 body heights from the
-# content's, 0.048 body heights below its floor); the wild files reach 59, 0.565 and 0.059
-TILT, MOVE, SINK, CHANGE = 65.0, 0.6, 0.07, 0.002
+# styled old and with the proud clip, the targets from aligned exemplars: torso up to 48 degrees, a joint
+# up to 0.766 body heights from the content's, 0.055 body heights below its floor)
+TILT, MOVE, SINK, CHANGE = 65.0, 0.8, 0.07, 0.002
 
 
 def _files() -> list[str]:

@@ -57,11 +57,12 @@ def test_smoothing_removes_a_wobble_and_the_cubic_has_no_kink():
 
 def test_a_transfer_adds_little_jerk():
     """Unsmoothed and slerped, the change multiplied the walk's jerk by 6.4-7.8; smoothed over one
-    model frame and resampled by the cubic, by about 2."""
+    model frame and resampled by the cubic, by about 2 (the model's change alone: the foot lock's
+    own corrections, which a goal out of the styled leg's reach makes jerky, are not this test's)."""
     ck = load_checkpoint(None)
     walk = read_bvh(WALK)
     h = skeleton_height(walk.skeleton)
     base = jerk(world_positions(walk), walk.fps, h)
-    for style in ("old", "childlike"):
-        out = P.transfer(walk, P.style_from_bank(style, ck), ck, 1.0)
-        assert jerk(world_positions(out), walk.fps, h) < 3.0 * base, style
+    for style in ("old", "childlike", "proud"):
+        out = P.transfer(walk, P.style_from_bank(style, ck), ck, 1.0, foot_lock=False, check=False)
+        assert jerk(world_positions(out), walk.fps, h) < 2.5 * base, style
