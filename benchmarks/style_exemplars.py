@@ -9,7 +9,8 @@ clip of another content, foot lock on), scored by ``style_bands.score``. Rules:
 
   product           what ``msxfer transfer`` does with this bank in the checkpoint
   checkpoint        the whole-clip rule (whole-clip statistics, style offsets)
-  nf-checkpoint     the same with no flow (the baseline)
+  nf-checkpoint     the whole-clip rule with no flow (the baseline)
+  nf-product        the product's rule with no flow: its bank of the same files, read as input features
   ex-sS-kK          exemplars: the style clip's estimated style, the content's estimated action, the K
                     best-aligned exemplars' moving statistics over S latent frames (``exemplars``)
   ex-sS-kK-true     the same with the true labels (the style clip's style, the content's action)
@@ -173,12 +174,16 @@ def main() -> None:
     for rule in args.rules.split(","):
         t1 = time.time()
         if rule.startswith("nf-"):
-            if "ck" not in nf:
+            if "ck" not in nf:  # with the bank's files as its own bank (the same mechanism on the input features)
                 held = set(ck.extra.get("holdout_contents", []))
                 read = training_reader(split)
                 kept = [(it, m) for it, m in zip(split.train, read()) if it.content not in held]
-                nf["ck"] = no_flow_checkpoint(ck, [it for it, _ in kept], [m for _, m in kept])
-            outs, rows = run_rule(rule[3:], nf["ck"], clips, split, None, pick, styles, args.strength)
+                nf["ck"] = no_flow_checkpoint(replace(ck, exemplars=bank), [it for it, _ in kept], [m for _, m in kept])
+            if rule == "nf-product":
+                outs, rows = run_product(nf["ck"], clips, pick, styles, args.strength)
+            else:
+                outs, rows = run_rule(rule[3:], replace(nf["ck"], exemplars=None), clips, split, None, pick, styles,
+                                      args.strength)
         elif rule == "ceiling":
             todo = ceiling.pairs(clips)
             outs = [ceiling.oracle(clips[i].motion, clips[j].motion) for i, _, j in todo]
