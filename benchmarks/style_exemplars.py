@@ -103,7 +103,7 @@ def run_exemplars(rule, ck, bank, clips, pick, styles, strength):
                 mean_t, std_t = TR.target_stats(z[None], st, ck)
                 zs.append(TR.adain(z[None], mean_t, std_t, strength)[0])
                 continue
-            mean_t, std_t = EX.target_frames(zn, pc * wcol, cands, top, sigma)
+            mean_t, std_t = EX.target_frames(zn, pc if on_latent else pc * wcol, cands, top, sigma)
             if replace_z:
                 zz = strength * mean_t + (1 - strength) * zn
             else:

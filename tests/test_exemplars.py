@@ -195,3 +195,17 @@ def _test_names(xia_dir) -> set[str]:
     rows = [r.split("\t") for r in (xia_dir / "MANIFEST.tsv").read_text().splitlines()]
     fi, si = rows[0].index("file"), rows[0].index("aberman_split")
     return {r[fi] for r in rows[1:] if r[si] == "test"}
+
+
+def test_a_long_clip_given_as_its_own_style_clip_comes_back_as_it_is(xia_dir):
+    """Over 6 s, so aligned in stretches, each with its own action estimate: the clip aligns to itself."""
+    from msxfer.pipeline import style_from_motions
+
+    ck = load_checkpoint()
+    clips = [read_bvh(xia_dir / f"neutral_01_00{k}.bvh") for k in range(3)]
+    long = clips[0].copy(rotations=np.concatenate([c.rotations for c in clips]),
+                         translations=np.concatenate([c.translations for c in clips]))
+    assert long.n_frames * long.frame_time > 6.5
+    out = transfer(long, style_from_motions([(long, "own")], ck), ck, 1.0, name="long")
+    flip = np.sign(np.sum(out.rotations * long.rotations, axis=-1, keepdims=True))
+    assert np.abs(out.rotations - long.rotations * flip).max() < 1e-4
