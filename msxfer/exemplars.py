@@ -211,13 +211,15 @@ def restyle(z_c: np.ndarray, poses_c: np.ndarray, fps: float, bank: ExemplarBank
             sigma: float = SIGMA) -> np.ndarray | None:
     """The content's latent ``z_c (C', T)`` (poses ``poses_c (N, D)`` at the model's frame rate)
     (``fps`` poses a second) restyled toward the bank's exemplars of ``style`` aligned to it, at
-    ``strength``; ``own`` (the user's style clip) competes with them by how well it aligns, or stands
-    alone where its action is the stretch's and the bank has none (so a clip given as its own style
-    clip aligns to itself exactly, and comes back as it is).
+    ``strength``; ``own`` (the user's style clip) competes with them by how well it aligns where its
+    action is the whole content's (so a clip given as its own style clip aligns to itself exactly, in
+    every stretch, and comes back as it is); validation: letting it compete whatever its action lost
+    1.8 points of contents.
     None when some stretch has no exemplar of its action in that style: the caller keeps the
     whole-clip rule for the whole clip."""
     t, n = z_c.shape[1], len(poses_c)
     spans = stretches(t, max(2, int(round(SEGMENT_SECONDS * fps * t / n))))
+    whole = action_of(style_map, z_c) if own is not None else None  # the style clip's action against the content's
     mean_t, log_std_t = np.zeros_like(z_c, dtype=np.float64), np.zeros_like(z_c, dtype=np.float64)
     for (a, b), w in zip(spans, crossfade(t, spans)):
         zs = z_c[:, a:b]
@@ -225,8 +227,8 @@ def restyle(z_c: np.ndarray, poses_c: np.ndarray, fps: float, bank: ExemplarBank
         ps = poses_c[pa:pb]
         action = action_of(style_map, zs)
         cands = nearest(bank.of(style, action), ps)
-        if own is not None and (cands or action is None or own.action == action):
-            cands.append(own)  # it competes with the bank's by how well it aligns; alone, only in its own action
+        if own is not None and (whole is None or own.action == whole):
+            cands.append(own)  # it competes with the bank's by how well it aligns
         if not cands:
             return None
         m, s = target_frames(zs, ps, cands, top, sigma, open_ends=len(spans) > 1)
