@@ -236,7 +236,8 @@ def preprocess(data_dirs: list[Path], fps: float = 30.0, window: int = 32, strid
     ``holdout_styles`` / ``holdout_contents``: training files of these styles or actions are kept
     out of training (split HELDOUT), so a checkpoint can be measured on a style or an action it
     never saw; validation and test files stay what they are. ``reading`` "motion": the clips read
-    by motion frames (``read_by_motion``), and the checkpoint trained on them reads every file so."""
+    by motion frames (``read_by_motion``), and the checkpoint trained on them reads every file so;
+    "frames": by motion frames on every frame (``rig.motion_frames.world_frames``)."""
     items = [it for d in data_dirs for it in label_files(Path(d), pattern, split_column)]
     motions = []
     for it in tqdm(items, desc="reading", unit="file", disable=not progress, file=sys.stderr):
@@ -246,8 +247,8 @@ def preprocess(data_dirs: list[Path], fps: float = 30.0, window: int = 32, strid
     training = [sp == "train" and it.style not in holdout_styles and it.content not in holdout_contents
                 for it, sp in zip(items, splits)]
     frames = None
-    if reading == "motion":
-        motions, frames = read_by_motion(motions, training, [str(it.path) for it in items])
+    if reading in ("motion", "frames"):
+        motions, frames = read_by_motion(motions, training, [str(it.path) for it in items], reading == "frames")
     motions = [feat.resample(m, fps) for m in motions]
     tj = feat.trajectory_joint(skeleton)
     styles = sorted({it.style for it in items})
@@ -289,6 +290,7 @@ def preprocess(data_dirs: list[Path], fps: float = 30.0, window: int = 32, strid
                 holdout_contents=list(holdout_contents), skipped_short=skipped,
                 fingerprint=_fingerprint(items, fps, window, stride, holdout_styles, "validation split 1",
                                          *(("motion frames 1",) if frames is not None else ()),
+                                         *(("per frame 1",) if reading == "frames" and frames is not None else ()),
                                          *(("contents",) + tuple(holdout_contents) if holdout_contents else ())),
                 validation_files=[it.path.name for it, sp in zip(items, splits) if sp == "validation"],
                 sources=[str(Path(d)) for d in data_dirs], motion_frames=frames_to_payload(frames))
@@ -298,13 +300,13 @@ def preprocess(data_dirs: list[Path], fps: float = 30.0, window: int = 32, strid
                        r_norm=feat.Normaliser.fit(arr["r"][train]))
 
 
-def read_by_motion(motions: list[Motion], training: list[bool], names: list[str]
+def read_by_motion(motions: list[Motion], training: list[bool], names: list[str], per_frame: bool = False
                    ) -> tuple[list[Motion], dict[int, np.ndarray] | None]:
     """The clips as a transfer reads them: the skeleton's motion frames fitted on the ``training``
-    clips (``rig.motion_frames``), then every clip mapped onto its own skeleton by them, as
-    ``transfer`` maps every file. A skeleton without joint roles, or one the rig cannot read (a
-    rest pose that does not stand, as Bandai-Namco's), is read as it is (None): its checkpoint then
-    reads files by their rest pose."""
+    clips (``rig.motion_frames``; ``per_frame``: of the per-frame reading), then every clip mapped
+    onto its own skeleton by them, as ``transfer`` maps every file. A skeleton without joint roles,
+    or one the rig cannot read (a rest pose that does not stand, as Bandai-Namco's), is read as it
+    is (None): its checkpoint then reads files by their rest pose."""
     from .rig import RigError, find_roles, fit_rig
     from .rig.motion_frames import fit_checkpoint_frames
 
@@ -313,7 +315,7 @@ def read_by_motion(motions: list[Motion], training: list[bool], names: list[str]
         roles = find_roles(sk)
     except RigError:
         return motions, None
-    frames = fit_checkpoint_frames([m for m, t in zip(motions, training) if t] or motions, roles)
+    frames = fit_checkpoint_frames([m for m, t in zip(motions, training) if t] or motions, roles, per_frame)
     fill = _mean_rotations([m for m, t in zip(motions, training) if t] or motions)
     try:
         out = [fit_rig(m, sk, fill, None, name, frames).onto(m) if m.n_frames else m for m, name in zip(motions, names)]

@@ -60,6 +60,9 @@ class Rig:
     ck_skeleton: Skeleton
     untwist: tuple[int, ...] = ()  # checkpoint joints given the training data's twist (``untwist_forearms``)
     overruled: dict = field(default_factory=dict)  # role -> (joint its name gave, joint the geometry gives)
+    # file joint -> its constant ``Ff`` (``frames_f``), for the joints read by motion frames on every
+    # frame (``reads``); None: the file's own rotations are read
+    per_frame: dict[int, np.ndarray] | None = None
     _pose: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
     _paired: tuple[tuple[int, ...], dict[int, int]] | None = field(default=None, repr=False, compare=False)
     _plan: tuple | None = field(default=None, repr=False, compare=False)
@@ -77,13 +80,33 @@ class Rig:
         stand along another axis than the takes do (a Y-up rest under a Z-up world)."""
         return replace(self.axes, up=np.asarray(self.up, dtype=float))
 
+    def reads(self, motion: Motion) -> Motion:
+        """``motion`` as the model reads it: itself, or with ``per_frame`` each of those joints given
+        the world rotation ``Phi(t) Ff^-1``, ``Phi(t)`` its motion frame on each frame from joint
+        positions alone (``motion_frames.world_frames``), so that ``onto`` gives the checkpoint
+        joint ``u Phi(t) Fc^-1`` whatever the file's joint axes, rest pose and twist; the other
+        joints keep their local rotations. Translations are kept."""
+        if self.per_frame is None:
+            return motion
+        from .motion_frames import world_frames
+
+        world, pos = forward_kinematics(motion)
+        phi = world_frames(pos, self.roles)
+        new = world.copy()
+        joints = sorted(self.per_frame)
+        for j in joints:
+            new[:, j] = rot.multiply(rot.from_matrix(phi[j]), rot.conjugate(self.per_frame[j]))
+        return motion.copy(rotations=_rotations_of(self.skeleton, new, joints, motion.rotations))
+
     def onto(self, motion: Motion) -> Motion:
         """``motion`` (on the file's skeleton) on the checkpoint's skeleton, ``SPAN`` frames at a time.
+        With ``per_frame``, of ``reads(motion)``.
 
         A joint whose target and its parent's come from a file joint and that joint's parent alone
         (``_onto_plan``) has the local rotation of the file joint between the constants of both:
         ``Fc_p Ff_p^-1 q Ff Fc^-1``, one matrix product, the same to rounding as from the world
         rotations (``_targets``, then ``_locals``), which the other joints take."""
+        motion = self.reads(motion)
         hips = self.roles.joints["hips"]
         ck_sk = self.ck_skeleton
         direct, files, turns, chains, write = self._onto_plan()
@@ -282,7 +305,23 @@ class Rig:
 
     def back(self, content: Motion, ck_in: Motion, ck_out: Motion) -> Motion:
         """``content`` with the change from ``ck_in`` (``onto(content)``) to ``ck_out`` (both on the
-        checkpoint's skeleton, frame by frame) applied to its own joints.
+        checkpoint's skeleton, frame by frame) applied to its own joints. With ``per_frame``, the
+        change is that given to ``reads(content)`` (``_back``), as a world change per chain joint
+        applied to the file's own world rotation: the file keeps its own axes and twist."""
+        if self.per_frame is None:
+            return self._back(content, ck_in, ck_out)
+        read = self.reads(content)
+        out = self._back(read, ck_in, ck_out)
+        chain_f = sorted({f for chain, _ in self._pairs() for f in self.roles.chains[chain]})
+        w_read, w_out, w_file = (forward_kinematics(m)[0] for m in (read, out, content))
+        new = w_file.copy()
+        change = rot.multiply(w_out[:, chain_f], rot.conjugate(w_read[:, chain_f]))
+        new[:, chain_f] = rot.multiply(change, w_file[:, chain_f])
+        rotations = _rotations_of(self.skeleton, new, chain_f, content.rotations)
+        return self._with_heading_of(content, content.copy(rotations=rotations))
+
+    def _back(self, content: Motion, ck_in: Motion, ck_out: Motion) -> Motion:
+        """``back`` of the file's own rotations.
 
         A file joint paired one to one with a checkpoint joint (``paired``) takes that joint's world
         rotation in ``ck_out`` turned back by the constants ``onto`` turned it by: the change
@@ -436,6 +475,17 @@ class Rig:
             for f, d in zip(f_joints, _along(c_joints, d_c, base_c, self._picks()[chain][1])):
                 out[f] = d
         return out
+
+
+def _rotations_of(sk: Skeleton, new: np.ndarray, joints: list[int], local: np.ndarray) -> np.ndarray:
+    """Local rotations ``(T, J, 4)``: ``local``, but for ``joints``, whose world rotations become
+    ``new[:, joints]`` (``new (T, J, 4)``: the world rotations, the other joints' as they were):
+    each of them relative to its parent's world rotation in ``new``."""
+    out = local.copy()
+    for j in joints:
+        p = int(sk.parents[j])
+        out[:, j] = rot.normalize(new[:, j] if p < 0 else rot.multiply(rot.conjugate(new[:, p]), new[:, j]))
+    return out
 
 
 def _local_turns(rig: Rig, cols: list[int], files: list[int]) -> np.ndarray:

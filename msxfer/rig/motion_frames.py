@@ -112,10 +112,12 @@ def _hinged(roles: Roles, side: str, roles_of_limb: tuple[str, str, str]) -> boo
     return all(f"{side}_{r}" in roles.joints for r in roles_of_limb)
 
 
-def _directions(roles: Roles, body: _Body) -> dict[int, list[tuple[np.ndarray, np.ndarray]]]:
+def _directions(roles: Roles, body: _Body, per_frame: bool = False) -> dict[int, list[tuple[np.ndarray, np.ndarray]]]:
     """Per chain joint its (primary, secondary) per-frame directions ``(T, 3)``: ``[hinge, body]``
     for the hinged limb joints, ``[body]`` for the others. End joints (head, hands, toes, and any
-    joint whose limb goes no further) are left out: they take the frame before them."""
+    joint whose limb goes no further) are left out: they take the frame before them. ``per_frame``:
+    one reading for the hinged limb joints too, the hinge with the limb's natural bend added
+    (``natural_hinge``), which stays defined where the limb is straight."""
     out = {}
     hinge_of = {}
     for s in SIDES:
@@ -124,7 +126,10 @@ def _directions(roles: Roles, body: _Body) -> dict[int, list[tuple[np.ndarray, n
             if not _hinged(roles, s, (a, b, c)):
                 continue
             ja, jb, jc = (_limb_joint(roles, s, r) for r in (a, b, c))
-            h = np.cross(body.toward(ja, jb), body.toward(jb, jc))
+            upper, lower = body.toward(ja, jb), body.toward(jb, jc)
+            h = np.cross(upper, lower)
+            if per_frame:
+                h = h + _natural_bend(roles, body, s, a, upper, lower, jc)
             for n in names:
                 hinge_of[f"{s}_{n}"] = h
     for chain, _, _, _ in CHAINS:
@@ -133,7 +138,9 @@ def _directions(roles: Roles, body: _Body) -> dict[int, list[tuple[np.ndarray, n
             if nxt is None or chain in ("head",) or chain.endswith(("_hand", "_toe")):
                 continue
             primary = body.toward(j, nxt)
-            if chain in hinge_of:
+            if chain in hinge_of and per_frame:
+                out[j] = [(primary, hinge_of[chain])]
+            elif chain in hinge_of:
                 side_body = body.forward if "arm" in chain else body.hips_line
                 out[j] = [(primary, hinge_of[chain]), (primary, side_body)]
             elif chain.endswith(_HINGED):  # a limb with no hinge to read (an arm without a hand)
@@ -152,26 +159,79 @@ def _directions(roles: Roles, body: _Body) -> dict[int, list[tuple[np.ndarray, n
     return out
 
 
-def clip_frames(motion: Motion, roles: Roles) -> tuple[dict[int, np.ndarray], np.ndarray]:
+ARM_BEND = 0.15  # the weight of an arm's natural bend in its per-frame hinge: the sine of 8.6 degrees of bend
+ANKLE = 1.0  # the weight of the ankle's hinge in a leg's per-frame hinge
+
+
+def _natural_bend(roles: Roles, body: _Body, side: str, upper_role: str, upper: np.ndarray, lower: np.ndarray,
+                  end: int) -> np.ndarray:
+    """What the per-frame reading adds to a limb's hinge (the cross product of its two bones, as
+    long as the sine of the bend) so that a straight limb does not leave it undefined: for a leg
+    with a toe, ``ANKLE`` times the ankle's hinge (the foot's direction cross the shin's: a knee
+    and an ankle bend about nearly one axis, 3-8 degrees apart, median, on Xia clips where the
+    knee bends over 25 degrees, while a nearly straight knee's own hinge swings by up to 150
+    degrees, the knee overstretched by a few degrees in the data); else ``ARM_BEND`` times the
+    hinge of its natural bend, ``upper x bend`` (the body's forward for an arm, its backward for a
+    leg). A bent limb reads mostly its own hinge, a straight one its natural bend, and the
+    reading turns smoothly from one to the other (no switch)."""
+    if upper_role == "upper_leg":
+        toe = body.next_along(end)
+        if toe is not None:
+            return ANKLE * np.cross(body.toward(end, toe), lower)
+        return ARM_BEND * np.cross(upper, -body.forward)
+    return ARM_BEND * np.cross(upper, body.forward)
+
+
+def world_frames(pos: np.ndarray, roles: Roles) -> dict[int, np.ndarray]:
+    """The per-frame reading: per chain joint its motion frame in world coordinates on every frame,
+    rotation matrices ``(T, 3, 3)``, from joint positions ``pos (T, J, 3)`` alone (``_directions``
+    with ``per_frame``); an end joint (head, hands, toes) takes the frame of the joint before it,
+    since no position shows its own turn."""
+    return {j: phi for j, (phi, _) in _per_frame(roles, _Body(roles, pos)).items()}
+
+
+def _per_frame(roles: Roles, body: _Body) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """Per chain joint ``(frames (T, 3, 3), weights (T,))`` of the per-frame reading (``world_frames``)."""
+    dirs = _directions(roles, body, per_frame=True)
+    out: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    for chain, _, _, _ in CHAINS:
+        for j in roles.chains[chain]:
+            if j in dirs:
+                out[j] = _weighted_frames(*dirs[j][0])
+            elif int(roles.skeleton.parents[j]) in out:
+                out[j] = out[int(roles.skeleton.parents[j])]
+    return out
+
+
+class PerFrame(dict):
+    """A checkpoint's motion frames of the per-frame reading (``world_frames``): joint -> ``(2, 4)``,
+    the same frame twice. A file is then read by its motion frames on every frame, not by one
+    constant per clip (``fit.fit_rig``)."""
+
+
+def clip_frames(motion: Motion, roles: Roles, per_frame: bool = False) -> tuple[dict[int, np.ndarray], np.ndarray]:
     """Per chain joint of ``motion`` its motion frame in its own joint coordinates, ``(2, 4)``:
-    the hinge reading and the body reading (the same for joints with one reading), and per limb
-    chain joint whether the clip tells its hinge (``(J,)`` bool, True for the others)."""
-    return frames_of(*sampled_kinematics(motion, MAX_FRAMES), roles)
+    the hinge reading and the body reading (the same for joints with one reading, and for all
+    with ``per_frame``), and per limb chain joint whether the clip tells its hinge (``(J,)``
+    bool, True for the others)."""
+    return frames_of(*sampled_kinematics(motion, MAX_FRAMES), roles, per_frame)
 
 
-def frames_of(world: np.ndarray, pos: np.ndarray, roles: Roles) -> tuple[dict[int, np.ndarray], np.ndarray]:
+def frames_of(world: np.ndarray, pos: np.ndarray, roles: Roles, per_frame: bool = False
+              ) -> tuple[dict[int, np.ndarray], np.ndarray]:
     """``clip_frames`` from world rotations ``(T, J, 4)`` and positions ``(T, J, 3)``."""
-    sums = frame_sums(world, pos, roles)
+    sums = frame_sums(world, pos, roles, per_frame)
     return {j: np.stack([_polar(m) for m in ms]) for j, (ms, _) in sums.items()}, _told(sums, roles, len(world))
 
 
-def frame_sums(world: np.ndarray, pos: np.ndarray, roles: Roles) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+def frame_sums(world: np.ndarray, pos: np.ndarray, roles: Roles, per_frame: bool = False
+               ) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     """Per chain joint the weighted sums ``(2, 3, 3)`` of ``W^-1 Phi`` (hinge, body readings)
     and the sums of their weights ``(2,)``: what ``frames_of`` averages, summed so that many clips
     (a training set) can be added up. End joints take the sums of the joint before them in
-    their own coordinates."""
+    their own coordinates. ``per_frame``: of the per-frame reading (``world_frames``), twice."""
     body = _Body(roles, pos)
-    dirs = _directions(roles, body)
+    dirs = _directions(roles, body, per_frame)
     wm = rot.to_matrix(world)  # (T, J, 3, 3)
     out: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     phis: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
@@ -218,22 +278,25 @@ def _told(sums: dict, roles: Roles, n: int) -> np.ndarray:
     return told
 
 
-def fit_checkpoint_frames(motions: list[Motion], roles: Roles) -> dict[int, np.ndarray]:
+def fit_checkpoint_frames(motions: list[Motion], roles: Roles, per_frame: bool = False) -> dict[int, np.ndarray]:
     """The checkpoint's side: per chain joint its motion frame ``(2, 4)`` (hinge and body readings)
     averaged over all of ``motions`` (its training clips, on its own skeleton), each clip read as
-    ``clip_frames`` reads one."""
+    ``clip_frames`` reads one; ``per_frame``: the average of ``W^-1 Phi`` of the per-frame reading
+    (``world_frames``) over every frame read, a ``PerFrame``."""
     total: dict[int, np.ndarray] = {}
     for m in motions:
-        for j, (ms, _) in frame_sums(*sampled_kinematics(m, MAX_FRAMES), roles).items():
+        for j, (ms, _) in frame_sums(*sampled_kinematics(m, MAX_FRAMES), roles, per_frame).items():
             total[j] = total[j] + ms if j in total else ms
-    return {j: np.stack([_polar(m) for m in ms]) for j, ms in total.items()}
+    out = {j: np.stack([_polar(m) for m in ms]) for j, ms in total.items()}
+    return PerFrame(out) if per_frame else out
 
 
 def frames_to_payload(frames: dict[int, np.ndarray] | None) -> dict | None:
     """Motion frames as plain lists (a checkpoint's, or a dataset's meta)."""
     if frames is None:
         return None
-    return {"joints": [int(j) for j in sorted(frames)], "frames": [np.asarray(frames[j]).tolist() for j in sorted(frames)]}
+    out = {"joints": [int(j) for j in sorted(frames)], "frames": [np.asarray(frames[j]).tolist() for j in sorted(frames)]}
+    return out | ({"reading": "per frame"} if isinstance(frames, PerFrame) else {})
 
 
 def frames_from_payload(p: dict | None) -> dict[int, np.ndarray] | None:
@@ -242,4 +305,7 @@ def frames_from_payload(p: dict | None) -> dict[int, np.ndarray] | None:
     out = {int(j): np.asarray(f, dtype=np.float64).reshape(2, 4) for j, f in zip(p["joints"], p["frames"])}
     if not all(np.all(np.isfinite(f)) for f in out.values()):
         raise ValueError("non-finite motion frames")
-    return out
+    reading = p.get("reading", "per clip")
+    if reading not in ("per clip", "per frame"):
+        raise ValueError(f"unknown motion frame reading {reading!r}")
+    return PerFrame(out) if reading == "per frame" else out
