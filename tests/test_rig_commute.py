@@ -248,3 +248,52 @@ def test_a_twist_joint_along_a_limb_changes_nothing_with_the_foot_lock(ck, clips
     kept = ~np.isnan(got[0, :, 0])
     err = np.abs(got[:, kept] - world_positions(out_native)[:, kept]).max() / _height(clip)
     assert err < SAME, f"{twist} twist: {err:.2e} body heights"
+
+
+# ------------------------------------------------------------------------ the per-frame reading
+
+
+@pytest.fixture(scope="module")
+def ck_per_frame(xia_dir, ck):
+    """``ck`` reading files by motion frames on every frame (``preprocess --reading frames``)."""
+    import copy
+
+    from msxfer.rig import find_roles
+    from msxfer.rig.motion_frames import PerFrame, fit_checkpoint_frames
+
+    out = copy.copy(ck)
+    rows = [r.split("\t") for r in (xia_dir / "MANIFEST.tsv").read_text().splitlines()]
+    col = rows[0].index("aberman_split")
+    train = [xia_dir / r[0] for r in rows[1:] if r[col] == "train"][::5]
+    out.motion_frames = fit_checkpoint_frames([read_bvh(f) for f in train], find_roles(ck.skeleton), per_frame=True)
+    assert isinstance(out.motion_frames, PerFrame)
+    return out
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_the_per_frame_reading_commutes_with_reexpressing_the_content(ck_per_frame, clips, seed):
+    from msxfer.rig import checkpoint_rig
+
+    failures, rigs = [], []
+    for (file, style_name), clip in zip(CONTENTS, clips):
+        style = msxfer.style_from_bank(style_name, ck_per_frame)
+        out_native, _ = _outcome(lambda: msxfer.transfer(clip, style, ck_per_frame))
+        f, info = _rig(clip, seed)
+        rigs.append(str(info))
+        assert checkpoint_rig(f, ck_per_frame).per_frame, "the file is not read on every frame"
+        out, refusal = _outcome(lambda: msxfer.transfer(f, style, ck_per_frame))
+        tol = SAME if info.same_joints else CHANGED
+        _check(failures, f"{file} styled {style_name}", out_native, out, refusal, info, tol, _height(clip))
+    assert not failures, f"rig: {rigs[0]} (the rig of the first content)\n" + "\n".join(failures)
+
+
+def test_the_per_frame_reading_keeps_the_file_at_strength_zero(ck_per_frame, clips):
+    """The change goes back as a world change on the file's own rotations: no change, the file."""
+    from msxfer.rig import checkpoint_rig
+
+    f, _ = _rig(clips[0], 1)
+    rig = checkpoint_rig(f, ck_per_frame)
+    on = rig.onto(f)
+    back = rig.back(f, on, on)
+    assert np.abs(world_positions(back) - world_positions(f)).max() / _height(f) < 1e-9
+    assert np.allclose(np.abs(np.sum(back.rotations * f.rotations, axis=-1)), 1.0, atol=1e-9)

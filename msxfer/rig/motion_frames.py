@@ -28,6 +28,15 @@ axes instead (the hips' line for a leg, the torso's forward for an arm), on both
 The checkpoint's side is the same average over its training clips (``fit_checkpoint_frames``),
 stored in the checkpoint; the fit turns each file's frames onto it (``fit.fit_rig``), and
 ``preprocess`` reads the training clips through that same fit, so training and transfer read alike.
+
+The per-frame reading (``preprocess --reading frames``, a ``PerFrame`` checkpoint) has no constant
+per clip: the model reads each checkpoint joint's world rotation as ``Phi(t) Fc^-1``, ``Phi(t)`` the
+file joint's motion frame on that frame (``world_frames``) and ``Fc`` the checkpoint's average of
+``W^-1 Phi`` over its training frames. A limb's hinge has the limb's natural bend added
+(``_natural_bend``), so a straight knee or elbow reads smoothly, with no switch to the body reading;
+the ends (head, hands, toes) take the frame of the bone before them, so their own turn, which no
+position shows, is not read (the file keeps it: the model's change goes back as a world change on
+the file's own rotations, ``Rig.back``).
 """
 from __future__ import annotations
 
