@@ -70,6 +70,12 @@ def _weighted_frames(primary: np.ndarray, secondary: np.ndarray) -> tuple[np.nda
     return np.stack([e1, e2, np.cross(e1, e2)], axis=-1), w
 
 
+# the weight of the spine's direction in the pelvis's up of the per-frame reading, beside the hips'
+# height over the thighs' roots in hip widths (Xia: 0.7), which is left undefined where the hips sit
+# on the line of the thighs' roots
+PELVIS_SPINE = 0.1
+
+
 class _Body:
     """Per-frame directions of one clip: joint positions ``pos (T, J, 3)`` and the body's lines."""
 
@@ -86,12 +92,29 @@ class _Body:
         self.up = _unit(pos[:, roles.top()] - self.hips)  # the head, or the top of the torso
         self.forward = _unit(np.cross(self.hips_line + self.shoulders, self.up))
         self.pelvis_up = self.toward_next(j["hips"])  # fixed in the pelvis
+        thighs = pos[:, j["left_upper_leg"]], pos[:, j["right_upper_leg"]]
+        width = np.maximum(np.linalg.norm(thighs[0] - thighs[1], axis=-1, keepdims=True), self.tiny)
+        # the pelvis's own up, from the triangle of the hips and the thighs' roots (``PELVIS_SPINE``)
+        self.pelvis_own_up = (self.hips - 0.5 * (thighs[0] + thighs[1])) / width + PELVIS_SPINE * self.pelvis_up
         self.chest_up = self.toward_next(j["chest"])  # fixed in the chest
 
     def next_along(self, j: int) -> int | None:
         """The first joint after ``j`` along its limb that is not at its place, or None."""
         return next((k for k in self.after[j]
                      if np.any(np.linalg.norm(self.pos[:, k] - self.pos[:, j], axis=-1) > self.tiny)), None)
+
+    def own_bone(self, j: int, parents: np.ndarray) -> np.ndarray:
+        """Unit directions ``(T, 3)`` of torso joint ``j``'s own bone for the per-frame reading: to
+        the next joint along the torso where that is its child; where a joint at ``j``'s place
+        with a rotation of its own comes between (Xia's neck and clavicles start at the chest, so
+        the chest's next joint lies along the neck's bone, which the neck turns), the bone before
+        it, from its parent; the torso's up where neither is."""
+        nxt, p = self.next_along(j), int(parents[j])
+        if nxt is not None and int(parents[nxt]) == j:
+            return self.toward(j, nxt)
+        if p >= 0 and np.any(np.linalg.norm(self.pos[:, j] - self.pos[:, p], axis=-1) > self.tiny):
+            return self.toward(p, j)
+        return self.toward_next(j)
 
     def toward(self, a: int, b: int) -> np.ndarray:
         """Unit directions ``(T, 3)`` from joint ``a`` to joint ``b``."""
@@ -129,6 +152,8 @@ def _directions(roles: Roles, body: _Body, per_frame: bool = False) -> dict[int,
     (``natural_hinge``), which stays defined where the limb is straight."""
     out = {}
     hinge_of = {}
+    parents = roles.skeleton.parents
+    chest_up = body.own_bone(roles.joints["chest"], parents) if per_frame else body.chest_up
     for s in SIDES:
         for a, b, c, names in (("upper_arm", "forearm", "hand", ("upper_arm", "forearm")),
                                ("upper_leg", "lower_leg", "foot", ("upper_leg", "lower_leg"))):
@@ -146,7 +171,7 @@ def _directions(roles: Roles, body: _Body, per_frame: bool = False) -> dict[int,
             nxt = body.next_along(j)
             if nxt is None or chain in ("head",) or chain.endswith(("_hand", "_toe")):
                 continue
-            primary = body.toward(j, nxt)
+            primary = body.own_bone(j, parents) if per_frame and chain in ("spine", "neck") else body.toward(j, nxt)
             if chain in hinge_of and per_frame:
                 out[j] = [(primary, hinge_of[chain])]
             elif chain in hinge_of:
@@ -157,14 +182,16 @@ def _directions(roles: Roles, body: _Body, per_frame: bool = False) -> dict[int,
             elif chain.endswith("_foot"):
                 shin = body.toward(_limb_joint(roles, chain.split("_")[0], "lower_leg"), j)
                 out[j] = [(primary, np.cross(shin, primary))]
+            elif chain == "hips" and per_frame:  # the pelvis itself, not the first bone of the spine
+                out[j] = [(body.hips_line, body.pelvis_own_up)]
             elif chain in ("hips", "spine"):
                 out[j] = [(primary, body.torso_line(j))]
             elif chain == "neck":
                 out[j] = [(primary, body.shoulders)]
             elif chain.endswith("_pelvis"):  # the bone from the pelvis to the thigh
-                out[j] = [(primary, body.pelvis_up)]
+                out[j] = [(primary, body.pelvis_own_up if per_frame else body.pelvis_up)]
             else:  # the clavicles
-                out[j] = [(primary, body.chest_up)]
+                out[j] = [(primary, chest_up)]
     return out
 
 
