@@ -209,8 +209,9 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
     if ck_frames is not None and motion.n_frames:  # and the body's size from its bones, not its rest pose
         ref, read = _read_by_motion(motion, roles, ck_roles, ck_frames, frames_f, frames_c)
         axes = replace(axes, height=bone_height(roles, axes.leg))
-        if isinstance(ck_frames, PerFrame):
-            per_frame = {j: frames_f[j] for j in read}
+        if isinstance(ck_frames, PerFrame):  # the ends keep their own turn, read by the clip's frame
+            ends = {j for chain in _ENDS for j in roles.chains[chain]}
+            per_frame = {j: frames_f[j] for j in read if j not in ends}
     _end_frames(roles, ck_roles, g_ref, frames_f, frames_c)
     if per_frame is not None:  # a joint given the rest pose's frame (a foot with no toe) keeps its own rotation
         per_frame = {j: f for j, f in per_frame.items() if frames_f[j] is f}
