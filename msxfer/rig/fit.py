@@ -178,7 +178,10 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
 
     ``ck_frames``: the checkpoint's motion frames (``motion_frames``; checkpoint joint -> ``(2, 4)``,
     its hinge and body readings), when it has them: then every chain both skeletons hold is read by
-    the file's own motion frames (joint positions only), not by its rest pose."""
+    the file's own motion frames (joint positions only), not by its rest pose; a ``PerFrame`` one's
+    on every frame (``Rig.per_frame``: the joints so read, with the clip's constant frame of each,
+    which ``Rig.reads`` divides out again), and the forearms are not given the training twist: the
+    reading takes their twist from the elbow, as on the training clips."""
     ck_roles, ck_axes, frames_c = _checkpoint_side(*skeleton_key(ck_skeleton))
     standing = None if joint_map else _standing_rest(*skeleton_key(motion.skeleton))
     if standing is not None:

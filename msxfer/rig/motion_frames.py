@@ -30,13 +30,20 @@ stored in the checkpoint; the fit turns each file's frames onto it (``fit.fit_ri
 ``preprocess`` reads the training clips through that same fit, so training and transfer read alike.
 
 The per-frame reading (``preprocess --reading frames``, a ``PerFrame`` checkpoint) has no constant
-per clip: the model reads each checkpoint joint's world rotation as ``Phi(t) Fc^-1``, ``Phi(t)`` the
-file joint's motion frame on that frame (``world_frames``) and ``Fc`` the checkpoint's average of
-``W^-1 Phi`` over its training frames. A limb's hinge has the limb's natural bend added
-(``_natural_bend``), so a straight knee or elbow reads smoothly, with no switch to the body reading;
-the ends (head, hands, toes) take the frame of the bone before them, so their own turn, which no
-position shows, is not read (the file keeps it: the model's change goes back as a world change on
-the file's own rotations, ``Rig.back``).
+per clip for the body: the model reads each checkpoint joint's world rotation as ``Phi(t) Fc^-1``,
+``Phi(t)`` the file joint's motion frame on that frame (``world_frames``) and ``Fc`` the checkpoint's
+average of ``W^-1 Phi`` over its training frames (``Rig.reads``). It differs from the reading above
+where the per-clip one reads the bone of a joint that turns on its own: the pelvis is read from the
+hips and the thighs' roots (Xia's hips, pelvis bones and lower back all start at one place, so the
+hips' next joint lies along the lower back's bone), a torso joint whose next joint hangs from a joint
+at its place (Xia's chest, under its neck) by the bone before it, and a limb's hinge has the limb's
+natural bend added (``_natural_bend``), so a straight knee or elbow reads smoothly, with no switch
+to the body reading. The ends (head, hands, toes), whose own turn no position shows, keep it: each
+is read by its local rotation under its parent's reading and one constant per clip, the average of
+``W^-1 Phi`` with ``Phi`` the bone before it, as above; read instead as rigid on that bone, the
+model could not move them, and the rotation judge of the validation panel fell from 41.9% to 27.6%
+(content kept 94.0% to 81.2%). The model's change goes back as a world change on the file's own
+rotations (``Rig.back``), so the file keeps its own axes and twist.
 """
 from __future__ import annotations
 
