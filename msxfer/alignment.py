@@ -94,7 +94,7 @@ def smooth(x: np.ndarray, sigma: float) -> np.ndarray:
     idx = np.abs(idx) % period
     idx = np.where(idx >= t, period - idx, idx)
     padded = x[..., idx]
-    out = np.zeros_like(x, dtype=np.float64)
+    out = np.zeros_like(x, dtype=np.result_type(x.dtype, np.float32))  # float32 stays float32 (a long take's memory)
     for n, w in enumerate(k):
         out += w * padded[..., n:n + t]
     return out
@@ -118,8 +118,10 @@ def smooth_path(match: np.ndarray, sigma: float) -> np.ndarray:
 
 
 def moving_stats(z: np.ndarray, sigma: float, eps: float = 1e-5) -> tuple[np.ndarray, np.ndarray]:
-    """Gaussian-weighted moving mean and std ``(C, T)`` of ``z (C, T)`` over ``sigma`` frames."""
-    z = np.asarray(z, dtype=np.float64)
+    """Gaussian-weighted moving mean and std ``(C, T)`` of ``z (C, T)`` over ``sigma`` frames, in its
+    own float precision."""
+    z = np.asarray(z)
+    z = z if z.dtype in (np.float32, np.float64) else z.astype(np.float64)
     mean = smooth(z, sigma)
     var = np.maximum(smooth(z * z, sigma) - mean * mean, 0.0)
     return mean, np.sqrt(var + eps)

@@ -217,10 +217,11 @@ def restyle(z_c: np.ndarray, poses_c: np.ndarray, fps: float, bank: ExemplarBank
     1.8 points of contents.
     None when some stretch has no exemplar of its action in that style: the caller keeps the
     whole-clip rule for the whole clip."""
-    t, n = z_c.shape[1], len(poses_c)
+    z_c = np.asarray(z_c, dtype=np.float32)  # float32 throughout, as the flow's latents: a 10-minute take's
+    t, n = z_c.shape[1], len(poses_c)  # arrays are 18 MB each, not 36
     spans = stretches(t, max(2, int(round(SEGMENT_SECONDS * fps * t / n))))
     whole = action_of(style_map, z_c) if own is not None else None  # the style clip's action against the content's
-    mean_t, log_std_t = np.zeros_like(z_c, dtype=np.float64), np.zeros_like(z_c, dtype=np.float64)
+    mean_t, log_std_t = np.zeros_like(z_c), np.zeros_like(z_c)
     for (a, b), w in zip(spans, crossfade(t, spans)):
         zs = z_c[:, a:b]
         pa, pb = int(np.floor(a * n / t)), max(int(np.ceil(b * n / t)), int(np.floor(a * n / t)) + 1)
@@ -234,4 +235,5 @@ def restyle(z_c: np.ndarray, poses_c: np.ndarray, fps: float, bank: ExemplarBank
         m, s = target_frames(zs, ps, cands, top, sigma, open_ends=len(spans) > 1)
         mean_t[:, a:b] += w * m
         log_std_t[:, a:b] += w * np.log(s)
-    return local_adain(z_c, mean_t, np.exp(log_std_t), strength, sigma)
+    np.exp(log_std_t, out=log_std_t)
+    return local_adain(z_c, mean_t, log_std_t, strength, sigma)

@@ -117,6 +117,7 @@ class Prepared:
     rig: Rig | None = None  # the mapping from the file's own skeleton (``content`` is then on the checkpoint's)
     original: Motion | None = None  # the file's own motion, when mapped
     target: str = ""  # what AdaIN aimed at (``stylize``): ALIGNED or WHOLE_CLIP
+    latent: torch.Tensor | None = None  # the content's latent, while an aligned output may yet be refused
 
 
 def prepare(motion: Motion, ck: Checkpoint, name: str, joint_map: dict[str, str] | None = None) -> Prepared:
@@ -292,7 +293,8 @@ def transfer(content: Motion, style: StyleStats, ck: Checkpoint, strength: float
     except ImplausibleError:
         if item.target != ALIGNED:
             raise
-        return restyle_whole_clip(item, style, ck, strength, foot_lock)
+    # past the handler, so that the refused output and its traceback are freed before the second try
+    return restyle_whole_clip(item, style, ck, strength, foot_lock)
 
 
 def restyle_whole_clip(item: Prepared, style: StyleStats, ck: Checkpoint, strength: float,
@@ -300,9 +302,11 @@ def restyle_whole_clip(item: Prepared, style: StyleStats, ck: Checkpoint, streng
     """``item`` styled again with the whole-clip rule alone, for an output of the aligned exemplars'
     target that was refused as implausible (the exemplar's performance can ask more of the body than
     the content's path and steps allow); ``ImplausibleError`` if that is not plausible either."""
-    from dataclasses import replace
-
-    decoded = stylize([item], style, replace(ck, exemplars=None), strength)[0]
+    z_c = item.latent if item.latent is not None else encode_many(ck, [(item.x, item.r)])[0]
+    item.latent = None
+    z = adain(z_c[None], *target_stats(z_c[None], style, ck), strength, channels=style_channel_mask(ck))[0]
+    decoded = decode_many(ck, [(z, item.r, item.x.shape[-1])])[0]
+    del z_c, z
     item.target = WHOLE_CLIP + " (the aligned exemplars' output was not plausible)"
     return finish(item, decoded, ck, foot_lock, True)
 
@@ -329,6 +333,7 @@ def stylize(items: list[Prepared], style: StyleStats, ck: Checkpoint, strength: 
         whole = adain(z_c[None], *target_stats(z_c[None], style, ck), strength, channels=mask)[0]
         aligned = _aligned(p, z_c, style, ck, strength, mask)
         p.target = WHOLE_CLIP if aligned is None else ALIGNED
+        p.latent = None if aligned is None else z_c  # kept for ``restyle_whole_clip``: no second encoding
         zs.append(whole if aligned is None else ex.BLEND * aligned + (1.0 - ex.BLEND) * whole)
     return decode_many(ck, [(z, p.r, p.x.shape[-1]) for z, p in zip(zs, items)])
 
@@ -341,7 +346,7 @@ def _aligned(item: Prepared, z_c: torch.Tensor, style: StyleStats, ck: Checkpoin
     latent is ``exemplars.BLEND`` of this and the rest of the whole-clip rule's (``stylize``)."""
     if ck.exemplars is None or style.bank_style is None:
         return None
-    z = ex.restyle(z_c.double().numpy(), ex.pose_features(item.resampled), ck.fps, ck.exemplars,
+    z = ex.restyle(z_c.float().numpy(), ex.pose_features(item.resampled), ck.fps, ck.exemplars,
                    style.bank_style, ck.style_map, strength, style.own)
     if z is None:
         return None
