@@ -217,8 +217,8 @@ def restyle(z_c: np.ndarray, poses_c: np.ndarray, fps: float, bank: ExemplarBank
     1.8 points of contents.
     None when some stretch has no exemplar of its action in that style: the caller keeps the
     whole-clip rule for the whole clip."""
-    z_c = np.asarray(z_c, dtype=np.float32)  # float32 throughout, as the flow's latents: a 10-minute take's
-    t, n = z_c.shape[1], len(poses_c)  # arrays are 18 MB each, not 36
+    z_c = np.asarray(z_c, dtype=np.float64)  # float64: a re-expressed file lands on the native one to 1e-6, not 2e-5
+    t, n = z_c.shape[1], len(poses_c)
     spans = stretches(t, max(2, int(round(SEGMENT_SECONDS * fps * t / n))))
     whole = action_of(style_map, z_c) if own is not None else None  # the style clip's action against the content's
     mean_t, log_std_t = np.zeros_like(z_c), np.zeros_like(z_c)

@@ -346,7 +346,7 @@ def _aligned(item: Prepared, z_c: torch.Tensor, style: StyleStats, ck: Checkpoin
     latent is ``exemplars.BLEND`` of this and the rest of the whole-clip rule's (``stylize``)."""
     if ck.exemplars is None or style.bank_style is None:
         return None
-    z = ex.restyle(z_c.float().numpy(), ex.pose_features(item.resampled), ck.fps, ck.exemplars,
+    z = ex.restyle(z_c.double().numpy(), ex.pose_features(item.resampled), ck.fps, ck.exemplars,
                    style.bank_style, ck.style_map, strength, style.own)
     if z is None:
         return None
