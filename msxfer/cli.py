@@ -198,10 +198,11 @@ PRESETS = {
 @click.option("--style-target", type=click.Choice(["clip", "offset"]),
               help="AdaIN target: the style clip's statistics (paper), or the content's with only their style part "
                    "moved, per action (msxfer.style_offsets).")
-@click.option("--separation", type=click.Choice(["paper", "silhouette", "ratio"]),
+@click.option("--separation", type=click.Choice(["paper", "silhouette", "ratio", "soft-ratio"]),
               help="Style-separation term (weight --w-triplet): eq. 6 as written (absolute margin), the "
                    "silhouette of the batch's latent style statistics by style, or eq. 6 over every triplet of "
-                   "the batch with a relative margin (another style 3 times farther).")
+                   "the batch with a relative margin (another style 3 times farther), or that with a softplus "
+                   "for its hinge.")
 @click.option("--silhouette-target", type=float,
               help="With --separation silhouette: each clip's silhouette counts up to this value (default 1).")
 @click.option("--strength-mix", default=0.0, show_default=True, type=float,

@@ -184,7 +184,7 @@ def _recon(model, z_c: Tensor, batch: dict[str, Tensor], mean: Tensor, std: Tens
     return (project_valid(y, mean, std) - batch["x"]).abs().mean()
 
 
-SEPARATIONS = ("paper", "silhouette", "ratio")
+SEPARATIONS = ("paper", "silhouette", "ratio", "soft-ratio")
 RATIO = 3.0  # --separation ratio: another style's clip at least this many times farther than one's own
 
 
@@ -209,20 +209,24 @@ def separation_loss(f_a: Tensor, f_p: Tensor, f_n: Tensor, s_a: Tensor | None, s
     d = (f[:, None] - f[None]).pow(2).sum(-1).add(1e-8).sqrt()  # (3B, 3B); eps: a window drawn twice
     eye = torch.eye(len(f), dtype=torch.bool, device=f.device)
     same = (s[:, None] == s[None]) & ~eye
-    if w.separation == "ratio":
-        return _ratio_triplets(d, same, (s[:, None] != s[None]))
+    if w.separation in ("ratio", "soft-ratio"):
+        return _ratio_triplets(d, same, (s[:, None] != s[None]), soft=w.separation == "soft-ratio")
     return torch.relu(w.silhouette_target - _soft_silhouette(d, s, same)).mean()
 
 
-def _ratio_triplets(d: Tensor, same: Tensor, other: Tensor) -> Tensor:
+def _ratio_triplets(d: Tensor, same: Tensor, other: Tensor, soft: bool = False) -> Tensor:
     """Eq. 6 with a relative margin, over every triplet of the batch: ``relu(log d_ij - log d_ik +
     log RATIO)`` for each point ``i``, each ``j`` of its style and each ``k`` of another, averaged over
     the triplets that violate it. A ratio of distances, so scaling the latent cannot meet it; it is
-    not the silhouette (no cluster means, no nearest other cluster), which stays a measure."""
+    not the silhouette (no cluster means, no nearest other cluster), which stays a measure. ``soft``:
+    ``softplus`` for the hinge, averaged over every triplet, which never stops pulling (the hinge
+    was met within the batch from about step 1000 on)."""
     log_d = d.log()
-    viol = torch.relu(log_d[:, :, None] - log_d[:, None, :] + float(np.log(RATIO)))  # (i, j, k)
+    gap = log_d[:, :, None] - log_d[:, None, :] + float(np.log(RATIO))  # (i, j, k)
     valid = same[:, :, None] & other[:, None, :]
-    viol = viol * valid
+    if soft:
+        return (torch.nn.functional.softplus(gap) * valid).sum() / valid.sum().clamp_min(1)
+    viol = torch.relu(gap) * valid
     active = (viol > 0).sum().clamp_min(1)
     return viol.sum() / active
 

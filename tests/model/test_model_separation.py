@@ -27,3 +27,14 @@ def test_ratio_separation_is_zero_for_apart_styles_and_blind_to_scale():
     paper = LossWeights(separation="paper")
     assert separation_loss(100 * mixed, 100 * mixed.roll(1, 0), 100 * mixed.flip(0), None, None, paper) != \
         separation_loss(mixed, mixed.roll(1, 0), mixed.flip(0), None, None, paper)  # eq. 6 is not
+
+
+def test_soft_ratio_separation_keeps_pulling_where_the_hinge_is_met():
+    f, s = _batch(0.05)
+    positives = f + 0.05 * torch.randn(12, 6, generator=torch.Generator().manual_seed(2))
+    hinge = separation_loss(f, positives, f.flip(0), s, s.flip(0), LossWeights(separation="ratio"))
+    soft = separation_loss(f, positives, f.flip(0), s, s.flip(0), LossWeights(separation="soft-ratio"))
+    assert hinge == 0 and 0 < soft < 0.1  # met, yet still a gradient
+    mixed, s2 = _batch(20.0)
+    far = separation_loss(mixed, mixed, mixed.flip(0), s2, s2.flip(0), LossWeights(separation="soft-ratio"))
+    assert far > 10 * soft
