@@ -8,6 +8,8 @@ Every rule styles the same transfers as ``evaluate`` (each content x each style,
 clip of another content, foot lock on), scored by ``style_bands.score``. Rules:
 
   product           what ``msxfer transfer`` does with this bank in the checkpoint
+  part-legs         the product's target on the legs only (the whole-clip rule's on the rest); part-upper: the
+                    rest of the body only
   checkpoint        the whole-clip rule (whole-clip statistics, style offsets)
   nf-checkpoint     the whole-clip rule with no flow (the baseline)
   nf-product        the product's rule with no flow: its bank of the same files, read as input features
@@ -149,6 +151,34 @@ def jerk_ratios(outs, rows) -> np.ndarray:
     return np.array(out)
 
 
+LEG_WORDS = ("upleg", "leg", "foot", "toe", "hipjoint")
+
+
+def run_parts(ck, clips, pick, styles, strength, part):
+    """The product's aligned target on one part of the body only (``legs``: the hip joints, thighs,
+    shins, feet and toes; ``upper``: the rest but the root), the whole-clip rule's elsewhere: the two
+    decodings mixed joint by joint (4 feature channels each) before the change is applied."""
+    names = [n.lower() for n in ck.skeleton.names]
+    legs = np.array([any(w in n for w in LEG_WORDS) for n in names])
+    pick_j = legs if part == "legs" else ~legs
+    pick_j[0] = False
+    chans = np.repeat(pick_j, 4)
+    whole_ck = replace(ck, exemplars=None)
+    stats = [TR.style_from_motions([(c.motion, c.name)], ck) for c in clips]
+    outs, rows = [], []
+    for i, c in enumerate(clips):
+        p = TR.prepare(c.motion, ck, c.name)
+        for s in styles:
+            st = stats[pick[(i, s)]]
+            aligned = TR.stylize([p], st, ck, strength)[0]
+            whole = TR.stylize([p], st, whole_ck, strength)[0]
+            d = whole.copy()
+            d[chans] = aligned[chans]
+            outs.append(TR.finish(p, d, ck, style_bands.FOOT_LOCK, check=False))
+            rows.append((c, s))
+    return outs, rows
+
+
 def main() -> None:
     ap = parser(__doc__, data=True, checkpoint=True, split="validation")
     ap.add_argument("--rules", default="checkpoint,ex-s2-k3")
@@ -188,6 +218,8 @@ def main() -> None:
             todo = ceiling.pairs(clips)
             outs = [ceiling.oracle(clips[i].motion, clips[j].motion) for i, _, j in todo]
             rows = [(clips[i], st) for i, st, _ in todo]
+        elif rule.startswith("part-"):
+            outs, rows = run_parts(replace(ck, exemplars=bank), clips, pick, styles, args.strength, rule[5:])
         elif rule == "product":
             outs, rows = run_product(replace(ck, exemplars=bank), clips, pick, styles, args.strength)
         elif rule.startswith("ex"):
