@@ -8,9 +8,9 @@ content, reads far more as the style than any whole-clip rule. So the checkpoint
 its root-local poses (``pose_features``). A transfer then
 
 1. estimates the content's action (the style map's action estimator on its latent statistics);
-2. aligns each of the bank's exemplars of the target style and that action to the content by
-   dynamic time warping of root-local poses (``alignment.dtw_best``) and keeps the ``TOP`` of least
-   cost;
+2. aligns the bank's exemplars of the target style and that action (the ``PRESELECT`` of nearest
+   mean pose, and a style clip of that action) to the content by dynamic time warping of root-local
+   poses (``alignment.dtw_best``) and keeps the ``TOP`` of least cost;
 3. takes, at each content frame, the moving mean and std (a Gaussian of ``SIGMA`` latent frames) of
    those exemplars' latents at the frames aligned with it, averaged over them: a target per frame;
 4. moves the content's latent from its own moving statistics to that target (``local_adain``),
@@ -40,7 +40,7 @@ TOP = 1  # exemplars blended per stretch (validation: the single best-aligned re
 SEGMENT_SECONDS = 4.0  # a content longer than 1.5 times this is aligned in stretches of this length
 MIN_FRAMES = 8  # exemplars shorter than this (latent frames) are not kept
 MATCH_SIGMA = 1.5  # pose frames the alignment is smoothed over
-BLEND = 0.7  # of the aligned target; the rest the whole-clip rule's (validation: the same style, 3.6 points more content)
+BLEND = 0.7  # of the aligned target; the rest the whole-clip rule's (validation: 5 points more content for 1.5 of style)
 PRESELECT = 8  # exemplars aligned per stretch: those whose mean pose is nearest the stretch's
 KNOWN = 0.5  # a style clip is taken for a style of the bank when the style map gives it this much
 FORMAT = "msxfer-exemplars"
@@ -209,9 +209,8 @@ def nearest(exemplars: list[Exemplar], poses: np.ndarray, n: int = PRESELECT) ->
 def restyle(z_c: np.ndarray, poses_c: np.ndarray, fps: float, bank: ExemplarBank, style: str,
             style_map: StyleMap | None, strength: float, own: Exemplar | None = None, top: int = TOP,
             sigma: float = SIGMA) -> np.ndarray | None:
-    """The content's latent ``z_c (C', T)`` (poses ``poses_c (N, D)`` at the model's frame rate)
-    (``fps`` poses a second) restyled toward the bank's exemplars of ``style`` aligned to it, at
-    ``strength``; ``own`` (the user's style clip) competes with them by how well it aligns where its
+    """The content's latent ``z_c (C', T)``, with poses ``poses_c (N, D)`` at ``fps`` a second (the
+    model's rate), restyled toward the bank's exemplars of ``style`` aligned to it, at ``strength``; ``own`` (the user's style clip) competes with them by how well it aligns where its
     action is the whole content's (so a clip given as its own style clip aligns to itself exactly, in
     every stretch, and comes back as it is); validation: letting it compete whatever its action lost
     1.8 points of contents.
