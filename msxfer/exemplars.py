@@ -43,7 +43,6 @@ MATCH_SIGMA = 1.5  # pose frames the alignment is smoothed over
 BLEND = 0.7  # of the aligned target; the rest the whole-clip rule's (validation: 5 points more content for 1.5 of style)
 PRESELECT = 8  # exemplars aligned per stretch: those whose mean pose is nearest the stretch's
 KNOWN = 0.5  # a style clip is taken for a style of the bank when the style map gives it this much
-NEAR = 0.9  # without a style map: as near its style's centre as this share of that style's own clips
 FORMAT = "msxfer-exemplars"
 VERSION = 1
 
@@ -83,28 +82,6 @@ class ExemplarBank:
 
     def of(self, style: str, action: str | None = None) -> list[Exemplar]:
         return [e for e in self.exemplars if e.style == style and (action is None or e.action == action)]
-
-    def style_of(self, mean: np.ndarray, std: np.ndarray) -> str | None:
-        """The bank's style a clip of latent statistics ``mean, std (C',)`` reads as, for a checkpoint
-        with no style map to tell it: the nearest of the styles' mean ``concat(mean, log std)``
-        (standardised over the bank), if the clip is no farther from it than ``NEAR`` of that style's
-        own clips are; else None (a style the bank does not hold keeps the whole-clip rule)."""
-        centres, radii, mu, sd = self._centres()
-        d = np.linalg.norm(centres - (stat_vector(mean, std) - mu) / sd, axis=1)
-        k = int(np.argmin(d))
-        return self.styles[k] if d[k] <= radii[k] else None
-
-    def _centres(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        if getattr(self, "_fit", None) is None:
-            f = np.stack([stat_vector(e.z.mean(axis=1), np.sqrt(e.z.var(axis=1) + 1e-5)) for e in self.exemplars])
-            mu, sd = f.mean(axis=0), f.std(axis=0) + 1e-6
-            f = (f - mu) / sd
-            label = np.array([self.styles.index(e.style) for e in self.exemplars])
-            centres = np.stack([f[label == k].mean(axis=0) for k in range(len(self.styles))])
-            own = np.linalg.norm(f - centres[label], axis=1)
-            radii = np.array([np.quantile(own[label == k], NEAR) for k in range(len(self.styles))])
-            self._fit = (centres, radii, mu, sd)
-        return self._fit
 
     def to_payload(self) -> dict:
         """Latents and poses as float16 tensors (a checkpoint keeps tensors, lists and strings only)."""

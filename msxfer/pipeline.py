@@ -242,12 +242,8 @@ def style_from_motions(motions: list[tuple[Motion, str]], ck: Checkpoint,
     src = motions[0][1] if len(motions) == 1 else f"{len(motions)} clips"
     weights = ck.style_map.weights(mean, std) if ck.style_map is not None else None
     stats = StyleStats(mean, std, src, weights)
-    name = None
     if ck.exemplars is not None and weights is not None and float(weights.max()) >= ex.KNOWN:
         name = ck.style_map.classes[int(np.argmax(weights))]
-    elif ck.exemplars is not None and ck.style_map is None:  # no style map: the bank's own reading
-        name = ck.exemplars.style_of(mean, std)
-    if name is not None:
         if ck.exemplars.of(name):
             stats.bank_style = name
             if len(items) == 1:

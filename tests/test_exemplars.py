@@ -209,27 +209,3 @@ def test_a_long_clip_given_as_its_own_style_clip_comes_back_as_it_is(xia_dir):
     out = transfer(long, style_from_motions([(long, "own")], ck), ck, 1.0, name="long")
     flip = np.sign(np.sum(out.rotations * long.rotations, axis=-1, keepdims=True))
     assert np.abs(out.rotations - long.rotations * flip).max() < 1e-4
-
-
-def test_a_bank_tells_a_clips_style_where_no_style_map_can():
-    rng = np.random.default_rng(5)
-    centres = {"old": rng.normal(size=6) * 3, "proud": rng.normal(size=6) * 3}
-    ex = []
-    for k in range(10):
-        for style, c in centres.items():
-            z = (c[:, None] + 0.3 * rng.normal(size=(6, 40))).astype(np.float32)
-            ex.append(EX.Exemplar(style, "walk", f"{style}{k}.bvh", z, np.zeros((20, 3), np.float32)))
-    bank = EX.ExemplarBank(ex)
-    z = centres["proud"][:, None] + 0.3 * rng.normal(size=(6, 40))
-    assert bank.style_of(z.mean(1), np.sqrt(z.var(1) + 1e-5)) == "proud"
-    far = centres["proud"] + 40.0  # a style the bank does not hold
-    assert bank.style_of(far, np.full(6, 0.3)) is None
-
-
-def test_the_unseen_style_checkpoint_aligns_a_clip_of_a_style_it_knows(xia_dir):
-    from msxfer.pipeline import style_from_motions
-
-    ck = load_checkpoint("xia-unseen-strutting")
-    assert ck.style_map is None and ck.exemplars is not None
-    st = style_from_motions([(read_bvh(xia_dir / "old_01_000.bvh"), "old")], ck)
-    assert st.bank_style == "old" and st.own is not None

@@ -56,7 +56,7 @@ def no_flow_checkpoint(ck: Checkpoint, items: list[Labelled], motions: list[Moti
     base = replace(ck, model=IdentityFlow(), style_map=None, style_bank={}, exemplars=None,
                    extra={**ck.extra, "style_channels": 0}, path=f"{ck.path} ({NAME})")
     if ck.style_map is None:
-        return _with_bank(base, ck, items, motions)
+        return base
     styles = list(ck.style_map.classes)  # the checkpoint's styles: a held-out style stays held out
     contents = sorted({it.content for it in items if it.content})
     mean, std, s_idx, c_idx = [], [], [], []
@@ -74,14 +74,10 @@ def no_flow_checkpoint(ck: Checkpoint, items: list[Labelled], motions: list[Moti
         s_idx.append(styles.index(it.style))
         c_idx.append(contents.index(it.content) if it.content else -1)
     style_map = fit_style_map(np.stack(mean), np.stack(std), np.array(s_idx), np.array(c_idx), styles, contents)
-    return _with_bank(replace(base, style_map=style_map), ck, items, motions)
-
-
-def _with_bank(base: Checkpoint, ck: Checkpoint, items: list[Labelled], motions: list[Motion] | None) -> Checkpoint:
-    """``base`` with the checkpoint's exemplar files as the baseline reads them (the same mechanism
-    on the input features), when ``ck`` has a bank."""
+    base = replace(base, style_map=style_map)
     if ck.exemplars is None:
         return base
+    # the checkpoint's exemplar files as the baseline reads them: the same mechanism on the input features
     files = set(ck.exemplars.files)
     kept = [(it, m) for it, m in zip(items, motions or []) if it.path.name in files]
     bank, _ = build_bank(base, [it for it, _ in kept], motions=[m for _, m in kept])

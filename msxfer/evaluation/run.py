@@ -172,7 +172,7 @@ def _memo(fn: Callable[[], list]) -> Callable[[], list]:
 def _no_flow_rows(split: Split, ck: Checkpoint, members: list, read: Callable[[], list], config: EvalConfig,
                   progress: bool) -> list[dict]:
     """The transfer matrix of the no-flow baseline (``baseline.no_flow_checkpoint``), rows marked."""
-    base = no_flow_checkpoint(ck, split.train, read() if ck.style_map is not None or ck.exemplars is not None else None)
+    base = no_flow_checkpoint(ck, split.train, read() if ck.style_map is not None else None)
     stats = transfers.clip_stats(split.test, base)
     rows = transfers.transfer_matrix(split.test, stats, base, members, config.strengths, config.seed, progress,
                                      config.foot_lock, desc="no-flow baseline")
