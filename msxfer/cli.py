@@ -422,8 +422,10 @@ def styles(checkpoint, as_json):
 def exemplars(data_dir, checkpoint, output, pattern, split_column, test_fraction, force, as_json):
     """Add an exemplar bank to a checkpoint: half of each style and action's training clips, which
     transfers align to their content (docs/transfer.md); evaluate's judges train on the other half."""
+    from dataclasses import replace
+
     from .checkpoint import save_checkpoint
-    from .exemplar_build import bank_files, build_bank, with_bank
+    from .exemplar_build import bank_files, build_bank
 
     if output.exists() and not force:
         raise click.ClickException(f"{output}: already exists (use --force to overwrite)")
@@ -434,7 +436,7 @@ def exemplars(data_dir, checkpoint, output, pattern, split_column, test_fraction
     bank, skipped = build_bank(ck, chosen, lambda m: click.echo(m, err=True))
     if not bank.exemplars:
         raise click.ClickException(f"{data_dir}: none of the {len(chosen)} bank files could be encoded")
-    save_checkpoint(with_bank(ck, bank), output)
+    save_checkpoint(replace(ck, exemplars=bank), output)
     info = dict(output=str(output), exemplars=len(bank.exemplars), styles=bank.styles,
                 actions=sorted({e.action for e in bank.exemplars}), bank_files=bank.files,
                 judge_files=len(rest), skipped=skipped, megabytes=round(output.stat().st_size / 1e6, 1))

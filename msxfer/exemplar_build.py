@@ -7,7 +7,6 @@ what ``evaluate`` trains its judges on, so that no judge has seen an exemplar.
 """
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 from typing import Callable
 
@@ -55,6 +54,3 @@ def build_bank(ck: Checkpoint, items: list[data.Labelled], log: Callable[[str], 
             log(f"exemplars: {k + 1} of {len(items)} files")
     return ExemplarBank(out), skipped
 
-
-def with_bank(ck: Checkpoint, bank: ExemplarBank) -> Checkpoint:
-    return replace(ck, exemplars=bank)

@@ -130,11 +130,10 @@ def target_frames(z_c: np.ndarray, poses_c: np.ndarray, exemplars: list[Exemplar
     """The per-frame target ``(mean, std)``, each ``(C', T)``, for a content of latent
     ``z_c (C', T)`` and poses ``poses_c (T, D)``: the ``top`` exemplars of least alignment cost,
     each's moving statistics at the frames aligned with the content's, averaged."""
-    best = dtw_best(poses_c, [e.poses for e in exemplars], open_ends, top)
-    scored = [(cost, match, exemplars[k]) for k, match, cost in best]
     t = z_c.shape[1]
     means, stds = [], []
-    for _, match, e in scored[:top]:
+    for k, match, _ in dtw_best(poses_c, [e.poses for e in exemplars], open_ends, top):
+        e = exemplars[k]
         m, s = moving_stats(e.z, sigma)
         at = _latent_match(match, t, len(poses_c), e.z.shape[1], len(e.poses))
         means.append(sample_at(m, at))

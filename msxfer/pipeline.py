@@ -304,7 +304,7 @@ def restyle_whole_clip(item: Prepared, style: StyleStats, ck: Checkpoint, streng
     the content's path and steps allow); ``ImplausibleError`` if that is not plausible either."""
     z_c = item.latent if item.latent is not None else encode_many(ck, [(item.x, item.r)])[0]
     item.latent = None
-    z = adain(z_c[None], *target_stats(z_c[None], style, ck), strength, channels=style_channel_mask(ck))[0]
+    z = _whole_clip(z_c, style, ck, strength, style_channel_mask(ck))
     decoded = decode_many(ck, [(z, item.r, item.x.shape[-1])])[0]
     del z_c, z
     item.target = WHOLE_CLIP + " (the aligned exemplars' output was not plausible)"
@@ -330,12 +330,18 @@ def stylize(items: list[Prepared], style: StyleStats, ck: Checkpoint, strength: 
     mask = style_channel_mask(ck)
     zs = []
     for p, z_c in zip(items, z_cs):
-        whole = adain(z_c[None], *target_stats(z_c[None], style, ck), strength, channels=mask)[0]
+        whole = _whole_clip(z_c, style, ck, strength, mask)
         aligned = _aligned(p, z_c, style, ck, strength, mask)
         p.target = WHOLE_CLIP if aligned is None else ALIGNED
         p.latent = None if aligned is None else z_c  # kept for ``restyle_whole_clip``: no second encoding
         zs.append(whole if aligned is None else ex.BLEND * aligned + (1.0 - ex.BLEND) * whole)
     return decode_many(ck, [(z, p.r, p.x.shape[-1]) for z, p in zip(zs, items)])
+
+
+def _whole_clip(z_c: torch.Tensor, style: StyleStats, ck: Checkpoint, strength: float,
+                mask: torch.Tensor | None) -> torch.Tensor:
+    """The content latent ``z_c (C', T')`` restyled by AdaIN to whole-clip statistics (``target_stats``)."""
+    return adain(z_c[None], *target_stats(z_c[None], style, ck), strength, channels=mask)[0]
 
 
 def _aligned(item: Prepared, z_c: torch.Tensor, style: StyleStats, ck: Checkpoint, strength: float,

@@ -20,8 +20,8 @@ from __future__ import annotations
 import numpy as np
 
 from .. import features as feat
-from ..alignment import dtw_match
 from .. import rotations as rot
+from ..alignment import dtw_match
 from ..footlock import lock_feet
 from ..judge import clip_features
 from ..motion import Motion
