@@ -22,6 +22,9 @@ clip of another content, foot lock on), scored by ``style_bands.score``. Rules:
   ex...-mixB        B of the exemplars' latent and 1 - B of the whole-clip rule's
   ex...-feetW        the feet's and toes' positions weighted W in the alignment
   ex...-own         the style clip itself joins the exemplars when its estimated action is the content's
+  ...-twist         a diagnostic after any rule (product-twist, ceiling-twist): each output joint's mean turn
+                    about its own bone over the clip, which no joint position shows, set back to the content's
+                    (``twist_means_of``): how much of a rule's style lies where no position tells it
   ceiling           the evaluation's ceiling row (``evaluation.ceiling``): another clip of the split of the
                     target style and the content's action, on the content's timing, path and steps; over
                     the (content, style) pairs that have one, own styles included
@@ -39,7 +42,11 @@ from common import parser, single_thread, split_and_checkpoint, style_pairs, tra
 from common import panel as build_panel
 from msxfer import exemplars as EX
 from msxfer import pipeline as TR
+from msxfer import rotations as rot
 from msxfer.bvh import read_bvh
+from msxfer.motion import Motion, forward_kinematics
+from msxfer.rig.motion_frames import world_frames
+from msxfer.rig.roles import find_roles
 from msxfer.evaluation import ceiling
 from msxfer.evaluation.baseline import no_flow_checkpoint
 from msxfer.style_offsets import stat_vector
@@ -132,6 +139,40 @@ def run_product(ck, clips, pick, styles, strength):
     return outs, rows
 
 
+def _mean_rotation(q: np.ndarray) -> np.ndarray:
+    """The chordal mean of unit quaternions ``(T, 4)`` (signs aligned to the first)."""
+    q = np.where(np.sum(q * q[:1], axis=-1, keepdims=True) < 0, -q, q)
+    return rot.normalize(q.mean(0))
+
+
+def twist_means_of(out: Motion, content: Motion, roles) -> Motion:
+    """``out`` with each chain joint's mean turn about its own bone over the clip (its world rotation
+    ``W`` against its motion frame ``Phi`` from joint positions: ``X = Phi^-1 W``) set to the content's,
+    frame by frame ``W' = W K`` with ``K`` the twist about the joint's bone of ``mean(X_out)^-1 mean(X_c)``,
+    which moves no joint that lies along that bone."""
+    sk = out.skeleton
+    w_o, p_o = forward_kinematics(out)
+    w_c, p_c = forward_kinematics(content)
+    f_o, f_c = world_frames(p_o, roles), world_frames(p_c, roles)
+    new = w_o.copy()
+    kids = {j: [k for k in range(sk.n_joints) if sk.parents[k] == j and np.linalg.norm(sk.offsets[k]) > 1e-9]
+            for j in f_o}
+    for j in f_o:
+        if len(kids[j]) != 1:  # no bone of its own, or several children: positions fix its frame
+            continue
+        x_o = rot.multiply(rot.conjugate(rot.from_matrix(f_o[j])), w_o[:, j])
+        x_c = rot.multiply(rot.conjugate(rot.from_matrix(f_c[j])), w_c[:, j])
+        k = rot.multiply(rot.conjugate(_mean_rotation(x_o)), _mean_rotation(x_c))
+        axis = sk.offsets[kids[j][0]] / np.linalg.norm(sk.offsets[kids[j][0]])
+        twist = rot.normalize(np.concatenate([k[:1], (k[1:] @ axis) * axis]))
+        new[:, j] = rot.multiply(w_o[:, j], twist)
+    local = new.copy()
+    for j in range(sk.n_joints):
+        if sk.parents[j] >= 0:
+            local[:, j] = rot.multiply(rot.conjugate(new[:, sk.parents[j]]), new[:, j])
+    return out.copy(rotations=rot.normalize(local))
+
+
 def foot_weights(sk, w: float) -> np.ndarray:
     """Per column of ``exemplars.pose_features`` its weight: ``w`` for the feet and toes, 1 elsewhere."""
     joints = [0] + [j for j in range(1, sk.n_joints) if np.linalg.norm(sk.offsets[j]) > 1e-9]
@@ -203,6 +244,8 @@ def main() -> None:
     nf = {}
     for rule in args.rules.split(","):
         t1 = time.time()
+        twist = rule.endswith("-twist")
+        rule = rule[:-len("-twist")] if twist else rule
         if rule.startswith("nf-"):
             if "ck" not in nf:  # with the bank's files as its own bank (the same mechanism on the input features)
                 held = set(ck.extra.get("holdout_contents", []))
@@ -226,6 +269,10 @@ def main() -> None:
             outs, rows = run_exemplars(rule, ck, bank, clips, pick, styles, args.strength)
         else:
             outs, rows = run_rule(rule, ck, clips, split, None, pick, styles, args.strength)
+        if twist:
+            roles = find_roles(ck.skeleton)
+            outs = [twist_means_of(o, c.motion, roles) for o, (c, _) in zip(outs, rows)]
+            rule += "-twist"
         score(rule, members, outs, rows, styles, time.time() - t1, ck)
         print(f"   {rule}: jerk / the content's, median {np.median(jerk_ratios(outs, rows)):.2f}, "
               f"90th percentile {np.percentile(jerk_ratios(outs, rows), 90):.2f}", flush=True)

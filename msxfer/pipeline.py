@@ -162,6 +162,12 @@ def onto_checkpoint(motion: Motion, ck: Checkpoint, name: str = "content", joint
     return on_ck, rig
 
 
+# what a checkpoint that reads the rest pose says of a rig it holds joints on: the shipped checkpoint
+# that reads every file from its joint positions holds none for a rest pose or joint axes alone
+POSITIONS_HINT = ("a checkpoint that reads joint positions (--checkpoint xia-any-rig, or one trained on "
+                  "`msxfer preprocess --reading frames`) reads any rest pose and joint axes")
+
+
 def _refuse_if_mostly_held(held: np.ndarray, ck: Checkpoint, name: str) -> None:
     """A clip whose body joints mostly move where the training data never does cannot be styled:
     holding them all would leave little to style, so it is refused rather than written nearly as it
@@ -171,7 +177,8 @@ def _refuse_if_mostly_held(held: np.ndarray, ck: Checkpoint, name: str) -> None:
     if body and len(off) > MAX_HELD * len(body):
         names = ", ".join(ck.skeleton.names[j] for j in off[:6]) + (" ..." if len(off) > 6 else "")
         raise TransferError(f"{name}: {len(off)} of {len(body)} body joints move where the checkpoint's training "
-                            f"data never does ({names}); it cannot style this clip, nothing was written")
+                            f"data never does ({names}); it cannot style this clip, nothing was written"
+                            + (f"; {POSITIONS_HINT}" if ck.motion_frames is None else ""))
 
 
 def hold_unseen(xn: np.ndarray, ck: Checkpoint) -> tuple[np.ndarray, np.ndarray]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from .bvh import BvhError, read_bvh
 from .checkpoint import load_checkpoint
-from .pipeline import TransferError, held_joints, prepare
+from .pipeline import POSITIONS_HINT, TransferError, held_joints, prepare
 from .rig import RigError, load_joint_map
 from .rig.report import describe as describe_skeleton
 
@@ -27,7 +27,8 @@ def describe(motion, ck, joint_map: dict[str, str] | None = None, name: str = "f
         info |= dict(roles=item.rig.roles.named(), unmapped=item.rig.roles.unmapped(),
                      overruled={r: {"name": a, "geometry": b} for r, (a, b) in item.rig.overruled.items()})
     how = "on the checkpoint's own skeleton" if info["native"] else "mapped onto the checkpoint's skeleton by role"
-    return info | dict(can_style=True, held=held, reason=how)
+    hint = dict(hint=POSITIONS_HINT) if held and ck.motion_frames is None else {}
+    return info | dict(can_style=True, held=held, reason=how) | hint
 
 
 def describe_files(paths: list[str], checkpoint=None, joint_map_path=None) -> list[dict]:
@@ -70,7 +71,8 @@ def human(info: dict) -> str:
                       f"  up {info['up']}, height {info['height']:g} "
                       f"({info['units']}), frames read in {_pose(info['reference'])}",
                       f"  held at training values: {', '.join(info['held']) or 'none'}",
-                      f"  {'can' if info['can_style'] else 'cannot'} style: {info['reason']}"])
+                      f"  {'can' if info['can_style'] else 'cannot'} style: {info['reason']}"]
+                     + ([f"  joints held: {info['hint']}"] if info.get("hint") else []))
 
 
 def _pose(reference: str) -> str:

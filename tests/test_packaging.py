@@ -32,7 +32,7 @@ def test_setup_cfg_lists_every_package():
 
 def test_shipped_checkpoints_are_the_repositorys_own():
     assert shipped_dir().resolve() == (ROOT / "checkpoints").resolve()  # this test runs from the source tree
-    assert {"xia", "xia-unseen-strutting"} <= set(shipped_checkpoints())
+    assert {"xia", "xia-any-rig", "xia-unseen-strutting"} <= set(shipped_checkpoints())
     assert DEFAULT_CHECKPOINT == shipped_checkpoints()["xia"]
 
 

@@ -254,18 +254,12 @@ def test_a_twist_joint_along_a_limb_changes_nothing_with_the_foot_lock(ck, clips
 
 
 @pytest.fixture(scope="module")
-def ck_per_frame(xia_dir, ck):
-    """``ck`` reading files by motion frames on every frame (``preprocess --reading frames``)."""
-    import copy
+def ck_per_frame():
+    """The shipped checkpoint that reads every file from joint positions on every frame
+    (``xia-any-rig``, trained on ``preprocess --reading frames``)."""
+    from msxfer.rig.motion_frames import PerFrame
 
-    from msxfer.rig import find_roles
-    from msxfer.rig.motion_frames import PerFrame, fit_checkpoint_frames
-
-    out = copy.copy(ck)
-    rows = [r.split("\t") for r in (xia_dir / "MANIFEST.tsv").read_text().splitlines()]
-    col = rows[0].index("aberman_split")
-    train = [xia_dir / r[0] for r in rows[1:] if r[col] == "train"][::5]
-    out.motion_frames = fit_checkpoint_frames([read_bvh(f) for f in train], find_roles(ck.skeleton), per_frame=True)
+    out = msxfer.load_checkpoint("xia-any-rig")
     assert isinstance(out.motion_frames, PerFrame)
     return out
 
@@ -285,6 +279,36 @@ def test_the_per_frame_reading_commutes_with_reexpressing_the_content(ck_per_fra
         tol = SAME if info.same_joints else CHANGED
         _check(failures, f"{file} styled {style_name}", out_native, out, refusal, info, tol, _height(clip))
     assert not failures, f"rig: {rigs[0]} (the rig of the first content)\n" + "\n".join(failures)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_the_per_frame_reading_commutes_with_reexpressing_the_style_clip(xia_dir, ck_per_frame, clips, seed):
+    m = _crop(read_bvh(xia_dir / STYLE_CLIP))
+    native_style = msxfer.style_from_motions([(m, "style clip")], ck_per_frame)
+    s, info = _rig(m, seed)
+    style, refusal = _outcome(lambda: msxfer.style_from_motions([(s, "style clip")], ck_per_frame))
+    failures = []
+    tol = SAME if info.same_joints else CHANGED
+    for (file, _), clip in zip(CONTENTS, clips):
+        out_native, _ = _outcome(lambda: msxfer.transfer(clip, native_style, ck_per_frame))
+        out, why = (None, refusal) if style is None else _outcome(lambda: msxfer.transfer(clip, style, ck_per_frame))
+        _check(failures, f"{file} styled by {STYLE_CLIP} on the rig", out_native, out, why, None, tol,
+               _height(clip))
+    assert not failures, f"style clip's rig: {info}\n" + "\n".join(failures)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_the_per_frame_reading_holds_no_joint_of_a_reexpressed_clip(ck_per_frame, clips, seed):
+    """A training-skeleton clip on any rig moves where the training data does: nothing is held,
+    where the rest-pose reading of the default checkpoint holds joints on rolled or turned axes."""
+    from msxfer.pipeline import held_joints, prepare
+
+    for (file, _), clip in zip(CONTENTS, clips):
+        f, info = _rig(clip, seed)
+        if not info.same_joints:  # a rig without the toes: the checkpoint's toes are filled, not read
+            continue
+        held = held_joints(prepare(f, ck_per_frame, file), ck_per_frame)
+        assert not held, f"{file} on {info}: held {held}"
 
 
 def test_the_per_frame_reading_keeps_the_file_at_strength_zero(ck_per_frame, clips):

@@ -14,7 +14,7 @@ from .confirm import confirm_roles
 from .axes import Axes, axes_step, bone_height, find_axes, leg_joints, legs_step, rest_positions, world_axes
 from .frames import bone_frames, limb_order, reference_pose
 from .mapping import Rig, _rest_turns
-from .motion_frames import BODY, HINGE, PerFrame, clip_frames
+from .motion_frames import BODY, HINGE, PerFrame, clip_frames, per_frame_clip
 from .roles import CHAINS, SIDES, RigError, Roles, find_roles
 from .twist import align_hinges, untwist_forearms
 from .world import _ancestry, _world_positions, world_by_joint
@@ -208,9 +208,9 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
     u = _axes_turn(ck_axes.frame().tobytes(), np.asarray(left, float).tobytes(), np.asarray(up, float).tobytes())
     fill = rot.normalize(np.asarray(fill, dtype=float))
     frames_c = dict(frames_c)
-    per_frame = None
+    per_frame, whole = None, None
     if ck_frames is not None and motion.n_frames:  # and the body's size from its bones, not its rest pose
-        ref, read = _read_by_motion(motion, roles, ck_roles, ck_frames, frames_f, frames_c)
+        ref, read, whole = _read_by_motion(motion, roles, ck_roles, ck_frames, frames_f, frames_c)
         axes = replace(axes, height=bone_height(roles, axes.leg))
         if isinstance(ck_frames, PerFrame):  # the ends keep their own turn, read by the clip's frame
             ends = {j for chain in _ENDS for j in roles.chains[chain]}
@@ -219,7 +219,8 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
     if per_frame is not None:  # a joint given the rest pose's frame (a foot with no toe) keeps its own rotation
         per_frame = {j: f for j, f in per_frame.items() if frames_f[j] is f}
     rig = Rig(roles, ck_roles, axes, ck_axes, u, ck_axes.leg / axes.leg, frames_f, frames_c, fill, ref, up,
-              ck_skeleton, overruled=overruled, per_frame=per_frame, _pose=(q.copy(), world, chain))
+              ck_skeleton, overruled=overruled, per_frame=per_frame, _pose=(q.copy(), world, chain),
+              _whole=None if whole is None else (motion,) + whole)
     if per_frame is not None:  # the forearm's twist is read from its elbow, as on the training clips
         return rig
     if not all(f"{s}_{r}" in ck_roles.joints for s in SIDES for r in ("upper_arm", "forearm", "hand")):
@@ -232,15 +233,19 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
 
 
 def _read_by_motion(motion: Motion, roles: Roles, ck_roles: Roles, ck_frames: dict[int, np.ndarray],
-                    frames_f: dict[int, np.ndarray], frames_c: dict[int, np.ndarray]) -> tuple[str, list[int]]:
+                    frames_f: dict[int, np.ndarray], frames_c: dict[int, np.ndarray]) -> tuple[str, list[int], tuple | None]:
     """``frames_f`` and ``frames_c`` of every chain both skeletons hold, and both sides of it have
     motion frames for, replaced in place by the motion frames: the file's from its own clip, the
     checkpoint's stored reading, the hinge reading where the clip bends that limb enough to tell
-    its hinge, else the body reading on both sides. Returns how the frames were read and the file
-    joints read so. A file without both arms keeps the rest pose's reading of its torso: the
+    its hinge, else the body reading on both sides. Returns how the frames were read, the file
+    joints read so, and with a ``PerFrame`` checkpoint the clip's whole reading
+    (``motion_frames.per_frame_clip``), which ``Rig.reads`` then need not compute again. A file without both arms keeps the rest pose's reading of its torso: the
     motion reads the torso's left by the shoulders' line, which the file has not. With a
     ``PerFrame`` checkpoint the clip's frames are of the per-frame reading (one reading)."""
-    mine, told = clip_frames(motion, roles, isinstance(ck_frames, PerFrame))
+    if isinstance(ck_frames, PerFrame):
+        mine, told, whole = per_frame_clip(motion, roles)
+    else:
+        (mine, told), whole = clip_frames(motion, roles), None
     armless = not all(f"{s}_upper_arm" in roles.joints for s in SIDES)
     read = []
     for chain, _, _, _ in CHAINS:
@@ -252,7 +257,7 @@ def _read_by_motion(motion: Motion, roles: Roles, ck_roles: Roles, ck_frames: di
         frames_f.update({j: mine[j][k] for j in f_joints})
         frames_c.update({c: ck_frames[c][k] for c in c_joints})
         read += f_joints
-    return "motion", read
+    return "motion", read, whole
 
 
 

@@ -69,6 +69,8 @@ class Rig:
     _from: tuple[dict, dict] | None = field(default=None, repr=False, compare=False)
     _key: tuple | None = field(default=None, repr=False, compare=False)
     _pick: dict | None = field(default=None, repr=False, compare=False)
+    _reading: tuple | None = field(default=None, repr=False, compare=False)  # (motion, reads(motion)), until ``back``
+    _whole: tuple | None = field(default=None, repr=False, compare=False)  # (motion, world, frames) the fit read
 
     @property
     def skeleton(self) -> Skeleton:
@@ -90,13 +92,22 @@ class Rig:
             return motion
         from .motion_frames import world_frames
 
-        world, pos = forward_kinematics(motion)
-        phi = world_frames(pos, self.roles)
+        if self._reading is not None and self._reading[0] is motion:  # ``onto`` read it, and ``back`` asks again
+            return self._reading[1]
+        if self._whole is not None and self._whole[0] is motion:  # the fit read this clip on every frame
+            _, world, phi = self._whole
+            self._whole = None
+        else:
+            world, pos = forward_kinematics(motion)
+            phi = world_frames(pos, self.roles)
         new = world.copy()
         joints = sorted(self.per_frame)
-        for j in joints:
-            new[:, j] = rot.multiply(rot.from_matrix(phi[j]), rot.conjugate(self.per_frame[j]))
-        return motion.copy(rotations=_rotations_of(self.skeleton, new, joints, motion.rotations))
+        if joints:
+            frames = rot.from_matrix(np.stack([phi[j] for j in joints], axis=1))  # (T, n, 4), one conversion
+            new[:, joints] = rot.multiply(frames, rot.conjugate(np.stack([self.per_frame[j] for j in joints])))
+        read = motion.copy(rotations=_rotations_of(self.skeleton, new, joints, motion.rotations))
+        self._reading = (motion, read, world)
+        return read
 
     def onto(self, motion: Motion) -> Motion:
         """``motion`` (on the file's skeleton) on the checkpoint's skeleton, ``SPAN`` frames at a time.
@@ -311,9 +322,12 @@ class Rig:
         if self.per_frame is None:
             return self._back(content, ck_in, ck_out)
         read = self.reads(content)
+        known = self._reading if self._reading is not None and self._reading[0] is content else None
+        self._reading = None  # ``back`` is its last reader
         out = self._back(read, ck_in, ck_out)
         chain_f = sorted({f for chain, _ in self._pairs() for f in self.roles.chains[chain]})
-        w_read, w_out, w_file = (forward_kinematics(m)[0] for m in (read, out, content))
+        w_read, w_out = (forward_kinematics(m)[0] for m in (read, out))
+        w_file = known[2] if known is not None else forward_kinematics(content)[0]  # as ``reads`` had it
         new = w_file.copy()
         change = rot.multiply(w_out[:, chain_f], rot.conjugate(w_read[:, chain_f]))
         new[:, chain_f] = rot.multiply(change, w_file[:, chain_f])

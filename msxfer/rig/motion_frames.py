@@ -89,6 +89,7 @@ class _Body:
     def __init__(self, roles: Roles, pos: np.ndarray):
         j = roles.joints
         self.pos = pos
+        self._next: dict[int, int | None] = {}
         self.tiny = 1e-6 * (float(np.ptp(pos.reshape(-1, 3), axis=0).max()) if pos.size else 1.0)
         self.after = limb_order(roles)
         self.hips_line = _unit(pos[:, j["left_upper_leg"]] - pos[:, j["right_upper_leg"]])
@@ -106,9 +107,12 @@ class _Body:
         self.chest_up = self.toward_next(j["chest"])  # fixed in the chest
 
     def next_along(self, j: int) -> int | None:
-        """The first joint after ``j`` along its limb that is not at its place, or None."""
-        return next((k for k in self.after[j]
-                     if np.any(np.linalg.norm(self.pos[:, k] - self.pos[:, j], axis=-1) > self.tiny)), None)
+        """The first joint after ``j`` along its limb that is not at its place, or None (asked for
+        most joints several times, so kept)."""
+        if j not in self._next:
+            self._next[j] = next((k for k in self.after[j]
+                                  if np.any(np.linalg.norm(self.pos[:, k] - self.pos[:, j], axis=-1) > self.tiny)), None)
+        return self._next[j]
 
     def own_bone(self, j: int, parents: np.ndarray) -> np.ndarray:
         """Unit directions ``(T, 3)`` of torso joint ``j``'s own bone for the per-frame reading: to
@@ -260,11 +264,32 @@ def clip_frames(motion: Motion, roles: Roles, per_frame: bool = False) -> tuple[
     return frames_of(*sampled_kinematics(motion, MAX_FRAMES), roles, per_frame)
 
 
+def per_frame_clip(motion: Motion, roles: Roles) -> tuple[dict[int, np.ndarray], np.ndarray, tuple]:
+    """``clip_frames(motion, roles, per_frame=True)``, and what the per-frame reading of the whole clip
+    needs (``Rig.reads``): ``(world rotations (T, J, 4), joint -> world frames (T, 3, 3))`` of every
+    frame. The reading is computed once, on every frame, and the clip's constants are averaged over
+    the frames ``clip_frames`` reads (``MAX_FRAMES``, spread evenly), as the training clips' were."""
+    from ..motion import forward_kinematics
+
+    world, pos = forward_kinematics(motion)
+    t = motion.n_frames
+    frames = np.unique(np.linspace(0, max(t - 1, 0), min(t, MAX_FRAMES)).round().astype(int))
+    readings = _per_frame(roles, _Body(roles, pos))
+    wm = rot.to_matrix(world[frames])
+    sums = {}
+    for j, (phi, w) in readings.items():
+        a = wm[:, j].reshape(-1, 3)
+        m = (a * np.repeat(w[frames], 3)[:, None]).T @ phi[frames].reshape(-1, 3)
+        sums[j] = (np.stack([m, m]), np.array([w[frames].sum()] * 2))
+    mine = _polar_each({j: ms for j, (ms, _) in sums.items()})
+    return mine, _told(sums, roles, len(frames)), (world, {j: phi for j, (phi, _) in readings.items()})
+
+
 def frames_of(world: np.ndarray, pos: np.ndarray, roles: Roles, per_frame: bool = False
               ) -> tuple[dict[int, np.ndarray], np.ndarray]:
     """``clip_frames`` from world rotations ``(T, J, 4)`` and positions ``(T, J, 3)``."""
     sums = frame_sums(world, pos, roles, per_frame)
-    return {j: np.stack([_polar(m) for m in ms]) for j, (ms, _) in sums.items()}, _told(sums, roles, len(world))
+    return _polar_each({j: ms for j, (ms, _) in sums.items()}), _told(sums, roles, len(world))
 
 
 def frame_sums(world: np.ndarray, pos: np.ndarray, roles: Roles, per_frame: bool = False
@@ -291,17 +316,29 @@ def frame_sums(world: np.ndarray, pos: np.ndarray, roles: Roles, per_frame: bool
                 if len(readings_phi) == 1:
                     readings_phi = readings_phi * 2
             phis[j] = readings_phi
-            ms = np.stack([np.einsum("t,tji,tjk->ik", w, wm[:, j], phi) for phi, w in readings_phi])
+            a = wm[:, j].reshape(-1, 3)  # (3T, 3): the sum over frames of W^T Phi, weighted, is one product
+            ms = np.stack([(a * np.repeat(w, 3)[:, None]).T @ phi.reshape(-1, 3) for phi, w in readings_phi])
             out[j] = (ms, np.array([w.sum() for _, w in readings_phi]))
     return out
 
 
 def _polar(m: np.ndarray) -> np.ndarray:
-    """The rotation ``(4,)`` nearest summed frames ``m (3, 3)`` (``frame_sums``): their orthogonal
-    polar factor."""
+    """The rotations ``(..., 4)`` nearest summed frames ``m (..., 3, 3)`` (``frame_sums``): their
+    orthogonal polar factors, all in one decomposition."""
     u, _, vt = np.linalg.svd(m)
-    d = np.sign(np.linalg.det(u @ vt)) or 1.0
-    return rot.from_matrix(u @ np.diag([1.0, 1.0, d]) @ vt)
+    d = np.sign(np.linalg.det(u @ vt))
+    u = u.copy()
+    u[..., :, 2] *= np.where(d == 0, 1.0, d)[..., None]
+    return rot.from_matrix(u @ vt)
+
+
+def _polar_each(sums: dict[int, np.ndarray]) -> dict[int, np.ndarray]:
+    """``_polar`` of every joint's summed frames ``(2, 3, 3)``, joint -> ``(2, 4)``."""
+    if not sums:
+        return {}
+    joints = list(sums)
+    q = _polar(np.stack([sums[j] for j in joints]))
+    return {j: q[k] for k, j in enumerate(joints)}
 
 
 def _told(sums: dict, roles: Roles, n: int) -> np.ndarray:
@@ -330,7 +367,7 @@ def fit_checkpoint_frames(motions: list[Motion], roles: Roles, per_frame: bool =
     for m in motions:
         for j, (ms, _) in frame_sums(*sampled_kinematics(m, MAX_FRAMES), roles, per_frame).items():
             total[j] = total[j] + ms if j in total else ms
-    out = {j: np.stack([_polar(m) for m in ms]) for j, ms in total.items()}
+    out = _polar_each(total)
     return PerFrame(out) if per_frame else out
 
 
