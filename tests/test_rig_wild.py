@@ -13,7 +13,7 @@ import pytest
 
 from msxfer import rotations as rot
 from msxfer.bvh import read_bvh, write_bvh
-from msxfer.checkpoint import DEFAULT_CHECKPOINT, load_checkpoint
+from msxfer.checkpoint import DEFAULT_CHECKPOINT, load_checkpoint, shipped_checkpoints
 from msxfer.rig import RigError, checkpoint_rig, find_axes, find_roles
 from msxfer.rig.plausible import plausibility, problems
 from msxfer.pipeline import ImplausibleError, TransferError, min_frames, style_from_bank, style_from_motions, transfer
@@ -37,9 +37,11 @@ def _files() -> list[str]:
     return sorted(p.name for p in WILD.glob("*.bvh") if p.name not in NOT_HUMANOID + MALFORMED)
 
 
-@pytest.fixture(scope="module")
-def setup(wild_dir, xia_dir):
-    ck = load_checkpoint(None)
+@pytest.fixture(scope="module", params=[None, "xia-any-rig"], ids=["default", "any-rig"])
+def setup(request, wild_dir, xia_dir):
+    """The default checkpoint (``$MSXFER_CHECKPOINT`` or the shipped ``xia``), and the shipped one that
+    reads every file from joint positions."""
+    ck = load_checkpoint(request.param)
     styles = {"old": style_from_bank("old", ck),
               "xia clip": style_from_motions([(read_bvh(xia_dir / "proud_01_000.bvh"), "proud_01_000.bvh")], ck)}
     return ck, styles
@@ -51,7 +53,7 @@ def _cut(m):
 
 
 def _shipped(ck) -> bool:
-    return Path(ck.path).resolve() == DEFAULT_CHECKPOINT.resolve()
+    return Path(ck.path).resolve() in (DEFAULT_CHECKPOINT.resolve(), shipped_checkpoints()["xia-any-rig"].resolve())
 
 
 def _styled_or_refused(content, style, ck, name):
@@ -76,12 +78,12 @@ def test_wild_humanoid_is_styled_plausibly(setup, tmp_path, file):
     content = _cut(read_bvh(WILD / file))
     rig = checkpoint_rig(content, ck, None, file)  # a humanoid is never refused for its skeleton
     roles = rig.roles if rig else find_roles(content.skeleton)
-    axes = rig.axes if rig else find_axes(roles)
+    axes = rig.world_axes if rig else find_axes(roles)  # as the plausibility gate reads it: the takes' up
     if content.n_frames * ck.fps / content.fps < min_frames(ck) + 1:  # 0 to 2 frames: refused, one line
         with pytest.raises(TransferError, match=f"{file}: too short"):
             transfer(content, styles["old"], ck, 1.0, file)
         return
-    if file in MOSTLY_UNSEEN:
+    if file in MOSTLY_UNSEEN and ck.motion_frames is None:  # read from positions, it moves as the data does
         with pytest.raises(TransferError, match=r"of 25 body joints move where .* nothing was written"):
             transfer(content, styles["old"], ck, 1.0, file)
         return
@@ -141,7 +143,7 @@ def test_bandai_namco_clips_are_styled_and_lend_their_style(setup, bandai_dir, x
         out = _styled_or_refused(clip, styles["old"], ck, name)
         if out is not None:
             assert np.array_equal(out.translations, clip.translations)
-            f = plausibility(clip, out, rig.roles, rig.axes)
+            f = plausibility(clip, out, rig.roles, rig.world_axes)
             assert not problems(f) and f["change"] > CHANGE, f
             assert not _shipped(ck) or (f["tilt_max"] < TILT and f["move_max"] < MOVE and f["sink"] < SINK), f
         styled = _styled_or_refused(walk, style_from_motions([(clip, name)], ck), ck, "walk")

@@ -240,11 +240,16 @@ def world_frames(pos: np.ndarray, roles: Roles) -> dict[int, np.ndarray]:
 def _per_frame(roles: Roles, body: _Body) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     """Per chain joint ``(frames (T, 3, 3), weights (T,))`` of the per-frame reading (``world_frames``)."""
     dirs = _directions(roles, body, per_frame=True)
+    read = list(dirs)
+    if read:  # every joint's frames in one pass, (T, n, ...)
+        frames, weights = _weighted_frames(np.stack([dirs[j][0][0] for j in read], axis=1),
+                                           np.stack([dirs[j][0][1] for j in read], axis=1))
+        built = {j: (frames[:, k], weights[:, k]) for k, j in enumerate(read)}
     out: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     for chain, _, _, _ in CHAINS:
         for j in roles.chains[chain]:
             if j in dirs:
-                out[j] = _weighted_frames(*dirs[j][0])
+                out[j] = built[j]
             elif int(roles.skeleton.parents[j]) in out:
                 out[j] = out[int(roles.skeleton.parents[j])]
     return out
