@@ -666,3 +666,25 @@ def test_real_walks_locked_in_one_pass_get_the_bits_of_each_alone(xia_dir):
     assert sum(e["changed_frames"] for _, info in alone for e in info["legs"].values()) > 100
     for (one, info_one), (many, info_many) in zip(alone, together):
         assert np.array_equal(one.rotations, many.rotations) and info_one == info_many
+
+
+def test_the_lock_walks_a_leg_through_twist_joints_whatever_their_axes(xia_dir):
+    """A twist joint along the thigh whose axes are turned against the thigh's (its local rotation is
+    not the identity): the knee's new local rotation is relative to the twist joint, not the hip, so
+    the locked ankle lands where the lock put it on the same leg without the twist joint."""
+    import msxfer
+    from msxfer.bvh import parse_bvh
+    from msxfer.bvh.writer import format_bvh
+    from msxfer.motion import skeleton_height, world_positions
+    from msxfer.rig.random_rig import NATIVE, random_rig
+
+    m = read_bvh(xia_dir / "neutral_01_000.bvh")
+    m = m.copy(rotations=m.rotations[:240], translations=m.translations[:240])
+    ck = msxfer.load_checkpoint("xia-any-rig")
+    style = msxfer.style_from_bank("old", ck)
+    outs = []
+    for extra in ({}, {"twists": ["thigh"], "rolls": "all"}):
+        f, info = random_rig(m, 0, fix=NATIVE | extra)
+        f = parse_bvh(format_bvh(f), "rig")
+        outs.append(info.read_back(world_positions(msxfer.transfer(f, style, ck, foot_lock=True))))
+    assert np.abs(outs[1] - outs[0]).max() / skeleton_height(m.skeleton) < 1e-3

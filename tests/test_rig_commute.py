@@ -321,3 +321,28 @@ def test_the_per_frame_reading_keeps_the_file_at_strength_zero(ck_per_frame, cli
     back = rig.back(f, on, on)
     assert np.abs(world_positions(back) - world_positions(f)).max() / _height(f) < 1e-9
     assert np.allclose(np.abs(np.sum(back.rotations * f.rotations, axis=-1)), 1.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_the_per_frame_reading_reads_a_foot_without_toes_alike_on_any_rig(ck_per_frame, clips, seed):
+    """No position shows the turn of a foot with no toe after it, so it is read with one constant per
+    clip: a clip without toes, re-expressed on two rigs (the training skeleton's rest pose and axes, and
+    a natural rest pose with its joint axes rolled and the seed's other draws), is styled alike on
+    both, and neither holds the foot."""
+    from msxfer.pipeline import held_joints, prepare
+    from msxfer.rig.random_rig import NATIVE
+
+    clip = clips[0]
+    style = msxfer.style_from_bank(CONTENTS[0][1], ck_per_frame)
+    plain, info_a = random_rig(clip, seed, fix=NATIVE | dict(remove=["toes"]))
+    turned, info_b = random_rig(clip, seed, fix=dict(remove=["toes"], rest="natural", rolls="all"))
+    outs = []
+    for f, info in ((plain, info_a), (turned, info_b)):
+        f = parse_bvh(format_bvh(f), f"seed {seed}")
+        assert not held_joints(prepare(f, ck_per_frame, "toeless"), ck_per_frame), str(info)
+        outs.append(info.read_back(world_positions(msxfer.transfer(f, style, ck_per_frame))))
+    kept = np.flatnonzero(info_a.index >= 0)
+    assert np.array_equal(kept, np.flatnonzero(info_b.index >= 0))
+    d = np.linalg.norm(outs[0][:, kept] - outs[1][:, kept], axis=-1).max() / _height(clip)
+    tol = CHANGED if info_b.drawn["inserted"] else SAME  # the same joints, but for what the rig inserts
+    assert d < tol, f"{info_a} / {info_b}: {d:.2e} body heights apart"

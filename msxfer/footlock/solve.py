@@ -159,18 +159,40 @@ def _solve(rotations: np.ndarray, world_rot, world_pos, parents: np.ndarray, pla
             np.concatenate([np.broadcast_to(p.hinge, (len(fb), 3)) if p.hinge.ndim == 1 else p.hinge[fb]
                             for p, fb, _, _ in batch]))
         for p, fb, run, at in batch:
-            for j, q in zip((p.leg.hip, p.leg.knee, p.leg.ankle), new):
-                rotations[fb, j] = q[at]
+            hip, knee, ankle = (q[at] for q in new)  # the knee's and ankle's relative to the hip and knee
+            knee = _below(rotations[fb], parents, p.leg.hip, p.leg.knee, knee)
+            ankle = _below(rotations[fb], parents, p.leg.knee, p.leg.ankle, ankle)
+            for j, q in zip((p.leg.hip, p.leg.knee, p.leg.ankle), (hip, knee, ankle)):
+                rotations[fb, j] = q
             p.unreachable[run] = unreachable[at]
 
 
+def _below(rotations: np.ndarray, parents: np.ndarray, top: int, j: int, q: np.ndarray) -> np.ndarray:
+    """``q (N, 4)``, joint ``j``'s rotation relative to its ancestor ``top``, as its local rotation:
+    with the local ``rotations (N, J, 4)`` of the joints between them (a twist joint along the thigh
+    or the shin) taken out; ``q`` itself where ``top`` is ``j``'s parent."""
+    between = []
+    k = int(parents[j])
+    while k != top and k >= 0:
+        between.append(k)
+        k = int(parents[k])
+    if not between:
+        return q
+    above = rotations[:, between[-1]]
+    for k in reversed(between[:-1]):
+        above = rot.multiply(above, rotations[:, k])
+    return rot.normalize(rot.multiply(rot.conjugate(above), q))
+
+
 def _leg_pose(world_rot, world_pos, posed: Motion, leg: Leg, f: np.ndarray) -> tuple[np.ndarray, ...]:
-    """World rotations of ``leg``'s knee and ankle and world positions of its ankle and toe ``(T, .)``
+    """World rotations of ``leg``'s ankle's parent (its knee, or a twist joint below it) and ankle and
+    world positions of its ankle and toe ``(T, .)``
     in ``posed``, from tracks of the pose before its hip, knee and ankle changed on frames ``f``:
     those frames recomputed from the hip down with ``chain_kinematics``'s products (the same bits)."""
-    r_knee, r_ankle = world_rot[:, leg.knee].copy(), world_rot[:, leg.ankle].copy()
-    p_ankle, p_toe = world_pos[:, leg.ankle].copy(), world_pos[:, leg.toe].copy()
     parents = posed.skeleton.parents
+    above = int(parents[leg.ankle])  # the knee, or a twist joint along the shin
+    r_knee, r_ankle = world_rot[:, above].copy(), world_rot[:, leg.ankle].copy()
+    p_ankle, p_toe = world_pos[:, leg.ankle].copy(), world_pos[:, leg.toe].copy()
     parent = int(parents[leg.hip])
     path = [leg.ankle]  # the hip down to the ankle, twist joints between them included
     while path[-1] != leg.hip:
@@ -183,7 +205,7 @@ def _leg_pose(world_rot, world_pos, posed: Motion, leg: Leg, f: np.ndarray) -> t
         for j in path:
             p = p + rot.rotate(r, t[:, j])
             r = rot.multiply(r, q[:, j])
-            if j == leg.knee:
+            if j == above:
                 r_knee[fb] = r
         r_ankle[fb], p_ankle[fb] = r, p
         p_toe[fb] = p + rot.rotate(r, t[:, leg.toe])
@@ -196,14 +218,15 @@ def _hold_toes(toes: list[tuple[_Plan, tuple | None]], output: Motion, content_p
     the shortest arc about the ankle) so that its toe follows the content's toe as the ankle follows
     the content's ankle (``legik.turn_feet``, all legs' rows together); writes the ankles' new local
     rotations into ``rotations`` and each plan's ``toe_frames``. Without this the toe turns with
-    the model's foot while the heel lifts. Per plan, ``output``'s knee and ankle world rotations and
+    the model's foot while the heel lifts. Per plan, ``output``'s ankle's parent's and ankle's world rotations and
     ankle and toe positions (``_leg_pose``), or None to compute them here."""
     pieces = []
     for plan, pose in toes:
         leg = plan.leg
         if pose is None:
             world_rot, world_pos = chain_kinematics(output, [leg.toe])
-            pose = world_rot[:, leg.knee], world_rot[:, leg.ankle], world_pos[:, leg.ankle], world_pos[:, leg.toe]
+            above = int(output.skeleton.parents[leg.ankle])  # the knee, or a twist joint along the shin
+            pose = world_rot[:, above], world_rot[:, leg.ankle], world_pos[:, leg.ankle], world_pos[:, leg.toe]
         r_knee, r_ankle, pa, pt = pose
         contact = contact_mask(content_pos[:, [leg.toe]], output.fps, scale, up=up, clips=clips)[:, 0]
         target, f = follow(contact, pt, content_pos[:, leg.toe], output.frame_time, blend, scale, clips=clips)

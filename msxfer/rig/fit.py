@@ -222,6 +222,7 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
               ck_skeleton, overruled=overruled, per_frame=per_frame, _pose=(q.copy(), world, chain),
               _whole=None if whole is None else (motion,) + whole)
     if per_frame is not None:  # the forearm's twist is read from its elbow, as on the training clips
+        _feet_without_toes(rig, motion)
         return rig
     if not all(f"{s}_{r}" in ck_roles.joints for s in SIDES for r in ("upper_arm", "forearm", "hand")):
         return rig  # a checkpoint trained on a skeleton without arms or hands: no elbow to read
@@ -230,6 +231,31 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
         local = forearm_locals(rig, q)
     untwist_forearms(rig, local)
     return rig
+
+
+def _feet_without_toes(rig: Rig, motion: Motion) -> None:
+    """With a ``PerFrame`` checkpoint, a file foot with no toe after it where the checkpoint's has one:
+    no position shows such a foot's turn, and the rest pose's reading of it (``_end_frames``) is the
+    rig's own (a natural rest pose turns it). So it is read, as the ends are, with one constant per
+    clip: ``frames_f`` of the foot set so that the clip's mean of the checkpoint foot's local rotation
+    is the training mean (``fill``). That local rotation is ``Y(t) Ff Fc^-1`` and ``Y`` turns with the
+    file's axes, so the reading is the same on any rig; the clip's own mean ankle is not kept."""
+    feet = []
+    for s in SIDES:
+        f_toe, c_toe = rig.roles.chains.get(f"{s}_toe"), rig.ck_roles.chains.get(f"{s}_toe")
+        f_foot, c_foot = rig.roles.chains.get(f"{s}_foot"), rig.ck_roles.chains.get(f"{s}_foot")
+        if not f_toe and c_toe and f_foot and c_foot:
+            feet.append((f_foot[-1], c_foot[-1]))
+    if not feet or motion.n_frames == 0:
+        return
+    local = rig.onto(motion).rotations
+    for f, c in feet:
+        q = local[:, c]
+        q = np.where(np.sum(q * q[:1], axis=-1, keepdims=True) < 0, -q, q)
+        mean, fc = rot.normalize(q.mean(axis=0)), rig.frames_c[c]
+        turn = rot.multiply(rot.multiply(rot.conjugate(fc), rot.conjugate(mean)), rot.multiply(rig.fill[c], fc))
+        rig.frames_f[f] = rot.normalize(rot.multiply(rig.frames_f[f], turn))
+    rig._plan = None  # ``onto``'s plan read the old frames
 
 
 def _read_by_motion(motion: Motion, roles: Roles, ck_roles: Roles, ck_frames: dict[int, np.ndarray],

@@ -326,7 +326,7 @@ class Rig:
         self._reading = None  # ``back`` is its last reader
         out = self._back(read, ck_in, ck_out)
         chain_f = sorted({f for chain, _ in self._pairs() for f in self.roles.chains[chain]})
-        w_read, w_out = (forward_kinematics(m)[0] for m in (read, out))
+        w_read, w_out = (forward_kinematics(m, chain_f)[0] for m in (read, out))  # the chain joints' only
         w_file = known[2] if known is not None else forward_kinematics(content)[0]  # as ``reads`` had it
         new = w_file.copy()
         change = rot.multiply(w_out[:, chain_f], rot.conjugate(w_read[:, chain_f]))
@@ -496,9 +496,14 @@ def _rotations_of(sk: Skeleton, new: np.ndarray, joints: list[int], local: np.nd
     ``new[:, joints]`` (``new (T, J, 4)``: the world rotations, the other joints' as they were):
     each of them relative to its parent's world rotation in ``new``."""
     out = local.copy()
-    for j in joints:
-        p = int(sk.parents[j])
-        out[:, j] = rot.normalize(new[:, j] if p < 0 else rot.multiply(rot.conjugate(new[:, p]), new[:, j]))
+    js = np.asarray(joints, dtype=np.int64)
+    if not len(js):
+        return out
+    ps = sk.parents[js]
+    below = ps >= 0
+    vals = new[:, js].copy()  # a root's local rotation is its world rotation
+    vals[:, below] = rot.multiply(rot.conjugate(new[:, ps[below]]), new[:, js[below]])
+    out[:, js] = rot.normalize(vals)
     return out
 
 
