@@ -142,6 +142,29 @@ def test_a_style_clip_and_the_fbx_route(scene, bpy, tmp_path):
     assert turned > 0.05
 
 
+def _world_heads(bpy, obj, action, step: int = 5) -> list:
+    """World positions of every bone's head on every ``step``-th frame of ``action``."""
+    return [[obj.matrix_world @ m.translation for m in pose.values()] for pose in _poses(bpy, obj, action, step)]
+
+
+def test_the_default_styles_an_action_alike_by_the_bvh_and_the_fbx_route(scene, bpy, tmp_path):
+    """The FBX importer gives the armature another rest pose than the BVH importer (bones turned by
+    up to 77 degrees) for the same action. The add-on's default checkpoint reads joint positions, so
+    both come out styled alike: within 0.05 body heights, where the FBX round trip itself moves the
+    content's joints by up to 0.006."""
+    obj = _reimported(bpy, _import_bvh(bpy, EXAMPLES / "walk.bvh"), tmp_path, "fbx")
+    _, new = _style(bpy, obj, style="old")
+    by_fbx = _world_heads(bpy, obj, new)
+    bpy.ops.wm.read_homefile(use_empty=True)  # FBX export bakes every action in the file: none styled yet
+    obj = _import_bvh(bpy, EXAMPLES / "walk.bvh")
+    _, new = _style(bpy, obj, style="old")
+    by_bvh = _world_heads(bpy, obj, new)
+    height = _height(_poses(bpy, obj, new))
+    assert len(by_bvh) == len(by_fbx)
+    apart = max((a - b).length for pa, pb in zip(by_bvh, by_fbx) for a, b in zip(pa, pb))
+    assert apart < 0.05 * height, f"{apart / height:.3f} body heights apart"
+
+
 def _rolled(bpy, obj, tmp_path):
     """Every bone's roll changed at random (other rest orientations, same heads), in pose mode."""
     rng = random.Random(0)
@@ -292,7 +315,8 @@ def test_the_panel_and_its_settings(scene, bpy, addon):
     panel = bpy.types.MSXFER_PT_panel
     assert (panel.bl_space_type, panel.bl_region_type, panel.bl_category) == ("VIEW_3D", "UI", "msxfer")
     settings = scene.msxfer
-    assert (settings.strength, settings.foot_lock, settings.checkpoint, settings.style_source) == (1.0, True, "", "NAMED")
+    assert (settings.strength, settings.foot_lock, settings.checkpoint, settings.style_source) == (
+        1.0, True, "xia-any-rig", "NAMED")
     assert ("label", "Select an armature") in _draw(bpy)
     obj = _import_bvh(bpy, EXAMPLES / "walk.bvh")
     settings.style_name, settings.strength = "old", 0.5
@@ -300,7 +324,7 @@ def test_the_panel_and_its_settings(scene, bpy, addon):
     assert ("label", "walk: frames 1-480") in log and ("prop", "style_name") in log
     assert ("operator", "msxfer.style_action") in log and ("operator", "msxfer.list_styles") in log
     props = dict(log)["properties"]
-    assert (props.style, props.strength, props.foot_lock, props.checkpoint) == ("old", 0.5, True, "")
+    assert (props.style, props.strength, props.foot_lock, props.checkpoint) == ("old", 0.5, True, "xia-any-rig")
     settings.style_source, settings.style_clip = "CLIP", str(EXAMPLES / "run.bvh")
     assert ("prop", "style_clip") in _draw(bpy) and dict(_draw(bpy))["properties"].style == str(EXAMPLES / "run.bvh")
     # the style name's suggestions: msxfer styles --json, looked up once
