@@ -91,15 +91,16 @@ def leg_reach(ph: np.ndarray, pk: np.ndarray, pa: np.ndarray, hip_world: np.ndar
     return np.sqrt(np.maximum(np.sum(k * k, axis=-1) + np.sum(sh * sh, axis=-1) + 2.0 * (a + np.hypot(b, c)), 0.0))
 
 
-def turn_feet(pa: np.ndarray, pt: np.ndarray, goal: np.ndarray, knee_world: np.ndarray, ankle_world: np.ndarray,
+def turn_feet(pa: np.ndarray, pt: np.ndarray, goal: np.ndarray, above_world: np.ndarray, ankle_world: np.ndarray,
               up: np.ndarray | None = None) -> np.ndarray:
     """New local ankle rotations ``(N, 4)`` that turn each foot (its ankle's world rotation, by the
-    shortest arc about the ankle at ``pa (N, 3)``) so that its toe at ``pt`` points at ``goal``."""
+    shortest arc about the ankle at ``pa (N, 3)``) so that its toe at ``pt`` points at ``goal``;
+    ``above_world``: the world rotations of the ankle's parent (the knee, or a twist joint below it)."""
     now = _unit(pt - pa, np.broadcast_to([0.0, 0.0, 1.0], pt.shape), _TINY)
     side = _unit(rot.cross(now, [0.0, 1.0, 0.0] if up is None else up), np.broadcast_to([1.0, 0.0, 0.0], now.shape),
                  _TINY)
     turn = _arc(now, _unit(goal - pa, now, _TINY), side)
-    return rot.normalize(rot.multiply(rot.conjugate(knee_world), rot.multiply(turn, ankle_world)))
+    return rot.normalize(rot.multiply(rot.conjugate(above_world), rot.multiply(turn, ankle_world)))
 
 
 def _wrap(t: np.ndarray) -> np.ndarray:

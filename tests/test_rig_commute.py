@@ -95,6 +95,21 @@ def style_clip(xia_dir, ck, clips):
     return m, s, [msxfer.transfer(c, s, ck) for c in clips]
 
 
+def _style_clip_failures(ck, clips, style_clip, seed: int) -> tuple[list[str], object]:
+    """The style clip re-expressed on the rig of ``seed`` styling every content with ``ck``, against
+    the native outputs of ``style_clip`` (a refused native output is None): the failures, and the rig."""
+    m, _, outs_native = style_clip
+    s, info = _rig(m, seed)
+    style, refusal = _outcome(lambda: msxfer.style_from_motions([(s, "style clip")], ck))
+    failures = []
+    tol = SAME if info.same_joints else CHANGED
+    for (file, _), clip, out_native in zip(CONTENTS, clips, outs_native):
+        out, why = (None, refusal) if style is None else _outcome(lambda: msxfer.transfer(clip, style, ck))
+        _check(failures, f"{file} styled by {STYLE_CLIP} on the rig", out_native, out, why, None, tol,
+               _height(clip))
+    return failures, info
+
+
 def _ancestors(parents, j: int) -> list[int]:
     out = []
     while parents[j] >= 0:
@@ -209,29 +224,30 @@ def _check(failures: list[str], label: str, native_out, out, refusal, info, tol,
         failures.append(f"{label}: max {top:.2e} body heights at {where} (tolerance {tol:g}), mean {mean:.1e}")
 
 
-@pytest.mark.parametrize("seed", SEEDS)
-def test_transfer_commutes_with_reexpressing_the_content(ck, clips, native, seed):
+def _content_failures(ck, clips, native, seed: int, on_rig=None) -> tuple[list[str], list[str]]:
+    """Every content re-expressed on the rig of ``seed`` and styled with ``ck``, against its native
+    output of ``native``: the failures, and the rigs drawn; ``on_rig(f)`` is called on each file first."""
     failures, rigs = [], []
     for (file, style_name), clip, (style, out_native) in zip(CONTENTS, clips, native):
         f, info = _rig(clip, seed)
         rigs.append(str(info))
+        if on_rig is not None:
+            on_rig(f)
         out, refusal = _outcome(lambda: msxfer.transfer(f, style, ck))
         tol = SAME if info.same_joints else CHANGED
         _check(failures, f"{file} styled {style_name}", out_native, out, refusal, info, tol, _height(clip))
+    return failures, rigs
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_transfer_commutes_with_reexpressing_the_content(ck, clips, native, seed):
+    failures, rigs = _content_failures(ck, clips, native, seed)
     assert not failures, f"rig: {rigs[0]} (the rig of the first content)\n" + "\n".join(failures)
 
 
 @pytest.mark.parametrize("seed", SEEDS)
 def test_transfer_commutes_with_reexpressing_the_style_clip(ck, clips, style_clip, seed):
-    m, _, outs_native = style_clip
-    s, info = _rig(m, seed)
-    style, refusal = _outcome(lambda: msxfer.style_from_motions([(s, "style clip")], ck))
-    failures = []
-    tol = SAME if info.same_joints else CHANGED
-    for (file, _), clip, out_native in zip(CONTENTS, clips, outs_native):
-        out, why = (None, refusal) if style is None else _outcome(lambda: msxfer.transfer(clip, style, ck))
-        _check(failures, f"{file} styled by {STYLE_CLIP} on the rig", out_native, out, why, None, tol,
-               _height(clip))
+    failures, info = _style_clip_failures(ck, clips, style_clip, seed)
     assert not failures, f"style clip's rig: {info}\n" + "\n".join(failures)
 
 
@@ -264,36 +280,39 @@ def ck_per_frame():
     return out
 
 
+@pytest.fixture(scope="module")
+def native_per_frame(ck_per_frame, clips):
+    """Per content: its bank style and its native output with ``ck_per_frame`` (None where refused)."""
+    out = []
+    for clip, (_, style_name) in zip(clips, CONTENTS):
+        style = msxfer.style_from_bank(style_name, ck_per_frame)
+        out.append((style, _outcome(lambda: msxfer.transfer(clip, style, ck_per_frame))[0]))
+    return out
+
+
+@pytest.fixture(scope="module")
+def style_clip_per_frame(xia_dir, ck_per_frame, clips):
+    """``style_clip`` with ``ck_per_frame`` (a refused native output is None)."""
+    m = _crop(read_bvh(xia_dir / STYLE_CLIP))
+    s = msxfer.style_from_motions([(m, "style clip")], ck_per_frame)
+    return m, s, [_outcome(lambda: msxfer.transfer(c, s, ck_per_frame))[0] for c in clips]
+
+
 @pytest.mark.parametrize("seed", SEEDS)
-def test_the_per_frame_reading_commutes_with_reexpressing_the_content(ck_per_frame, clips, seed):
+def test_the_per_frame_reading_commutes_with_reexpressing_the_content(ck_per_frame, clips, native_per_frame, seed):
     from msxfer.rig import checkpoint_rig
 
-    failures, rigs = [], []
-    for (file, style_name), clip in zip(CONTENTS, clips):
-        style = msxfer.style_from_bank(style_name, ck_per_frame)
-        out_native, _ = _outcome(lambda: msxfer.transfer(clip, style, ck_per_frame))
-        f, info = _rig(clip, seed)
-        rigs.append(str(info))
+    def read_every_frame(f):
         assert checkpoint_rig(f, ck_per_frame).per_frame, "the file is not read on every frame"
-        out, refusal = _outcome(lambda: msxfer.transfer(f, style, ck_per_frame))
-        tol = SAME if info.same_joints else CHANGED
-        _check(failures, f"{file} styled {style_name}", out_native, out, refusal, info, tol, _height(clip))
+
+    failures, rigs = _content_failures(ck_per_frame, clips, native_per_frame, seed, read_every_frame)
     assert not failures, f"rig: {rigs[0]} (the rig of the first content)\n" + "\n".join(failures)
 
 
 @pytest.mark.parametrize("seed", SEEDS)
-def test_the_per_frame_reading_commutes_with_reexpressing_the_style_clip(xia_dir, ck_per_frame, clips, seed):
-    m = _crop(read_bvh(xia_dir / STYLE_CLIP))
-    native_style = msxfer.style_from_motions([(m, "style clip")], ck_per_frame)
-    s, info = _rig(m, seed)
-    style, refusal = _outcome(lambda: msxfer.style_from_motions([(s, "style clip")], ck_per_frame))
-    failures = []
-    tol = SAME if info.same_joints else CHANGED
-    for (file, _), clip in zip(CONTENTS, clips):
-        out_native, _ = _outcome(lambda: msxfer.transfer(clip, native_style, ck_per_frame))
-        out, why = (None, refusal) if style is None else _outcome(lambda: msxfer.transfer(clip, style, ck_per_frame))
-        _check(failures, f"{file} styled by {STYLE_CLIP} on the rig", out_native, out, why, None, tol,
-               _height(clip))
+def test_the_per_frame_reading_commutes_with_reexpressing_the_style_clip(ck_per_frame, clips, style_clip_per_frame,
+                                                                        seed):
+    failures, info = _style_clip_failures(ck_per_frame, clips, style_clip_per_frame, seed)
     assert not failures, f"style clip's rig: {info}\n" + "\n".join(failures)
 
 

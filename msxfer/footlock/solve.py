@@ -186,12 +186,11 @@ def _below(rotations: np.ndarray, parents: np.ndarray, top: int, j: int, q: np.n
 
 def _leg_pose(world_rot, world_pos, posed: Motion, leg: Leg, f: np.ndarray) -> tuple[np.ndarray, ...]:
     """World rotations of ``leg``'s ankle's parent (its knee, or a twist joint below it) and ankle and
-    world positions of its ankle and toe ``(T, .)``
-    in ``posed``, from tracks of the pose before its hip, knee and ankle changed on frames ``f``:
+    world positions of its ankle and toe ``(T, .)`` in ``posed``, from tracks of the pose before its hip, knee and ankle changed on frames ``f``:
     those frames recomputed from the hip down with ``chain_kinematics``'s products (the same bits)."""
     parents = posed.skeleton.parents
     above = int(parents[leg.ankle])  # the knee, or a twist joint along the shin
-    r_knee, r_ankle = world_rot[:, above].copy(), world_rot[:, leg.ankle].copy()
+    r_above, r_ankle = world_rot[:, above].copy(), world_rot[:, leg.ankle].copy()
     p_ankle, p_toe = world_pos[:, leg.ankle].copy(), world_pos[:, leg.toe].copy()
     parent = int(parents[leg.hip])
     path = [leg.ankle]  # the hip down to the ankle, twist joints between them included
@@ -206,10 +205,10 @@ def _leg_pose(world_rot, world_pos, posed: Motion, leg: Leg, f: np.ndarray) -> t
             p = p + rot.rotate(r, t[:, j])
             r = rot.multiply(r, q[:, j])
             if j == above:
-                r_knee[fb] = r
+                r_above[fb] = r
         r_ankle[fb], p_ankle[fb] = r, p
         p_toe[fb] = p + rot.rotate(r, t[:, leg.toe])
-    return r_knee, r_ankle, p_ankle, p_toe
+    return r_above, r_ankle, p_ankle, p_toe
 
 
 def _hold_toes(toes: list[tuple[_Plan, tuple | None]], output: Motion, content_pos: np.ndarray, scale,
@@ -218,8 +217,8 @@ def _hold_toes(toes: list[tuple[_Plan, tuple | None]], output: Motion, content_p
     the shortest arc about the ankle) so that its toe follows the content's toe as the ankle follows
     the content's ankle (``legik.turn_feet``, all legs' rows together); writes the ankles' new local
     rotations into ``rotations`` and each plan's ``toe_frames``. Without this the toe turns with
-    the model's foot while the heel lifts. Per plan, ``output``'s ankle's parent's and ankle's world rotations and
-    ankle and toe positions (``_leg_pose``), or None to compute them here."""
+    the model's foot while the heel lifts. Per plan, ``output``'s world rotations of the ankle's parent
+    and the ankle and positions of the ankle and toe (``_leg_pose``), or None to compute them here."""
     pieces = []
     for plan, pose in toes:
         leg = plan.leg
@@ -227,15 +226,15 @@ def _hold_toes(toes: list[tuple[_Plan, tuple | None]], output: Motion, content_p
             world_rot, world_pos = chain_kinematics(output, [leg.toe])
             above = int(output.skeleton.parents[leg.ankle])  # the knee, or a twist joint along the shin
             pose = world_rot[:, above], world_rot[:, leg.ankle], world_pos[:, leg.ankle], world_pos[:, leg.toe]
-        r_knee, r_ankle, pa, pt = pose
+        r_above, r_ankle, pa, pt = pose
         contact = contact_mask(content_pos[:, [leg.toe]], output.fps, scale, up=up, clips=clips)[:, 0]
         target, f = follow(contact, pt, content_pos[:, leg.toe], output.frame_time, blend, scale, clips=clips)
         plan.toe_frames = f
         if len(f):
-            pieces.append(((leg.ankle, pa[f], pt[f], target[f], r_knee[f], r_ankle[f]), f))
+            pieces.append(((leg.ankle, pa[f], pt[f], target[f], r_above[f], r_ankle[f]), f))
     for batch in _batches(pieces):
-        pa, pt, goal, r_knee, r_ankle = (np.concatenate([item[k][run] for item, _, run, _ in batch]) for k in range(1, 6))
-        new = turn_feet(pa, pt, goal, r_knee, r_ankle, up)
+        pa, pt, goal, r_above, r_ankle = (np.concatenate([item[k][run] for item, _, run, _ in batch]) for k in range(1, 6))
+        new = turn_feet(pa, pt, goal, r_above, r_ankle, up)
         for item, fb, _, at in batch:
             rotations[fb, item[0]] = new[at]
 

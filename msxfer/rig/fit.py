@@ -259,15 +259,17 @@ def _feet_without_toes(rig: Rig, motion: Motion) -> None:
 
 
 def _read_by_motion(motion: Motion, roles: Roles, ck_roles: Roles, ck_frames: dict[int, np.ndarray],
-                    frames_f: dict[int, np.ndarray], frames_c: dict[int, np.ndarray]) -> tuple[str, list[int], tuple | None]:
+                    frames_f: dict[int, np.ndarray], frames_c: dict[int, np.ndarray]
+                    ) -> tuple[str, list[int], tuple | None]:
     """``frames_f`` and ``frames_c`` of every chain both skeletons hold, and both sides of it have
     motion frames for, replaced in place by the motion frames: the file's from its own clip, the
     checkpoint's stored reading, the hinge reading where the clip bends that limb enough to tell
     its hinge, else the body reading on both sides. Returns how the frames were read, the file
     joints read so, and with a ``PerFrame`` checkpoint the clip's whole reading
-    (``motion_frames.per_frame_clip``), which ``Rig.reads`` then need not compute again. A file without both arms keeps the rest pose's reading of its torso: the
-    motion reads the torso's left by the shoulders' line, which the file has not. With a
-    ``PerFrame`` checkpoint the clip's frames are of the per-frame reading (one reading)."""
+    (``motion_frames.per_frame_clip``), which ``Rig.reads`` then need not compute again. A file
+    without both arms keeps the rest pose's reading of its torso: the motion reads the torso's left
+    by the shoulders' line, which the file has not. With a ``PerFrame`` checkpoint the clip's frames
+    are of the per-frame reading (one reading)."""
     if isinstance(ck_frames, PerFrame):
         mine, told, whole = per_frame_clip(motion, roles)
     else:

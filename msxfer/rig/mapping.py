@@ -69,7 +69,7 @@ class Rig:
     _from: tuple[dict, dict] | None = field(default=None, repr=False, compare=False)
     _key: tuple | None = field(default=None, repr=False, compare=False)
     _pick: dict | None = field(default=None, repr=False, compare=False)
-    _reading: tuple | None = field(default=None, repr=False, compare=False)  # (motion, reads(motion)), until ``back``
+    _reading: tuple | None = field(default=None, repr=False, compare=False)  # (motion, reads(motion), its world), until ``back``
     _whole: tuple | None = field(default=None, repr=False, compare=False)  # (motion, world, frames) the fit read
 
     @property

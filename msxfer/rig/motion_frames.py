@@ -53,7 +53,7 @@ from .. import rotations as rot
 from ..motion import Motion
 from .frames import limb_order
 from .roles import CHAINS, SIDES, Roles
-from .world import sampled_kinematics
+from .world import sampled_frames, sampled_kinematics
 
 HINGE, BODY = 0, 1  # the two readings of a limb joint: by its hinge, or by the body's axes
 MIN_HINGE = 0.02  # a limb's mean squared sine of its bend below this: its hinge is not told
@@ -277,14 +277,12 @@ def per_frame_clip(motion: Motion, roles: Roles) -> tuple[dict[int, np.ndarray],
     from ..motion import forward_kinematics
 
     world, pos = forward_kinematics(motion)
-    t = motion.n_frames
-    frames = np.unique(np.linspace(0, max(t - 1, 0), min(t, MAX_FRAMES)).round().astype(int))
+    frames = sampled_frames(motion.n_frames, MAX_FRAMES)
     readings = _per_frame(roles, _Body(roles, pos))
     wm = rot.to_matrix(world[frames])
     sums = {}
     for j, (phi, w) in readings.items():
-        a = wm[:, j].reshape(-1, 3)
-        m = (a * np.repeat(w[frames], 3)[:, None]).T @ phi[frames].reshape(-1, 3)
+        m = _weighted_sum(wm[:, j], phi[frames], w[frames])
         sums[j] = (np.stack([m, m]), np.array([w[frames].sum()] * 2))
     mine = _polar_each({j: ms for j, (ms, _) in sums.items()})
     return mine, _told(sums, roles, len(frames)), (world, {j: phi for j, (phi, _) in readings.items()})
@@ -321,10 +319,15 @@ def frame_sums(world: np.ndarray, pos: np.ndarray, roles: Roles, per_frame: bool
                 if len(readings_phi) == 1:
                     readings_phi = readings_phi * 2
             phis[j] = readings_phi
-            a = wm[:, j].reshape(-1, 3)  # (3T, 3): the sum over frames of W^T Phi, weighted, is one product
-            ms = np.stack([(a * np.repeat(w, 3)[:, None]).T @ phi.reshape(-1, 3) for phi, w in readings_phi])
+            ms = np.stack([_weighted_sum(wm[:, j], phi, w) for phi, w in readings_phi])
             out[j] = (ms, np.array([w.sum() for _, w in readings_phi]))
     return out
+
+
+def _weighted_sum(w_mat: np.ndarray, phi: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """``(3, 3)``: the sum over frames of ``weights * W^T Phi`` (``W``, ``Phi (T, 3, 3)``), one product."""
+    a = w_mat.reshape(-1, 3)  # (3T, 3)
+    return (a * np.repeat(weights, 3)[:, None]).T @ phi.reshape(-1, 3)
 
 
 def _polar(m: np.ndarray) -> np.ndarray:

@@ -129,11 +129,15 @@ def _below(parent: np.ndarray, world: np.ndarray, roots: np.ndarray) -> np.ndarr
     return out
 
 
+def sampled_frames(t: int, most: int) -> np.ndarray:
+    """Up to ``most`` of ``t`` frames' indices, spread evenly, first and last included."""
+    return np.unique(np.linspace(0, max(t - 1, 0), min(t, most)).round().astype(int))
+
+
 def sampled_kinematics(motion: Motion, most: int, joints=None) -> tuple[np.ndarray, np.ndarray]:
     """World rotations ``(N, J, 4)`` and positions ``(N, J, 3)`` of up to ``most`` frames of ``motion``
     spread evenly over it, first and last included: what the fit reads of a clip's motion; of
     ``joints`` and their ancestors only when given (``forward_kinematics``)."""
-    t = motion.n_frames
-    frames = np.unique(np.linspace(0, max(t - 1, 0), min(t, most)).round().astype(int))
+    frames = sampled_frames(motion.n_frames, most)
     return forward_kinematics(motion.copy(rotations=motion.rotations[frames], translations=motion.translations[frames]),
                               joints)
