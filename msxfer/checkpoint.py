@@ -30,7 +30,7 @@ from .style_offsets import StyleMap
 
 FORMAT = "msxfer-checkpoint"
 VERSION = 1
-DEFAULT_NAME = "xia"
+DEFAULT_NAME = "xia-any-rig"
 ENV_VAR = "MSXFER_CHECKPOINT"  # a checkpoint file to use instead of the shipped default
 
 

@@ -137,8 +137,8 @@ def test_save_load_round_trip(tmp_path):
 def test_motion_frames_survive_saving_and_broken_ones_are_refused(tmp_path):
     import copy
 
-    ck = copy.copy(load_checkpoint())
-    assert ck.motion_frames is None  # the default checkpoint reads files by their rest pose
+    ck = copy.copy(load_checkpoint("xia"))
+    assert ck.motion_frames is None  # ``xia`` reads files by their rest pose
     rng = np.random.default_rng(0)
     q = rng.normal(size=(3, 2, 4))
     ck.motion_frames = {j: q[k] / np.linalg.norm(q[k], axis=-1, keepdims=True) for k, j in enumerate((0, 2, 5))}

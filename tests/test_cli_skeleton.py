@@ -63,8 +63,8 @@ def test_an_unreadable_file_among_several_is_reported_and_the_others_still_are(t
 
 
 def test_skeleton_names_held_joints_and_the_checkpoint_that_reads_positions(tmp_path, xia_dir):
-    """A Xia clip re-expressed on a natural rest pose: the default checkpoint, which reads the rest
-    pose, holds some of its joints and says which checkpoint reads joint positions; that one holds none."""
+    """A Xia clip re-expressed on a natural rest pose: ``xia``, which reads the rest pose, holds some
+    of its joints and says which checkpoint reads joint positions; that one, the default, holds none."""
     from msxfer.bvh import write_bvh
     from msxfer.rig.random_rig import random_rig
 
@@ -72,18 +72,18 @@ def test_skeleton_names_held_joints_and_the_checkpoint_that_reads_positions(tmp_
     assert info.drawn["rest"] == "natural"
     path = tmp_path / "natural.bvh"
     write_bvh(path, f)
-    rest = json.loads(_invoke("skeleton", "--json", path).stdout)
+    rest = json.loads(_invoke("skeleton", "--json", "--checkpoint", "xia", path).stdout)
     assert rest["can_style"] and rest["held"] and "xia-any-rig" in rest["hint"]
-    r = _invoke("skeleton", path)
+    r = _invoke("skeleton", "--checkpoint", "xia", path)
     assert "joints held: a checkpoint that reads joint positions" in r.stdout
-    positions = json.loads(_invoke("skeleton", "--json", "--checkpoint", "xia-any-rig", path).stdout)
+    positions = json.loads(_invoke("skeleton", "--json", path).stdout)
     assert positions["can_style"] and positions["held"] == [] and "hint" not in positions
     assert positions["reference"] == "motion"
 
 
 def test_a_rig_the_rest_pose_reading_refuses_is_styled_by_the_positions_checkpoint(tmp_path, xia_dir):
-    """A-pose arms and joint axes rolled about the bones: the default checkpoint holds most body
-    joints and refuses, naming the checkpoint that reads positions; that one styles the file."""
+    """A-pose arms and joint axes rolled about the bones: ``xia`` holds most body joints and refuses,
+    naming the checkpoint that reads positions; that one, the default, styles the file."""
     from msxfer.bvh import write_bvh
     from msxfer.rig.random_rig import random_rig
 
@@ -91,9 +91,9 @@ def test_a_rig_the_rest_pose_reading_refuses_is_styled_by_the_positions_checkpoi
     assert info.drawn["rest"] == "A" and info.drawn["rolls"]
     path, out = tmp_path / "a_pose.bvh", tmp_path / "out.bvh"
     write_bvh(path, f)
-    r = _invoke("transfer", path, "--style", "old", "-o", out)
+    r = _invoke("transfer", path, "--style", "old", "--checkpoint", "xia", "-o", out)
     assert r.exit_code == 1 and "--checkpoint xia-any-rig" in r.stderr and not out.exists()
     assert "Traceback" not in r.output and len(r.stderr.strip().splitlines()) == 1
-    r = _invoke("transfer", path, "--style", "old", "--checkpoint", "xia-any-rig", "-o", out, "--json")
+    r = _invoke("transfer", path, "--style", "old", "-o", out, "--json")
     assert r.exit_code == 0, r.output
     assert json.loads(r.stdout)["files"][0]["held"] == [] and read_bvh(out).n_frames == f.n_frames

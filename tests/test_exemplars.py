@@ -169,12 +169,12 @@ def test_evaluate_trains_its_judges_without_the_bank(xia_dir, banked):
 
 
 def test_an_implausible_aligned_output_falls_back_to_the_whole_clip_rule(xia_dir, tmp_path):
-    """The shipped checkpoint's exemplars styled this old kick as proud past the floor (a joint 0.072
-    body heights below it); the whole-clip rule's output is plausible, and that is what is written."""
+    """``xia``'s exemplars styled this old kick as proud past the floor (a joint 0.072 body heights
+    below it); the whole-clip rule's output is plausible, and that is what is written."""
     from msxfer.batch import Job, StyleRequest, run_jobs
     from msxfer.pipeline import ALIGNED, ImplausibleError, finish, prepare, style_from_motions, stylize
 
-    ck = load_checkpoint()
+    ck = load_checkpoint("xia")
     content = read_bvh(xia_dir / "old_13_000.bvh")
     proud = sorted(p for p in xia_dir.glob("proud_*.bvh") if p.name in _test_names(xia_dir))[0]
     style = style_from_motions([(read_bvh(proud), proud.name)], ck)

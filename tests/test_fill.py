@@ -16,7 +16,7 @@ from msxfer.rig.reexpress import reexpress
 
 @pytest.fixture(scope="module")
 def ck():
-    return load_checkpoint(None)
+    return load_checkpoint("xia")  # the per-frame reading reads no finger, so ``xia-any-rig`` has no fill
 
 
 @pytest.fixture(scope="module")

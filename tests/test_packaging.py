@@ -33,7 +33,7 @@ def test_setup_cfg_lists_every_package():
 def test_shipped_checkpoints_are_the_repositorys_own():
     assert shipped_dir().resolve() == (ROOT / "checkpoints").resolve()  # this test runs from the source tree
     assert {"xia", "xia-any-rig", "xia-unseen-strutting"} <= set(shipped_checkpoints())
-    assert DEFAULT_CHECKPOINT == shipped_checkpoints()["xia"]
+    assert DEFAULT_CHECKPOINT == shipped_checkpoints()["xia-any-rig"]
 
 
 def test_a_shipped_name_a_path_and_the_environment_variable(monkeypatch, tmp_path):
@@ -46,7 +46,7 @@ def test_a_shipped_name_a_path_and_the_environment_variable(monkeypatch, tmp_pat
     assert resolve_checkpoint(copy) == copy
     monkeypatch.setenv(ENV_VAR, str(copy))
     assert load_checkpoint().path == str(copy)
-    assert resolve_checkpoint("xia") == DEFAULT_CHECKPOINT  # an explicit choice beats the variable
+    assert resolve_checkpoint("xia-any-rig") == DEFAULT_CHECKPOINT  # an explicit choice beats the variable
 
 
 def test_missing_checkpoints_say_where_msxfer_looked(monkeypatch, tmp_path):

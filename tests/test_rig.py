@@ -21,7 +21,7 @@ HEIGHT = 23.88  # the Xia skeleton's rest height (checkpoint units)
 
 @pytest.fixture(scope="module")
 def ck():
-    return load_checkpoint(None)
+    return load_checkpoint("xia")  # the rest pose's reading, which these tests are of
 
 
 @pytest.fixture(scope="module")

@@ -73,16 +73,18 @@ def shipped():
     return load_checkpoint(None)
 
 
-@pytest.fixture(scope="module", params=["motion frames", "rest pose"])
+@pytest.fixture(scope="module", params=["per frame", "motion frames", "rest pose"])
 def ck(request, shipped):
-    """The shipped checkpoint reading every file by its motion frames (``rig.motion_frames``; where it
-    has none, those of the two example clips), and without them (files read by their rest poses)."""
+    """The three readings of a file: the default checkpoint's, from joint positions on every frame
+    (``xia-any-rig``); ``xia`` with motion frames (one constant per clip, those of the two example
+    clips on the checkpoint's side); and ``xia`` by the files' rest poses."""
+    if request.param == "per frame":
+        return load_checkpoint("xia-any-rig")
+    rest = load_checkpoint("xia")
     if request.param == "rest pose":
-        return dataclasses.replace(shipped, motion_frames=None)
-    if shipped.motion_frames is not None:
-        return shipped
+        return rest
     clips = [read_bvh(WALK.parent / f) for f in ("walk.bvh", "run.bvh")]
-    return dataclasses.replace(shipped, motion_frames=fit_checkpoint_frames(clips, find_roles(shipped.skeleton)))
+    return dataclasses.replace(rest, motion_frames=fit_checkpoint_frames(clips, find_roles(rest.skeleton)))
 
 
 @pytest.fixture(scope="module")
@@ -176,9 +178,25 @@ def test_the_mapping_of_a_skeleton_lacking_parts_is_the_whole_ones(lacking, ck, 
     rig_whole, rig = checkpoint_rig(walk, ck), checkpoint_rig(content, ck)
     whole = walk if rig_whole is None else rig_whole.onto(walk)
     g_whole, g = (forward_kinematics(m)[0] for m in (whole, rig.onto(content)))
-    for c in sorted(rig._sources()[0]):
-        cos = np.abs(np.sum(g[:, c] * g_whole[:, c], axis=-1)).clip(0.0, 1.0)
-        assert np.degrees(2 * np.arccos(cos)).mean() < 5.0, (name, ck.skeleton.names[c])
+    ends = {j for chain in ("head", "left_hand", "right_hand", "left_toe", "right_toe") for j in rig.roles.chains[chain]}
+    by_mean = 0
+    for c, f in sorted(rig._sources()[0].items()):
+        rel = rot.multiply(rot.conjugate(g_whole[:, c]), g[:, c])
+        mean_read = rig.per_frame is not None and f is not None and f not in rig.per_frame and f not in ends
+        if mean_read:  # no position of this file reads it (a foot without a toe, a forearm without a hand): read
+            # by its own rotation, its clip mean the training mean; so it moves as the whole one does,
+            # but for one constant turn (measured: 0.15-0.4 degrees from it, a foot 1.3, which rolls
+            # where its toe does not; the turn itself 5-6 degrees)
+            rel = rot.multiply(rel, rot.conjugate(rot.normalize(np.where(rel[:, :1] < 0, -rel, rel).mean(0))))
+            by_mean += 1
+        cos = np.abs(rel[:, 0]).clip(0.0, 1.0)
+        off = np.degrees(2 * np.arccos(cos)).mean()
+        # a leg without a toe reads its ankle's hinge by the knee's (``motion_frames._ankle_hinge``):
+        # measured 6.3 degrees from the whole leg's on the walk's right thigh
+        limit = 2.0 if mean_read else 8.0 if rig.per_frame is not None and name == "no toes" else 5.0
+        assert off < limit, (name, ck.skeleton.names[c], off)
+    # the top of the neck without a head, both arms' upper arm and forearm without hands, both feet
+    assert by_mean == (0 if rig.per_frame is None else {"no head": 1, "no hands": 4, "no toes": 2}[name])
 
 
 @pytest.mark.parametrize("make,says", [

@@ -350,8 +350,9 @@ def test_a_skeleton_whose_legs_are_not_found_is_warned_about(clips, style_stats,
     monkeypatch.setattr(T, "lock_feet_many", lambda jobs, **kw: [(j.output, {"legs": {}, "reason": "no leg found: test"})
                                                                  for j in jobs])
     _, s, m = clips[0]
+    rest = load_checkpoint("xia")  # a file on the checkpoint's skeleton is not mapped: its legs are not found by role
     with pytest.warns(T.FootLockWarning, match="feet not locked: no leg found"):
-        out = transfer(m, style_stats["old" if s != "old" else "sexy"], ck, 1.0, "walk.bvh")
+        out = transfer(m, style_from_bank("old" if s != "old" else "sexy", rest), rest, 1.0, "walk.bvh")
     assert out.n_frames == m.n_frames
 
 

@@ -214,7 +214,8 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
         axes = replace(axes, height=bone_height(roles, axes.leg))
         if isinstance(ck_frames, PerFrame):  # the ends keep their own turn, read by the clip's frame
             ends = {j for chain in _ENDS for j in roles.chains[chain]}
-            per_frame = {j: frames_f[j] for j in read if j not in ends}
+            own = _read_on_their_own(roles, whole[1])
+            per_frame = {j: frames_f[j] for j in read if j not in ends and j in own}
     _end_frames(roles, ck_roles, g_ref, frames_f, frames_c)
     if per_frame is not None:  # a joint given the rest pose's frame (a foot with no toe) keeps its own rotation
         per_frame = {j: f for j, f in per_frame.items() if frames_f[j] is f}
@@ -222,7 +223,7 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
               ck_skeleton, overruled=overruled, per_frame=per_frame, _pose=(q.copy(), world, chain),
               _whole=None if whole is None else (motion,) + whole)
     if per_frame is not None:  # the forearm's twist is read from its elbow, as on the training clips
-        _feet_without_toes(rig, motion)
+        _unread_by_the_training_mean(rig, motion, ck_frames)
         return rig
     if not all(f"{s}_{r}" in ck_roles.joints for s in SIDES for r in ("upper_arm", "forearm", "hand")):
         return rig  # a checkpoint trained on a skeleton without arms or hands: no elbow to read
@@ -233,29 +234,49 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
     return rig
 
 
-def _feet_without_toes(rig: Rig, motion: Motion) -> None:
-    """With a ``PerFrame`` checkpoint, a file foot with no toe after it where the checkpoint's has one:
-    no position shows such a foot's turn, and the rest pose's reading of it (``_end_frames``) is the
-    rig's own (a natural rest pose turns it). So it is read, as the ends are, with one constant per
-    clip: ``frames_f`` of the foot set so that the clip's mean of the checkpoint foot's local rotation
-    is the training mean (``fill``). That local rotation is ``Y(t) Ff Fc^-1`` and ``Y`` turns with the
-    file's axes, so the reading is the same on any rig; the clip's own mean ankle is not kept."""
-    feet = []
-    for s in SIDES:
-        f_toe, c_toe = rig.roles.chains.get(f"{s}_toe"), rig.ck_roles.chains.get(f"{s}_toe")
-        f_foot, c_foot = rig.roles.chains.get(f"{s}_foot"), rig.ck_roles.chains.get(f"{s}_foot")
-        if not f_toe and c_toe and f_foot and c_foot:
-            feet.append((f_foot[-1], c_foot[-1]))
-    if not feet or motion.n_frames == 0:
+def _read_on_their_own(roles: Roles, phi: dict[int, np.ndarray]) -> set[int]:
+    """The joints of the per-frame reading ``phi`` (joint -> world frames) that have a frame of their
+    own; the others (an end, an arm without a hand) take the frame of the joint before them."""
+    parents = roles.skeleton.parents
+    return {j for j, f in phi.items() if phi.get(int(parents[j])) is not f}
+
+
+def _unread_by_the_training_mean(rig: Rig, motion: Motion, ck_frames: PerFrame) -> None:
+    """With a ``PerFrame`` checkpoint, the file's chain joints that no position of this file reads
+    where the checkpoint's joint is read by its positions (a foot with no toe after it, an arm
+    without a hand): no position shows such a joint's turn, and the rest pose's reading of it
+    (``_end_frames``) is the rig's own (a natural rest pose turns it). So each is read, as the ends
+    are, by its own rotation with one constant per clip: ``frames_f`` set so that the clip's mean
+    of the checkpoint joint's local rotation is the training mean (``fill``). That local rotation is
+    ``Y(t) Ff Fc^-1`` and ``Y`` turns with the file's axes, so the reading is the same on any rig; the
+    clip's own mean pose of the joint is not kept. Joints are set from the root down, each read with
+    its parent's constant already set."""
+    onto_from, _ = rig._sources()
+    source = {}
+    for c, f in sorted(onto_from.items()):
+        if f is not None and f not in source:
+            source[f] = c
+    ends = {j for chain in _ENDS for j in rig.roles.chains[chain]}
+    ck_ends = {c for chain in _ENDS for c in rig.ck_roles.chains[chain]}
+    todo = [f for chain, _, _, _ in CHAINS for f in rig.roles.chains[chain]
+            if f not in ends and f not in rig.per_frame and source.get(f) in ck_frames and source[f] not in ck_ends]
+    if not todo or motion.n_frames == 0:
         return
-    local = rig.onto(motion).rotations
-    for f, c in feet:
-        q = local[:, c]
+    for f in sorted(todo, key=lambda j: _depth(rig.roles.skeleton.parents, j)):
+        c = source[f]
+        q = rig.onto(motion).rotations[:, c]
         q = np.where(np.sum(q * q[:1], axis=-1, keepdims=True) < 0, -q, q)
         mean, fc = rot.normalize(q.mean(axis=0)), rig.frames_c[c]
         turn = rot.multiply(rot.multiply(rot.conjugate(fc), rot.conjugate(mean)), rot.multiply(rig.fill[c], fc))
         rig.frames_f[f] = rot.normalize(rot.multiply(rig.frames_f[f], turn))
-    rig._plan = None  # ``onto``'s plan read the old frames
+        rig._plan = None  # ``onto``'s plan read the old frames
+
+
+def _depth(parents: np.ndarray, j: int) -> int:
+    d = 0
+    while j >= 0:
+        j, d = int(parents[j]), d + 1
+    return d
 
 
 def _read_by_motion(motion: Motion, roles: Roles, ck_roles: Roles, ck_frames: dict[int, np.ndarray],
@@ -279,7 +300,8 @@ def _read_by_motion(motion: Motion, roles: Roles, ck_roles: Roles, ck_frames: di
     for chain, _, _, _ in CHAINS:
         f_joints, c_joints = roles.chains[chain], ck_roles.chains[chain]
         if not f_joints or not c_joints or not all(j in mine for j in f_joints) \
-                or not all(c in ck_frames for c in c_joints) or (armless and chain in _TORSO):
+                or not all(c in ck_frames for c in c_joints) \
+                or (armless and chain in _TORSO and not isinstance(ck_frames, PerFrame)):
             continue
         k = HINGE if told[f_joints[0]] else BODY
         frames_f.update({j: mine[j][k] for j in f_joints})

@@ -99,7 +99,7 @@ class Rig:
             self._whole = None
         else:
             world, pos = forward_kinematics(motion)
-            phi = world_frames(pos, self.roles)
+            phi = world_frames(pos, self.roles, world)
         new = world.copy()
         joints = sorted(self.per_frame)
         if joints:

@@ -86,9 +86,10 @@ PELVIS_SPINE = 0.1
 class _Body:
     """Per-frame directions of one clip: joint positions ``pos (T, J, 3)`` and the body's lines."""
 
-    def __init__(self, roles: Roles, pos: np.ndarray):
+    def __init__(self, roles: Roles, pos: np.ndarray, world: np.ndarray | None = None):
         j = roles.joints
         self.pos = pos
+        self.world = world  # world rotations (T, J, 4), for the ankles of feet without toes
         self._next: dict[int, int | None] = {}
         self.tiny = 1e-6 * (float(np.ptp(pos.reshape(-1, 3), axis=0).max()) if pos.size else 1.0)
         self.after = limb_order(roles)
@@ -188,6 +189,8 @@ def _directions(roles: Roles, body: _Body, per_frame: bool = False) -> dict[int,
             elif chain in hinge_of:
                 side_body = body.forward if "arm" in chain else body.hips_line
                 out[j] = [(primary, hinge_of[chain]), (primary, side_body)]
+            elif chain.endswith(_HINGED) and per_frame:  # no hinge to read: the joint before it (the
+                continue  # per-frame fit reads it by its own rotation, ``fit._unread_by_the_training_mean``)
             elif chain.endswith(_HINGED):  # a limb with no hinge to read (an arm without a hand)
                 out[j] = [(primary, body.forward if "arm" in chain else body.hips_line)]
             elif chain.endswith("_foot"):
@@ -225,16 +228,38 @@ def _natural_bend(roles: Roles, body: _Body, side: str, upper_role: str, upper: 
         toe = body.next_along(end)
         if toe is not None:
             return ANKLE * np.cross(body.toward(end, toe), lower)
+        ankle = _ankle_hinge(body, end, upper, lower)
+        if ankle is not None:
+            return ANKLE * ankle
         return ARM_BEND * np.cross(upper, -body.forward)
     return ARM_BEND * np.cross(upper, body.forward)
 
 
-def world_frames(pos: np.ndarray, roles: Roles) -> dict[int, np.ndarray]:
+def _ankle_hinge(body: _Body, foot: int, upper: np.ndarray, lower: np.ndarray) -> np.ndarray | None:
+    """For a foot with no toe after it, its ankle's hinge ``(T, 3)`` in world coordinates, as a leg
+    with a toe reads it (``_natural_bend``), where no position shows it: an axis fixed in the foot,
+    turned by the foot's own world rotation on every frame. The axis is the clip's knee hinge in the
+    foot's coordinates, averaged over the frames weighted by how much the knee bends (a knee and an
+    ankle bend about nearly one axis); ``W`` turns with the file's axes and the axis against it, so
+    the reading is the same on any rig. None without world rotations or a knee that never bends."""
+    if body.world is None:
+        return None
+    knee = np.cross(upper, lower)  # (T, 3), as long as the sine of the bend
+    w = np.sum(knee * knee, axis=-1)
+    if w.sum() < MIN_HINGE * len(w):
+        return None
+    wf = body.world[:, foot]
+    axis = np.sum(rot.rotate(rot.conjugate(wf), knee * np.sqrt(w)[:, None]), axis=0)
+    axis = axis / max(float(np.linalg.norm(axis)), 1e-12)
+    return rot.rotate(wf, np.broadcast_to(axis, knee.shape))
+
+
+def world_frames(pos: np.ndarray, roles: Roles, world: np.ndarray | None = None) -> dict[int, np.ndarray]:
     """The per-frame reading: per chain joint its motion frame in world coordinates on every frame,
     rotation matrices ``(T, 3, 3)``, from joint positions ``pos (T, J, 3)`` alone (``_directions``
     with ``per_frame``); an end joint (head, hands, toes) takes the frame of the joint before it,
     since no position shows its own turn."""
-    return {j: phi for j, (phi, _) in _per_frame(roles, _Body(roles, pos)).items()}
+    return {j: phi for j, (phi, _) in _per_frame(roles, _Body(roles, pos, world)).items()}
 
 
 def _per_frame(roles: Roles, body: _Body) -> dict[int, tuple[np.ndarray, np.ndarray]]:
@@ -278,7 +303,7 @@ def per_frame_clip(motion: Motion, roles: Roles) -> tuple[dict[int, np.ndarray],
 
     world, pos = forward_kinematics(motion)
     frames = sampled_frames(motion.n_frames, MAX_FRAMES)
-    readings = _per_frame(roles, _Body(roles, pos))
+    readings = _per_frame(roles, _Body(roles, pos, world))
     wm = rot.to_matrix(world[frames])
     sums = {}
     for j, (phi, w) in readings.items():
