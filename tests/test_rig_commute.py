@@ -344,10 +344,11 @@ def test_the_per_frame_reading_keeps_the_file_at_strength_zero(ck_per_frame, cli
 
 @pytest.mark.parametrize("seed", [0, 3])
 def test_the_per_frame_reading_reads_a_foot_without_toes_alike_on_any_rig(ck_per_frame, clips, seed):
-    """No position shows the turn of a foot with no toe after it, so it is read with one constant per
-    clip: a clip without toes, re-expressed on two rigs (the training skeleton's rest pose and axes, and
-    a natural rest pose with its joint axes rolled and the seed's other draws), is styled alike on
-    both, and neither holds the foot."""
+    """No position shows the turn of a foot with no toe after it, so it is read by where its toe would
+    be, a direction fixed in the foot and found once per clip (``motion_frames._virtual_toe``): a clip
+    without toes, re-expressed on two rigs (the training skeleton's rest pose and axes, and a natural
+    rest pose with its joint axes rolled and the seed's other draws), is styled alike on both, and
+    neither holds the foot."""
     from msxfer.pipeline import held_joints, prepare
     from msxfer.rig.random_rig import NATIVE
 
@@ -365,3 +366,30 @@ def test_the_per_frame_reading_reads_a_foot_without_toes_alike_on_any_rig(ck_per
     d = np.linalg.norm(outs[0][:, kept] - outs[1][:, kept], axis=-1).max() / _height(clip)
     tol = CHANGED if info_b.drawn["inserted"] else SAME  # the same joints, but for what the rig inserts
     assert d < tol, f"{info_a} / {info_b}: {d:.2e} body heights apart"
+
+
+def test_the_per_frame_reading_reads_a_leg_without_toes_as_with_them(ck_per_frame, xia_dir):
+    """A leg's per-frame hinge takes the ankle's where the knee is straight, and a foot without a toe
+    shows no ankle: it is read by where its toe would be (``motion_frames._virtual_toe``), so the
+    model reads the thighs and shins of the clip without toes nearly as it reads them with toes
+    (measured, per joint, the mean gap of its normalised channels: 0.007-0.21; with the body's
+    backward for the ankle, 0.11-1.19, a kick's raised thigh the worst), and each foot is read on
+    every frame."""
+    from msxfer.pipeline import prepare
+    from msxfer.rig.random_rig import NATIVE
+
+    names = ck_per_frame.skeleton.names
+    legs = [names.index(n) for n in ("LeftUpLeg", "LeftLeg", "RightUpLeg", "RightLeg")]
+    rows = (4 * np.asarray(legs)[:, None] + np.arange(4)).ravel()
+    gaps = []
+    for name in ("depressed_22_000.bvh", "strutting_22_000.bvh", "angry_13_000.bvh", "neutral_01_000.bvh"):
+        clip = read_bvh(xia_dir / name)
+        toeless, _ = random_rig(clip, 0, fix=NATIVE | dict(remove=["toes"]))
+        toeless = parse_bvh(format_bvh(toeless), name)
+        a, b = prepare(clip, ck_per_frame, name), prepare(toeless, ck_per_frame, name)
+        gap = np.abs(a.x.numpy()[rows] - b.x.numpy()[rows]).mean(axis=1).reshape(len(legs), 4).mean(axis=1)
+        assert gap.max() < 0.25, (name, gap.round(3))
+        gaps.append(gap.mean())
+        feet = [b.rig.roles.joints[f"{s}_foot"] for s in ("left", "right")]
+        assert all(f in b.rig.per_frame for f in feet), name
+    assert np.mean(gaps) < 0.15, gaps

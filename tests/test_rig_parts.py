@@ -183,20 +183,20 @@ def test_the_mapping_of_a_skeleton_lacking_parts_is_the_whole_ones(lacking, ck, 
     for c, f in sorted(rig._sources()[0].items()):
         rel = rot.multiply(rot.conjugate(g_whole[:, c]), g[:, c])
         mean_read = rig.per_frame is not None and f is not None and f not in rig.per_frame and f not in ends
-        if mean_read:  # no position of this file reads it (a foot without a toe, a forearm without a hand): read
+        if mean_read:  # no position of this file reads it (a forearm without a hand): read
             # by its own rotation, its clip mean the training mean; so it moves as the whole one does,
-            # but for one constant turn (measured: 0.15-0.4 degrees from it, a foot 1.3, which rolls
-            # where its toe does not; the turn itself 5-6 degrees)
+            # but for one constant turn (measured: 0.15-0.4 degrees from it; the turn itself 5-6 degrees)
             rel = rot.multiply(rel, rot.conjugate(rot.normalize(np.where(rel[:, :1] < 0, -rel, rel).mean(0))))
             by_mean += 1
         cos = np.abs(rel[:, 0]).clip(0.0, 1.0)
         off = np.degrees(2 * np.arccos(cos)).mean()
-        # a leg without a toe reads its ankle's hinge by the knee's (``motion_frames._ankle_hinge``):
-        # measured 6.3 degrees from the whole leg's on the walk's right thigh
-        limit = 2.0 if mean_read else 8.0 if rig.per_frame is not None and name == "no toes" else 5.0
+        # a foot without a toe is read by where its toe would be (``motion_frames._virtual_toe``), and
+        # its leg's hinge with it: measured 10.6 degrees from the whole's on the walk's right foot,
+        # 6.4 on its thigh (the walk's mean ankle angle is not the one the reading assumes)
+        limit = 2.0 if mean_read else 12.0 if rig.per_frame is not None and name == "no toes" else 5.0
         assert off < limit, (name, ck.skeleton.names[c], off)
-    # the top of the neck without a head, both arms' upper arm and forearm without hands, both feet
-    assert by_mean == (0 if rig.per_frame is None else {"no head": 1, "no hands": 4, "no toes": 2}[name])
+    # the top of the neck without a head, both arms' upper arm and forearm without hands
+    assert by_mean == (0 if rig.per_frame is None else {"no head": 1, "no hands": 4, "no toes": 0}[name])
 
 
 @pytest.mark.parametrize("make,says", [

@@ -216,7 +216,7 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
             ends = {j for chain in _ENDS for j in roles.chains[chain]}
             own = _read_on_their_own(roles, whole[1])
             per_frame = {j: frames_f[j] for j in read if j not in ends and j in own}
-    _end_frames(roles, ck_roles, g_ref, frames_f, frames_c)
+    _end_frames(roles, ck_roles, g_ref, frames_f, frames_c, keep=per_frame or {})
     if per_frame is not None:  # a joint given the rest pose's frame (a foot with no toe) keeps its own rotation
         per_frame = {j: f for j, f in per_frame.items() if frames_f[j] is f}
     rig = Rig(roles, ck_roles, axes, ck_axes, u, ck_axes.leg / axes.leg, frames_f, frames_c, fill, ref, up,
@@ -243,8 +243,8 @@ def _read_on_their_own(roles: Roles, phi: dict[int, np.ndarray]) -> set[int]:
 
 def _unread_by_the_training_mean(rig: Rig, motion: Motion, ck_frames: PerFrame) -> None:
     """With a ``PerFrame`` checkpoint, the file's chain joints that no position of this file reads
-    where the checkpoint's joint is read by its positions (a foot with no toe after it, an arm
-    without a hand): no position shows such a joint's turn, and the rest pose's reading of it
+    where the checkpoint's joint is read by its positions (an arm without a hand, the top of a neck
+    without a head): no position shows such a joint's turn, and the rest pose's reading of it
     (``_end_frames``) is the rig's own (a natural rest pose turns it). So each is read, as the ends
     are, by its own rotation with one constant per clip: ``frames_f`` set so that the clip's mean
     of the checkpoint joint's local rotation is the training mean (``fill``). That local rotation is
@@ -312,7 +312,7 @@ def _read_by_motion(motion: Motion, roles: Roles, ck_roles: Roles, ck_frames: di
 
 
 def _end_frames(roles: Roles, ck_roles: Roles, g_ref: np.ndarray | None, frames_f: dict[int, np.ndarray],
-                frames_c: dict[int, np.ndarray]) -> None:
+                frames_c: dict[int, np.ndarray], keep=()) -> None:
     """``frames_f`` of the file joints that end their limb where the checkpoint's joint of that
     role goes on (a foot with no toe, a forearm with no hand, a chest with nothing above it),
     replaced in place. No bone of its own tells such a joint's frame (``bone_frames`` and
@@ -321,7 +321,8 @@ def _end_frames(roles: Roles, ck_roles: Roles, g_ref: np.ndarray | None, frames_
     rotations ``g_ref (J, 4)``, None for the rest pose): a foot as flat, a forearm as straight, as
     the rest poses hold them. A foot read as its shin would point the checkpoint's down the shin.
     No position tells such a joint's turn, so this reading depends on the file's rest pose, even
-    with motion frames."""
+    with motion frames. Joints in ``keep`` (read on every frame, ``motion_frames._virtual_toe``) are
+    left as they are."""
     sk_f, sk_c = roles.skeleton, ck_roles.skeleton
     after_f, after_c = limb_order(roles), limb_order(ck_roles)
     rest_f = None
@@ -330,6 +331,8 @@ def _end_frames(roles: Roles, ck_roles: Roles, g_ref: np.ndarray | None, frames_
         if chain in _ENDS or not f_joints or not c_joints:
             continue
         j, c = f_joints[-1], c_joints[-1]
+        if j in keep:
+            continue
         p, cp = int(sk_f.parents[j]), int(sk_c.parents[c])
         if not after_c[c] or p not in frames_f or cp not in frames_c:
             continue

@@ -44,6 +44,12 @@ is read by its local rotation under its parent's reading and one constant per cl
 model could not move them, and the rotation judge of the validation panel fell from 41.9% to 27.6%
 (content kept 94.0% to 81.2%). The model's change goes back as a world change on the file's own
 rotations (``Rig.back``), so the file keeps its own axes and twist.
+
+On a skeleton that lacks parts, the per-frame reading reads what the positions still show: a foot
+without a toe by where its toe would be (``_virtual_toe``: a direction fixed in the foot, found once
+per clip from the knee's hinge and the shin), and its leg's hinge with it; a torso without arms by the
+hips' line for the shoulders'; an arm without a hand, whose hinge no position shows, by its own
+rotation with the clip's mean set to the training mean (``fit._unread_by_the_training_mean``).
 """
 from __future__ import annotations
 
@@ -89,7 +95,8 @@ class _Body:
     def __init__(self, roles: Roles, pos: np.ndarray, world: np.ndarray | None = None):
         j = roles.joints
         self.pos = pos
-        self.world = world  # world rotations (T, J, 4), for the ankles of feet without toes
+        self.world = world  # world rotations (T, J, 4), for the toes of feet without them (``toe_of``)
+        self._toes: dict[int, np.ndarray | None] = {}
         self._next: dict[int, int | None] = {}
         self.tiny = 1e-6 * (float(np.ptp(pos.reshape(-1, 3), axis=0).max()) if pos.size else 1.0)
         self.after = limb_order(roles)
@@ -114,6 +121,12 @@ class _Body:
             self._next[j] = next((k for k in self.after[j]
                                   if np.any(np.linalg.norm(self.pos[:, k] - self.pos[:, j], axis=-1) > self.tiny)), None)
         return self._next[j]
+
+    def toe_of(self, roles: Roles, foot: int) -> np.ndarray | None:
+        """Unit directions ``(T, 3)`` toward the toe of a foot without one (``_virtual_toe``), or None."""
+        if foot not in self._toes:
+            self._toes[foot] = _virtual_toe(roles, self, foot)
+        return self._toes[foot]
 
     def own_bone(self, j: int, parents: np.ndarray) -> np.ndarray:
         """Unit directions ``(T, 3)`` of torso joint ``j``'s own bone for the per-frame reading: to
@@ -181,6 +194,10 @@ def _directions(roles: Roles, body: _Body, per_frame: bool = False) -> dict[int,
     for chain, _, _, _ in CHAINS:
         for j in roles.chains[chain]:
             nxt = body.next_along(j)
+            if nxt is None and chain.endswith("_foot") and per_frame and body.toe_of(roles, j) is not None:
+                shin = body.toward(_limb_joint(roles, chain.split("_")[0], "lower_leg"), j)
+                out[j] = [(body.toe_of(roles, j), np.cross(shin, body.toe_of(roles, j)))]
+                continue
             if nxt is None or chain in ("head",) or chain.endswith(("_hand", "_toe")):
                 continue
             primary = body.own_bone(j, parents) if per_frame and chain in ("spine", "neck") else body.toward(j, nxt)
@@ -228,30 +245,47 @@ def _natural_bend(roles: Roles, body: _Body, side: str, upper_role: str, upper: 
         toe = body.next_along(end)
         if toe is not None:
             return ANKLE * np.cross(body.toward(end, toe), lower)
-        ankle = _ankle_hinge(body, end, upper, lower)
-        if ankle is not None:
-            return ANKLE * ankle
+        toe = body.toe_of(roles, end)
+        if toe is not None:
+            return ANKLE * np.cross(toe, lower)
         return ARM_BEND * np.cross(upper, -body.forward)
     return ARM_BEND * np.cross(upper, body.forward)
 
 
-def _ankle_hinge(body: _Body, foot: int, upper: np.ndarray, lower: np.ndarray) -> np.ndarray | None:
-    """For a foot with no toe after it, its ankle's hinge ``(T, 3)`` in world coordinates, as a leg
-    with a toe reads it (``_natural_bend``), where no position shows it: an axis fixed in the foot,
-    turned by the foot's own world rotation on every frame. The axis is the clip's knee hinge in the
-    foot's coordinates, averaged over the frames weighted by how much the knee bends (a knee and an
-    ankle bend about nearly one axis); ``W`` turns with the file's axes and the axis against it, so
-    the reading is the same on any rig. None without world rotations or a knee that never bends."""
+FOOT_ANGLE = np.radians(102.0)  # a foot's mean angle to the line up its shin (the Xia training clips': 88-118, p10-p90)
+
+
+def _virtual_toe(roles: Roles, body: _Body, foot: int) -> np.ndarray | None:
+    """For a foot with no toe after it, the direction ``(T, 3)`` its toe would lie in, where no
+    position shows it: a direction fixed in the foot, turned by the foot's own world rotation on
+    every frame. In the foot's coordinates it is square to the ankle's hinge, taken as the clip's
+    knee hinge (averaged over the frames weighted by how much the knee bends: a knee and an ankle
+    bend about nearly one axis, 1 - cos 10 degrees apart on average on Xia clips), and at
+    ``FOOT_ANGLE`` to the clip's mean line up the shin, toward the side where the ankle bends as
+    the knee does; a clip whose knee hardly bends takes the hips' line for the hinge. ``W`` turns with
+    the file's axes and the direction against it, so the reading is the same on any rig; the clip's
+    own mean ankle angle is not kept. None without world rotations."""
     if body.world is None:
         return None
-    knee = np.cross(upper, lower)  # (T, 3), as long as the sine of the bend
-    w = np.sum(knee * knee, axis=-1)
-    if w.sum() < MIN_HINGE * len(w):
-        return None
-    wf = body.world[:, foot]
-    axis = np.sum(rot.rotate(rot.conjugate(wf), knee * np.sqrt(w)[:, None]), axis=0)
-    axis = axis / max(float(np.linalg.norm(axis)), 1e-12)
-    return rot.rotate(wf, np.broadcast_to(axis, knee.shape))
+    side = next(s for s in SIDES if roles.joints.get(f"{s}_foot") == foot)
+    hip, knee = (roles.joints[f"{side}_{r}"] for r in ("upper_leg", "lower_leg"))
+    thigh, shin = body.toward(hip, knee), body.toward(knee, foot)
+    bend = np.cross(thigh, shin)  # (T, 3), as long as the sine of the bend
+    w = np.sum(bend * bend, axis=-1)
+    inv = rot.conjugate(body.world[:, foot])
+    # each frame's knee hinge weighted by the squared sine of the bend, and the hips' line (a straight
+    # knee's natural hinge, along the bent knee's to cos 14 degrees on average on Xia clips) by MIN_HINGE
+    hinge = bend * np.sqrt(w)[:, None] + MIN_HINGE * body.hips_line
+    axis = _unit(np.sum(rot.rotate(inv, hinge), axis=0))
+    up = np.sum(rot.rotate(inv, -shin), axis=0)
+    up = _unit(up - np.dot(up, axis) * axis)
+    across = np.cross(axis, up)
+    for sign in (1.0, -1.0):
+        d = np.cos(FOOT_ANGLE) * up + sign * np.sin(FOOT_ANGLE) * across
+        toe = rot.rotate(body.world[:, foot], np.broadcast_to(d, shin.shape))
+        if np.sum(np.cross(toe, shin) * hinge) > 0:  # the ankle's hinge along the knee's
+            return toe
+    return toe
 
 
 def world_frames(pos: np.ndarray, roles: Roles, world: np.ndarray | None = None) -> dict[int, np.ndarray]:
