@@ -121,10 +121,11 @@ def main(debug: bool) -> None:
               "default: the folder's MANIFEST.tsv, else '{style}_{content}_...'.")
 @click.option("--split-column", default=None, help="Manifest column with train/test (default: split or aberman_split).")
 @click.option("--test-fraction", default=0.1, show_default=True, help="Test share when no split column exists.")
-@click.option("--reading", type=click.Choice(["rest", "motion", "frames"]), default="rest", show_default=True,
-              help="How files are read onto the skeleton: by their rest pose, or from joint positions "
-                   "(motion frames, the same on any rig: one per clip, or on every frame; measured to "
-                   "cost style, see docs/tried.md).")
+@click.option("--reading", type=click.Choice(["rest", "motion", "frames"]), default="frames", show_default=True,
+              help="How files are read onto the skeleton: from joint positions on every frame (the "
+                   "default checkpoint's reading: the trained checkpoint reads every rig alike), by motion "
+                   "frames averaged over each clip, or by their rest pose (the Xia skeleton's own rotations; "
+                   "see docs/training.md).")
 @click.option("--force", is_flag=True, help="Overwrite an existing output file.")
 @click.option("--json", "as_json", is_flag=True, help="Machine-readable summary on stdout.")
 @friendly

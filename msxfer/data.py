@@ -230,7 +230,7 @@ def pad_reflect(motion: Motion, length: int) -> Motion:
 def preprocess(data_dirs: list[Path], fps: float = 30.0, window: int = 32, stride: int = 8,
                holdout_styles: tuple[str, ...] = (), pattern: str | None = None,
                split_column: str | None = None, test_fraction: float = 0.1, seed: int = 0,
-               progress: bool = True, holdout_contents: tuple[str, ...] = (), reading: str = "rest") -> ClipDataset:
+               progress: bool = True, holdout_contents: tuple[str, ...] = (), reading: str = "frames") -> ClipDataset:
     """Turn labelled BVH folders into a ``ClipDataset`` (normaliser fitted on the training split).
 
     ``holdout_styles`` / ``holdout_contents``: training files of these styles or actions are kept

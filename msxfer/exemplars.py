@@ -151,13 +151,22 @@ def _latent_match(match: np.ndarray, t_c: int, n_c: int, t_e: int, n_e: int) -> 
     return np.interp(u, np.arange(n_c + 1), ends) * (t_e / n_e)
 
 
+CHANNELS = 32  # latent channels ``local_adain`` takes at a time: each is its own, and a long take needs no copies
+
+
 def local_adain(z_c: np.ndarray, mean_t: np.ndarray, std_t: np.ndarray, strength: float,
-                sigma: float = SIGMA) -> np.ndarray:
+                sigma: float = SIGMA, out: np.ndarray | None = None) -> np.ndarray:
     """``z_c (C', T)`` moved from its own moving statistics to the per-frame target, blended by
-    ``strength`` (0: ``z_c`` exactly)."""
-    mean_c, std_c = moving_stats(z_c, sigma)
-    styled = std_t * (z_c - mean_c) / std_c + mean_t
-    return strength * styled + (1.0 - strength) * z_c
+    ``strength`` (0: ``z_c`` exactly), ``CHANNELS`` channels at a time (the same bits as all at once);
+    into ``out`` when given (it may be ``mean_t`` or ``std_t``, read channel by channel first)."""
+    if out is None:
+        out = np.empty(z_c.shape, dtype=np.result_type(z_c, mean_t, std_t))
+    for c in range(0, z_c.shape[0], CHANNELS):
+        cs = slice(c, c + CHANNELS)
+        mean_c, std_c = moving_stats(z_c[cs], sigma)
+        styled = std_t[cs] * (z_c[cs] - mean_c) / std_c + mean_t[cs]
+        out[cs] = strength * styled + (1.0 - strength) * z_c[cs]
+    return out
 
 
 def stretches(t: int, segment: int) -> list[tuple[int, int]]:
@@ -234,4 +243,4 @@ def restyle(z_c: np.ndarray, poses_c: np.ndarray, fps: float, bank: ExemplarBank
         mean_t[:, a:b] += w * m
         log_std_t[:, a:b] += w * np.log(s)
     np.exp(log_std_t, out=log_std_t)
-    return local_adain(z_c, mean_t, log_std_t, strength, sigma)
+    return local_adain(z_c, mean_t, log_std_t, strength, sigma, out=mean_t)

@@ -82,9 +82,8 @@ class Motion:
 
     def copy(self, **changes) -> "Motion":
         """A copy with some fields replaced (arrays are copied unless replaced)."""
-        base = dict(rotations=self.rotations.copy(), translations=self.translations.copy())
-        base.update(changes)
-        return replace(self, **base)
+        base = {k: getattr(self, k).copy() for k in ("rotations", "translations") if k not in changes}
+        return replace(self, **base, **changes)
 
 
 class JointTracks:

@@ -21,7 +21,7 @@ that never move in the training data are held at their training values inside th
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
@@ -486,6 +486,8 @@ def _finish_on_checkpoint(item: Prepared, delta: np.ndarray, ck: Checkpoint) -> 
                                        np.arange(a, b) * content.frame_time, parents, ck.tj)
     if not np.all(np.isfinite(rotations)):
         raise TransferError(f"{name}: the model produced non-finite rotations; nothing was written")
+    if item.rig is not None:  # a step on the way back to the file (``Rig.back`` reads its rotations alone)
+        return replace(content, rotations=rotations)
     return content.copy(rotations=rotations)
 
 

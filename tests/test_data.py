@@ -235,19 +235,21 @@ def test_windows_end_flush_with_the_clip():
 
 def test_reading_by_motion_frames_is_stored_and_read_back(xia_dir, tmp_path):
     """``preprocess(reading="motion")``: the training clips' motion frames go into the dataset (and its
-    fingerprint), every chain joint has one, and a checkpoint keeps them through saving; the default
-    reading stores none."""
+    fingerprint), every chain joint has one, and a checkpoint keeps them through saving; the rest
+    pose's reading stores none, and the default is the per-frame reading."""
     import shutil
 
     from msxfer.rig import find_roles
-    from msxfer.rig.motion_frames import frames_from_payload
+    from msxfer.rig.motion_frames import PerFrame, frames_from_payload
 
     for style in ("old", "proud", "angry", "neutral"):
         for f in sorted(xia_dir.glob(f"{style}_0[12]_00[01].bvh")):
             shutil.copy(f, tmp_path / f.name)
     motion = preprocess([tmp_path], test_fraction=0.25, progress=False, reading="motion")
-    rest = preprocess([tmp_path], test_fraction=0.25, progress=False)
+    rest = preprocess([tmp_path], test_fraction=0.25, progress=False, reading="rest")
     assert rest.meta["motion_frames"] is None
+    default = preprocess([tmp_path], test_fraction=0.25, progress=False)
+    assert isinstance(frames_from_payload(default.meta["motion_frames"]), PerFrame)
     frames = frames_from_payload(motion.meta["motion_frames"])
     roles = find_roles(motion.skeleton)
     assert set(frames) == roles.mapped()

@@ -393,3 +393,28 @@ def test_the_per_frame_reading_reads_a_leg_without_toes_as_with_them(ck_per_fram
         feet = [b.rig.roles.joints[f"{s}_foot"] for s in ("left", "right")]
         assert all(f in b.rig.per_frame for f in feet), name
     assert np.mean(gaps) < 0.15, gaps
+
+
+def test_the_per_frame_reading_of_a_long_take_in_blocks_is_the_whole_ones(ck_per_frame, xia_dir, monkeypatch):
+    """A take longer than ``motion_frames.WHOLE`` frames is read and mapped back a block of frames at a
+    time (memory: a 10-minute take), with the clip's constants and ``_Shape`` from the same frames:
+    it is styled as when read whole, to rounding."""
+    import msxfer.rig.mapping as mapping
+    import msxfer.rig.motion_frames as motion_frames
+
+    for name in ("old_13_000.bvh", "proud_01_000.bvh"):
+        clip = read_bvh(xia_dir / name)
+        for toeless in (False, True):
+            c = clip
+            if toeless:
+                from msxfer.rig.random_rig import NATIVE
+
+                c = parse_bvh(format_bvh(random_rig(clip, 0, fix=NATIVE | dict(remove=["toes"]))[0]), name)
+            style = msxfer.style_from_bank("old", ck_per_frame)
+            whole = msxfer.transfer(c, style, ck_per_frame)
+            with monkeypatch.context() as m:
+                m.setattr(motion_frames, "WHOLE", 40)
+                m.setattr(mapping, "SPAN", 48)
+                blocks = msxfer.transfer(c, style, ck_per_frame)
+            assert c.n_frames > 2 * 48
+            np.testing.assert_allclose(np.abs(np.sum(blocks.rotations * whole.rotations, axis=-1)), 1.0, atol=1e-12)

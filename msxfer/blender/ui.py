@@ -61,9 +61,6 @@ def _search_styles(settings, context, edit_text):
     return [s for s in _STYLES[key] if edit_text.lower() in s.lower()]
 
 
-# An armature's rest pose and bone orientations are its importer's (FBX and glTF give others than BVH), so the
-# add-on styles with the checkpoint that reads joint positions: the same action comes out the same by any route
-DEFAULT_CHECKPOINT = "xia-any-rig"
 
 
 class MSXFER_PG_settings(bpy.types.PropertyGroup):
@@ -79,10 +76,10 @@ class MSXFER_PG_settings(bpy.types.PropertyGroup):
                             description="0 = the action unchanged, 1 = full style")
     foot_lock: BoolProperty(name="Foot lock", default=True,
                             description="Hold the feet while the action's feet are planted, so no sliding is added")
-    checkpoint: StringProperty(name="Checkpoint", subtype="FILE_PATH", default=DEFAULT_CHECKPOINT,
-                               description="A checkpoint file or shipped name. xia-any-rig reads the motion from joint "
-                                           "positions, whatever the rest pose and bone orientations; empty: msxfer's "
-                                           "default (xia)")
+    checkpoint: StringProperty(name="Checkpoint", subtype="FILE_PATH", default="",
+                               description="A checkpoint file or shipped name; empty: msxfer's default (xia-any-rig), "
+                                           "which reads the motion from joint positions, whatever the rest pose and "
+                                           "bone orientations")
 
     def style(self) -> str:
         return self.style_name.strip() if self.style_source == "NAMED" else _path(self.style_clip)
@@ -103,8 +100,8 @@ class MSXFER_OT_style_action(bpy.types.Operator):
     style: StringProperty(name="Style", description="A named style of the checkpoint, or the path of a .bvh clip")
     strength: FloatProperty(name="Strength", default=1.0, min=0.0, soft_max=1.5)
     foot_lock: BoolProperty(name="Foot lock", default=True)
-    checkpoint: StringProperty(name="Checkpoint", default=DEFAULT_CHECKPOINT,
-                               description="A checkpoint file or shipped name; empty: msxfer's default (xia)")
+    checkpoint: StringProperty(name="Checkpoint", default="",
+                               description="A checkpoint file or shipped name; empty: msxfer's default (xia-any-rig)")
 
     @classmethod
     def poll(cls, context):

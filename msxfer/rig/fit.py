@@ -214,8 +214,7 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
         axes = replace(axes, height=bone_height(roles, axes.leg))
         if isinstance(ck_frames, PerFrame):  # the ends keep their own turn, read by the clip's frame
             ends = {j for chain in _ENDS for j in roles.chains[chain]}
-            own = _read_on_their_own(roles, whole[1])
-            per_frame = {j: frames_f[j] for j in read if j not in ends and j in own}
+            per_frame = {j: frames_f[j] for j in read if j not in ends and j in whole[2].own}
     _end_frames(roles, ck_roles, g_ref, frames_f, frames_c, keep=per_frame or {})
     if per_frame is not None:  # a joint given the rest pose's frame (a foot with no toe) keeps its own rotation
         per_frame = {j: f for j, f in per_frame.items() if frames_f[j] is f}
@@ -232,13 +231,6 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
         local = forearm_locals(rig, q)
     untwist_forearms(rig, local)
     return rig
-
-
-def _read_on_their_own(roles: Roles, phi: dict[int, np.ndarray]) -> set[int]:
-    """The joints of the per-frame reading ``phi`` (joint -> world frames) that have a frame of their
-    own; the others (an end, an arm without a hand) take the frame of the joint before them."""
-    parents = roles.skeleton.parents
-    return {j for j, f in phi.items() if phi.get(int(parents[j])) is not f}
 
 
 def _unread_by_the_training_mean(rig: Rig, motion: Motion, ck_frames: PerFrame) -> None:

@@ -20,7 +20,7 @@ import numpy as np
 
 from .. import planar as pq
 from .. import rotations as rot
-from ..motion import Motion, Skeleton, forward_kinematics
+from ..motion import Motion, Skeleton, chain_kinematics, forward_kinematics
 from .axes import Axes
 from .chains import _along, _base, _chain_sources, chain_arcs, chain_picks
 from .roles import CHAINS, SIDES, Roles
@@ -29,7 +29,16 @@ from .world import _ancestry, _below, _locals, _positions, _read_only, world_by_
 
 _IDENT = np.array([1.0, 0.0, 0.0, 0.0])
 SPAN = 1024  # frames mapped at a time, so that a span's arrays stay in the cache (all per frame: the same bits)
+# frames up to which ``onto`` keeps what ``back`` reads of the same clip again (the file's world rotations, the
+# per-frame reading); a longer take has them computed again, so that they do not stay in memory while it is styled
+KEEP = 4096
 _PLANS: dict = {}  # ``Rig._onto_plan`` per pair of skeletons, untwist and rest frames
+
+
+def _with(motion: Motion, rotations: np.ndarray) -> Motion:
+    """``motion`` with other local rotations, sharing its translations (which the mapping never
+    changes): a 10-minute take's are not copied for each step."""
+    return replace(motion, rotations=rotations)
 
 
 def _spans(t: int) -> list[slice]:
@@ -70,7 +79,7 @@ class Rig:
     _key: tuple | None = field(default=None, repr=False, compare=False)
     _pick: dict | None = field(default=None, repr=False, compare=False)
     _reading: tuple | None = field(default=None, repr=False, compare=False)  # (motion, reads(motion), its world), until ``back``
-    _whole: tuple | None = field(default=None, repr=False, compare=False)  # (motion, world, frames) the fit read
+    _whole: tuple | None = field(default=None, repr=False, compare=False)  # (motion, world, frames, shape) the fit read
 
     @property
     def skeleton(self) -> Skeleton:
@@ -87,27 +96,40 @@ class Rig:
         the world rotation ``Phi(t) Ff^-1``, ``Phi(t)`` its motion frame on each frame from joint
         positions alone (``motion_frames.world_frames``), so that ``onto`` gives the checkpoint
         joint ``u Phi(t) Fc^-1`` whatever the file's joint axes, rest pose and twist; the other
-        joints keep their local rotations. Translations are kept."""
+        joints keep their local rotations. Translations are kept. A clip the fit read whole reuses
+        that reading; a longer one is read ``SPAN`` frames at a time, with the clip's ``_Shape``."""
         if self.per_frame is None:
             return motion
-        from .motion_frames import world_frames
+        from .motion_frames import clip_shape, world_frames
 
         if self._reading is not None and self._reading[0] is motion:  # ``onto`` read it, and ``back`` asks again
             return self._reading[1]
-        if self._whole is not None and self._whole[0] is motion:  # the fit read this clip on every frame
-            _, world, phi = self._whole
+        world, phi, shape = None, None, None
+        if self._whole is not None and self._whole[0] is motion:  # the fit read this clip
+            _, world, phi, shape = self._whole
             self._whole = None
-        else:
-            world, pos = forward_kinematics(motion)
-            phi = world_frames(pos, self.roles, world)
-        new = world.copy()
         joints = sorted(self.per_frame)
+        constants = rot.conjugate(np.stack([self.per_frame[j] for j in joints])) if joints else None
+        if phi is None:  # read a block of frames at a time: what each frame reads is its own
+            shape = clip_shape(motion, self.roles) if shape is None else shape
+            rotations = np.empty_like(motion.rotations)
+            for span in _spans(motion.n_frames):
+                part = motion.copy(rotations=motion.rotations[span], translations=motion.translations[span])
+                w, pos = forward_kinematics(part)
+                rotations[span] = self._read_frames(part, w, world_frames(pos, self.roles, w, shape), joints, constants)
+            read = _with(motion, rotations)
+        else:
+            read = _with(motion, self._read_frames(motion, world, phi, joints, constants))
+        self._reading = (motion, read, world) if motion.n_frames <= KEEP else None
+        return read
+
+    def _read_frames(self, motion: Motion, world: np.ndarray, phi: dict, joints: list[int], constants) -> np.ndarray:
+        """``reads``'s local rotations of ``motion`` from its world rotations and per-frame reading."""
+        new = world.copy()
         if joints:
             frames = rot.from_matrix(np.stack([phi[j] for j in joints], axis=1))  # (T, n, 4), one conversion
-            new[:, joints] = rot.multiply(frames, rot.conjugate(np.stack([self.per_frame[j] for j in joints])))
-        read = motion.copy(rotations=_rotations_of(self.skeleton, new, joints, motion.rotations))
-        self._reading = (motion, read, world)
-        return read
+            new[:, joints] = rot.multiply(frames, constants)
+        return _rotations_of(self.skeleton, new, joints, motion.rotations)
 
     def onto(self, motion: Motion) -> Motion:
         """``motion`` (on the file's skeleton) on the checkpoint's skeleton, ``SPAN`` frames at a time.
@@ -121,7 +143,7 @@ class Rig:
         hips = self.roles.joints["hips"]
         ck_sk = self.ck_skeleton
         direct, files, turns, chains, write = self._onto_plan()
-        world = self._file_world(motion.rotations, joints=self._read(self._pairs(chains)))
+        world = self._file_world(motion.rotations, keep=motion.n_frames <= KEEP, joints=self._read(self._pairs(chains)))
         rotations = np.empty((motion.n_frames, ck_sk.n_joints, 4))
         roles = np.zeros(ck_sk.n_joints, dtype=bool)  # the joints both skeletons have (the others filled)
         roles[np.concatenate([direct, write])] = True
@@ -318,21 +340,29 @@ class Rig:
         """``content`` with the change from ``ck_in`` (``onto(content)``) to ``ck_out`` (both on the
         checkpoint's skeleton, frame by frame) applied to its own joints. With ``per_frame``, the
         change is that given to ``reads(content)`` (``_back``), as a world change per chain joint
-        applied to the file's own world rotation: the file keeps its own axes and twist."""
-        if self.per_frame is None:
-            return self._back(content, ck_in, ck_out)
+        applied to the file's own world rotation: the file keeps its own axes and twist. The result
+        has arrays of its own."""
+        out = self._back(content, ck_in, ck_out) if self.per_frame is None else self._back_read(content, ck_in, ck_out)
+        return replace(out, translations=content.translations.copy())
+
+    def _back_read(self, content: Motion, ck_in: Motion, ck_out: Motion) -> Motion:
+        """``back`` with ``per_frame``."""
         read = self.reads(content)
         known = self._reading if self._reading is not None and self._reading[0] is content else None
         self._reading = None  # ``back`` is its last reader
         out = self._back(read, ck_in, ck_out)
         chain_f = sorted({f for chain, _ in self._pairs() for f in self.roles.chains[chain]})
-        w_read, w_out = (forward_kinematics(m, chain_f)[0] for m in (read, out))  # the chain joints' only
-        w_file = known[2] if known is not None else forward_kinematics(content)[0]  # as ``reads`` had it
-        new = w_file.copy()
-        change = rot.multiply(w_out[:, chain_f], rot.conjugate(w_read[:, chain_f]))
-        new[:, chain_f] = rot.multiply(change, w_file[:, chain_f])
-        rotations = _rotations_of(self.skeleton, new, chain_f, content.rotations)
-        return self._with_heading_of(content, content.copy(rotations=rotations))
+        rotations = out.rotations  # written over a block at a time, once that block is read: less memory
+        world = known[2] if known is not None else None
+        for span in _spans(content.n_frames):  # a block of frames at a time: the same bits, less memory
+            part = lambda m: m.copy(rotations=m.rotations[span], translations=m.translations[span])  # noqa: E731
+            w_read, w_out = (chain_kinematics(part(m), chain_f)[0] for m in (read, out))  # the chain joints' only
+            w_file = world[span] if world is not None else forward_kinematics(part(content))[0]  # as ``reads`` had it
+            new = w_file.copy()
+            change = rot.multiply(w_out[:, chain_f], rot.conjugate(w_read[:, chain_f]))
+            new[:, chain_f] = rot.multiply(change, w_file[:, chain_f])
+            rotations[span] = _rotations_of(self.skeleton, new, chain_f, content.rotations[span])
+        return self._with_heading_of(content, _with(content, rotations), in_place=True)
 
     def _back(self, content: Motion, ck_in: Motion, ck_out: Motion) -> Motion:
         """``back`` of the file's own rotations.
@@ -388,21 +418,21 @@ class Rig:
                 moved = pq.multiply(np.stack([rest[f] for f in rest_f], axis=1), pq.pick(world[..., span], rest_f))
                 new.update({f: moved[:, k] for k, f in enumerate(rest_f)})
             self._changed_locals(new, world[..., span], out[span], others)
-        return self._with_heading_of(content, content.copy(rotations=out))
+        return self._with_heading_of(content, _with(content, out), in_place=True)
 
-    def _with_heading_of(self, content: Motion, out: Motion) -> Motion:
+    def _with_heading_of(self, content: Motion, out: Motion, in_place: bool = False) -> Motion:
         """``out`` with its heading (``facing``: its hips read as the checkpoint reads its own) set to
         ``content``'s, exactly: the change of the hips, applied to the file's own hips, turns that
         heading by a little (1e-3 radians) where the file's axes are not the checkpoint's."""
         hips = self.roles.joints["hips"]
         turn = rot.multiply(self.facing(content), rot.conjugate(self.facing(out)))
         parent = int(self.skeleton.parents[hips])
-        q = out.rotations.copy()
+        q = out.rotations if in_place else out.rotations.copy()
         if parent >= 0:  # the joints above the hips keep their rotations: their world is the content's
-            w_p = forward_kinematics(content, [parent])[0][:, parent]
+            w_p = chain_kinematics(content, [parent])[0][:, parent]
             turn = rot.multiply(rot.multiply(rot.conjugate(w_p), turn), w_p)
         q[:, hips] = rot.normalize(rot.multiply(turn, q[:, hips]))
-        return out.copy(rotations=q)
+        return out if in_place else out.copy(rotations=q)
 
     def paired(self) -> dict[int, int]:
         """File chain joint -> checkpoint joint, for the joints mapped one to one both ways: ``onto``
@@ -456,7 +486,7 @@ class Rig:
         as the checkpoint reads its own hips (so ``back`` keeps it exactly, as the model keeps the
         checkpoint's)."""
         hips = self.roles.joints["hips"]
-        g = forward_kinematics(motion, [hips])[0][:, hips]
+        g = chain_kinematics(motion, [hips])[0][:, hips]
         m = rot.multiply(rot.multiply(self.frames_f[hips], rot.conjugate(self.frames_c[self.ck_roles.joints["hips"]])),
                          self.u)
         q = rot.multiply(g, m)

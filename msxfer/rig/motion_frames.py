@@ -89,17 +89,51 @@ def _weighted_frames(primary: np.ndarray, secondary: np.ndarray) -> tuple[np.nda
 PELVIS_SPINE = 0.1
 
 
-class _Body:
-    """Per-frame directions of one clip: joint positions ``pos (T, J, 3)`` and the body's lines."""
+class _Shape:
+    """What the per-frame reading takes from a clip as a whole, read on some of its frames (joint
+    positions ``pos (N, J, 3)`` and world rotations ``world (N, J, 4)``, None without them): which
+    joints stand apart from each other, and the direction of each toe a foot lacks, in the foot's
+    coordinates (``_virtual_toe``). Read on the frames the clip's constants are averaged over, so a
+    clip read whole and one read a block of frames at a time read alike."""
 
     def __init__(self, roles: Roles, pos: np.ndarray, world: np.ndarray | None = None):
+        self.roles, self.pos, self.world = roles, pos, world
+        self.tiny = 1e-6 * (float(np.ptp(pos.reshape(-1, 3), axis=0).max()) if pos.size else 1.0)
+        self.after = limb_order(roles)
+        self._next: dict[int, int | None] = {}
+        self._apart: dict[tuple[int, int], bool] = {}
+        self._toes: dict[int, np.ndarray | None] = {}
+        self.own: set[int] = set()  # the joints read by a frame of their own, not the one before them (``per_frame_clip``)
+
+    def apart(self, a: int, b: int) -> bool:
+        """Whether joints ``a`` and ``b`` are ever apart (kept: asked for most joints several times)."""
+        if (a, b) not in self._apart:
+            self._apart[a, b] = bool(np.any(np.linalg.norm(self.pos[:, a] - self.pos[:, b], axis=-1) > self.tiny))
+        return self._apart[a, b]
+
+    def next_along(self, j: int) -> int | None:
+        """The first joint after ``j`` along its limb that is not at its place, or None."""
+        if j not in self._next:
+            self._next[j] = next((k for k in self.after[j] if self.apart(k, j)), None)
+        return self._next[j]
+
+    def toe(self, foot: int) -> np.ndarray | None:
+        """``(3,)``: the direction of the toe a foot lacks, in the foot's coordinates, or None."""
+        if foot not in self._toes:
+            self._toes[foot] = None if self.world is None else _virtual_toe(self.roles, _Body(self.roles, self.pos, self.world, self), foot)
+        return self._toes[foot]
+
+
+class _Body:
+    """Per-frame directions of one clip (or a block of its frames): joint positions ``pos (T, J, 3)``
+    and the body's lines; ``shape`` the clip's (``_Shape``), by default read on these frames."""
+
+    def __init__(self, roles: Roles, pos: np.ndarray, world: np.ndarray | None = None, shape: _Shape | None = None):
         j = roles.joints
         self.pos = pos
         self.world = world  # world rotations (T, J, 4), for the toes of feet without them (``toe_of``)
-        self._toes: dict[int, np.ndarray | None] = {}
-        self._next: dict[int, int | None] = {}
-        self.tiny = 1e-6 * (float(np.ptp(pos.reshape(-1, 3), axis=0).max()) if pos.size else 1.0)
-        self.after = limb_order(roles)
+        self.shape = _Shape(roles, pos, world) if shape is None else shape
+        self.tiny = self.shape.tiny
         self.hips_line = _unit(pos[:, j["left_upper_leg"]] - pos[:, j["right_upper_leg"]])
         arms = all(f"{s}_upper_arm" in j for s in SIDES)  # else the hips' line stands in for the shoulders'
         self.shoulders = _unit(pos[:, j["left_upper_arm"]] - pos[:, j["right_upper_arm"]]) if arms else self.hips_line
@@ -115,18 +149,15 @@ class _Body:
         self.chest_up = self.toward_next(j["chest"])  # fixed in the chest
 
     def next_along(self, j: int) -> int | None:
-        """The first joint after ``j`` along its limb that is not at its place, or None (asked for
-        most joints several times, so kept)."""
-        if j not in self._next:
-            self._next[j] = next((k for k in self.after[j]
-                                  if np.any(np.linalg.norm(self.pos[:, k] - self.pos[:, j], axis=-1) > self.tiny)), None)
-        return self._next[j]
+        """The first joint after ``j`` along its limb that is not at its place in the clip, or None."""
+        return self.shape.next_along(j)
 
     def toe_of(self, roles: Roles, foot: int) -> np.ndarray | None:
         """Unit directions ``(T, 3)`` toward the toe of a foot without one (``_virtual_toe``), or None."""
-        if foot not in self._toes:
-            self._toes[foot] = _virtual_toe(roles, self, foot)
-        return self._toes[foot]
+        d = self.shape.toe(foot)
+        if d is None or self.world is None:
+            return None
+        return rot.rotate(self.world[:, foot], np.broadcast_to(d, (len(self.pos), 3)))
 
     def own_bone(self, j: int, parents: np.ndarray) -> np.ndarray:
         """Unit directions ``(T, 3)`` of torso joint ``j``'s own bone for the per-frame reading: to
@@ -137,7 +168,7 @@ class _Body:
         nxt, p = self.next_along(j), int(parents[j])
         if nxt is not None and int(parents[nxt]) == j:
             return self.toward(j, nxt)
-        if p >= 0 and np.any(np.linalg.norm(self.pos[:, j] - self.pos[:, p], axis=-1) > self.tiny):
+        if p >= 0 and self.shape.apart(j, p):
             return self.toward(p, j)
         return self.toward_next(j)
 
@@ -256,15 +287,15 @@ FOOT_ANGLE = np.radians(102.0)  # a foot's mean angle to the line up its shin (t
 
 
 def _virtual_toe(roles: Roles, body: _Body, foot: int) -> np.ndarray | None:
-    """For a foot with no toe after it, the direction ``(T, 3)`` its toe would lie in, where no
-    position shows it: a direction fixed in the foot, turned by the foot's own world rotation on
-    every frame. In the foot's coordinates it is square to the ankle's hinge, taken as the clip's
-    knee hinge (averaged over the frames weighted by how much the knee bends: a knee and an ankle
-    bend about nearly one axis, 1 - cos 10 degrees apart on average on Xia clips), and at
-    ``FOOT_ANGLE`` to the clip's mean line up the shin, toward the side where the ankle bends as
-    the knee does; a clip whose knee hardly bends takes the hips' line for the hinge. ``W`` turns with
-    the file's axes and the direction against it, so the reading is the same on any rig; the clip's
-    own mean ankle angle is not kept. None without world rotations."""
+    """For a foot with no toe after it, the direction ``(3,)`` in the foot's coordinates in which
+    its toe would lie, where no position shows it; the foot's own world rotation turns it on every
+    frame (``_Body.toe_of``). It is square to the ankle's hinge, taken as the clip's knee hinge in the
+    foot's coordinates (averaged over the frames weighted by how much the knee bends: a knee and an
+    ankle bend about nearly one axis, 1 - cos 10 degrees apart on average on Xia clips), and at
+    ``FOOT_ANGLE`` to the clip's mean line up the shin, toward the side where the ankle bends as the
+    knee does; a clip whose knee hardly bends takes the hips' line for the hinge. ``W`` turns with the
+    file's axes and the direction against it, so the reading is the same on any rig; the clip's own
+    mean ankle angle is not kept. None without world rotations."""
     if body.world is None:
         return None
     side = next(s for s in SIDES if roles.joints.get(f"{s}_foot") == foot)
@@ -275,25 +306,32 @@ def _virtual_toe(roles: Roles, body: _Body, foot: int) -> np.ndarray | None:
     inv = rot.conjugate(body.world[:, foot])
     # each frame's knee hinge weighted by the squared sine of the bend, and the hips' line (a straight
     # knee's natural hinge, along the bent knee's to cos 14 degrees on average on Xia clips) by MIN_HINGE
-    hinge = bend * np.sqrt(w)[:, None] + MIN_HINGE * body.hips_line
-    axis = _unit(np.sum(rot.rotate(inv, hinge), axis=0))
+    hinge = rot.rotate(inv, bend * np.sqrt(w)[:, None] + MIN_HINGE * body.hips_line)  # in the foot's coordinates
+    axis = _unit(np.sum(hinge, axis=0))
     up = np.sum(rot.rotate(inv, -shin), axis=0)
     up = _unit(up - np.dot(up, axis) * axis)
     across = np.cross(axis, up)
+    shin_f = rot.rotate(inv, shin)
     for sign in (1.0, -1.0):
         d = np.cos(FOOT_ANGLE) * up + sign * np.sin(FOOT_ANGLE) * across
-        toe = rot.rotate(body.world[:, foot], np.broadcast_to(d, shin.shape))
-        if np.sum(np.cross(toe, shin) * hinge) > 0:  # the ankle's hinge along the knee's
-            return toe
-    return toe
+        if np.sum(np.cross(np.broadcast_to(d, shin_f.shape), shin_f) * hinge) > 0:  # the ankle's hinge along the knee's
+            return d
+    return d
 
 
-def world_frames(pos: np.ndarray, roles: Roles, world: np.ndarray | None = None) -> dict[int, np.ndarray]:
+def world_frames(pos: np.ndarray, roles: Roles, world: np.ndarray | None = None,
+                 shape: _Shape | None = None) -> dict[int, np.ndarray]:
     """The per-frame reading: per chain joint its motion frame in world coordinates on every frame,
     rotation matrices ``(T, 3, 3)``, from joint positions ``pos (T, J, 3)`` alone (``_directions``
     with ``per_frame``); an end joint (head, hands, toes) takes the frame of the joint before it,
-    since no position shows its own turn."""
-    return {j: phi for j, (phi, _) in _per_frame(roles, _Body(roles, pos, world)).items()}
+    since no position shows its own turn. A foot without a toe also reads its own world rotation
+    (``world (T, J, 4)``). ``shape``: the clip's (``clip_shape``) when these are some of its frames."""
+    return {j: phi for j, (phi, _) in _per_frame(roles, _Body(roles, pos, world, shape)).items()}
+
+
+def clip_shape(motion: Motion, roles: Roles) -> _Shape:
+    """The ``_Shape`` of ``motion``, read on the frames its constants are averaged over."""
+    return _Shape(roles, *reversed(sampled_kinematics(motion, MAX_FRAMES)))
 
 
 def _per_frame(roles: Roles, body: _Body) -> dict[int, tuple[np.ndarray, np.ndarray]]:
@@ -328,23 +366,40 @@ def clip_frames(motion: Motion, roles: Roles, per_frame: bool = False) -> tuple[
     return frames_of(*sampled_kinematics(motion, MAX_FRAMES), roles, per_frame)
 
 
+WHOLE = 4096  # frames up to which a clip's per-frame reading is kept whole for ``Rig.reads`` (``mapping.KEEP``)
+
+
 def per_frame_clip(motion: Motion, roles: Roles) -> tuple[dict[int, np.ndarray], np.ndarray, tuple]:
     """``clip_frames(motion, roles, per_frame=True)``, and what the per-frame reading of the whole clip
-    needs (``Rig.reads``): ``(world rotations (T, J, 4), joint -> world frames (T, 3, 3))`` of every
-    frame. The reading is computed once, on every frame, and the clip's constants are averaged over
-    the frames ``clip_frames`` reads (``MAX_FRAMES``, spread evenly), as the training clips' were."""
+    needs (``Rig.reads``): ``(world rotations (T, J, 4), joint -> world frames (T, 3, 3), the clip's
+    _Shape)``. The clip's constants are averaged over the frames ``clip_frames`` reads (``MAX_FRAMES``,
+    spread evenly), as the training clips' were. A clip of up to ``WHOLE`` frames is read on every
+    frame once, here; a longer one only on those frames (the first two entries None), and
+    ``Rig.reads`` reads it a block of frames at a time, which reads each frame alike."""
     from ..motion import forward_kinematics
 
-    world, pos = forward_kinematics(motion)
     frames = sampled_frames(motion.n_frames, MAX_FRAMES)
-    readings = _per_frame(roles, _Body(roles, pos, world))
-    wm = rot.to_matrix(world[frames])
+    whole = motion.n_frames <= WHOLE
+    if whole:
+        world, pos = forward_kinematics(motion)
+        shape = _Shape(roles, pos[frames], world[frames])
+        readings = _per_frame(roles, _Body(roles, pos, world, shape))
+        wm = rot.to_matrix(world[frames])
+        picked = {j: (phi[frames], w[frames]) for j, (phi, w) in readings.items()}
+    else:
+        world, pos = sampled_kinematics(motion, MAX_FRAMES)
+        shape = _Shape(roles, pos, world)
+        readings = picked = _per_frame(roles, _Body(roles, pos, world, shape))
+        wm = rot.to_matrix(world)
+    parents = roles.skeleton.parents
+    shape.own = {j for j, r in readings.items() if readings.get(int(parents[j])) is not r}
     sums = {}
-    for j, (phi, w) in readings.items():
-        m = _weighted_sum(wm[:, j], phi[frames], w[frames])
-        sums[j] = (np.stack([m, m]), np.array([w[frames].sum()] * 2))
+    for j, (phi, w) in picked.items():
+        m = _weighted_sum(wm[:, j], phi, w)
+        sums[j] = (np.stack([m, m]), np.array([w.sum()] * 2))
     mine = _polar_each({j: ms for j, (ms, _) in sums.items()})
-    return mine, _told(sums, roles, len(frames)), (world, {j: phi for j, (phi, _) in readings.items()})
+    phis = {j: phi for j, (phi, _) in readings.items()} if whole else None
+    return mine, _told(sums, roles, len(frames)), (world if whole else None, phis, shape)
 
 
 def frames_of(world: np.ndarray, pos: np.ndarray, roles: Roles, per_frame: bool = False

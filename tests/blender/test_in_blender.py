@@ -316,7 +316,7 @@ def test_the_panel_and_its_settings(scene, bpy, addon):
     assert (panel.bl_space_type, panel.bl_region_type, panel.bl_category) == ("VIEW_3D", "UI", "msxfer")
     settings = scene.msxfer
     assert (settings.strength, settings.foot_lock, settings.checkpoint, settings.style_source) == (
-        1.0, True, "xia-any-rig", "NAMED")
+        1.0, True, "", "NAMED")
     assert ("label", "Select an armature") in _draw(bpy)
     obj = _import_bvh(bpy, EXAMPLES / "walk.bvh")
     settings.style_name, settings.strength = "old", 0.5
@@ -324,7 +324,7 @@ def test_the_panel_and_its_settings(scene, bpy, addon):
     assert ("label", "walk: frames 1-480") in log and ("prop", "style_name") in log
     assert ("operator", "msxfer.style_action") in log and ("operator", "msxfer.list_styles") in log
     props = dict(log)["properties"]
-    assert (props.style, props.strength, props.foot_lock, props.checkpoint) == ("old", 0.5, True, "xia-any-rig")
+    assert (props.style, props.strength, props.foot_lock, props.checkpoint) == ("old", 0.5, True, "")
     settings.style_source, settings.style_clip = "CLIP", str(EXAMPLES / "run.bvh")
     assert ("prop", "style_clip") in _draw(bpy) and dict(_draw(bpy))["properties"].style == str(EXAMPLES / "run.bvh")
     # the style name's suggestions: msxfer styles --json, looked up once
