@@ -164,8 +164,8 @@ def onto_checkpoint(motion: Motion, ck: Checkpoint, name: str = "content", joint
 
 # what a checkpoint that reads the rest pose says of a rig it holds joints on: the shipped checkpoint
 # that reads every file from its joint positions holds none for a rest pose or joint axes alone
-POSITIONS_HINT = ("a checkpoint that reads joint positions (--checkpoint xia-any-rig, or one trained on "
-                  "`msxfer preprocess --reading frames`) reads any rest pose and joint axes")
+POSITIONS_HINT = ("a checkpoint that reads joint positions (--checkpoint xia-any-rig, the default, or one "
+                  "trained on `msxfer preprocess`'s default --reading frames) reads any rest pose and joint axes")
 
 
 def _refuse_if_mostly_held(held: np.ndarray, ck: Checkpoint, name: str) -> None:
