@@ -89,6 +89,9 @@ def entry() -> None:
     os._exit(code)
 
 
+CHECKPOINT_HELP = ("A checkpoint file or shipped name. Default: xia-any-rig, which reads every rig alike from "
+                   "joint positions; xia reads files by their rest pose (the Xia skeleton's own).")
+
 @click.group(context_settings={"help_option_names": ["-h", "--help"]}, epilog=_examples(
     "msxfer transfer walk.bvh --style old -o old_walk.bvh    # start here",
     "msxfer styles                                           # the named styles",
@@ -252,7 +255,7 @@ def train(dataset, run_dir, preset, steps, batch, lr, seed, device, flow_steps, 
 @click.option("--style", "style_name", default=None, help="A named style of the checkpoint (see `msxfer styles`).")
 @click.option("-o", "--output", type=click.Path(path_type=Path), help="Output .bvh, or folder for a folder of contents.")
 @click.option("--strength", default=1.0, show_default=True, type=float, help="0 = content unchanged, 1 = full style.")
-@click.option("--checkpoint", default=None, type=click.Path(path_type=Path), help="Default: the shipped checkpoint.")
+@click.option("--checkpoint", default=None, type=click.Path(path_type=Path), help=CHECKPOINT_HELP)
 @click.option("--foot-lock/--no-foot-lock", default=True, show_default=True,
               help="Hold the feet to the content's while its feet are planted (leg IK), so no sliding is added.")
 @click.option("--jobs", default=1, show_default=True, type=click.IntRange(1, 256), help="Worker processes.")
@@ -398,7 +401,7 @@ def _print_styles(ck, as_json: bool) -> None:
 
 
 @main.command()
-@click.option("--checkpoint", default=None, type=click.Path(path_type=Path), help="Default: the shipped checkpoint.")
+@click.option("--checkpoint", default=None, type=click.Path(path_type=Path), help=CHECKPOINT_HELP)
 @click.option("--json", "as_json", is_flag=True)
 @friendly
 def styles(checkpoint, as_json):
@@ -410,7 +413,7 @@ def styles(checkpoint, as_json):
     "msxfer exemplars ../shared/data/xia --checkpoint xia -o xia-bank.pt",
     "msxfer transfer walk.bvh --style old --checkpoint xia-bank.pt -o walk_old.bvh"))
 @click.argument("data_dir", type=click.Path(exists=True, file_okay=False, path_type=Path))
-@click.option("--checkpoint", default=None, type=click.Path(path_type=Path), help="Default: the shipped checkpoint.")
+@click.option("--checkpoint", default=None, type=click.Path(path_type=Path), help=CHECKPOINT_HELP)
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
               help="Checkpoint to write: the given one with the exemplar bank.")
 @click.option("--pattern", default=None, help="File-name regex with (?P<style>...) and (?P<content>...); "
@@ -495,7 +498,7 @@ def preview(files, output, labels, fps, size, overlay, follow, names, every, max
     "msxfer skeleton --json takes/*.bvh > roles.json",
     "msxfer skeleton take.bvh --joint-map map.json     # map.json: {\"hips\": \"Pelvis\", ...}"))
 @click.argument("files", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False, path_type=Path))
-@click.option("--checkpoint", default=None, type=click.Path(path_type=Path), help="Default: the shipped checkpoint.")
+@click.option("--checkpoint", default=None, type=click.Path(path_type=Path), help=CHECKPOINT_HELP)
 @click.option("--joint-map", default=None, type=click.Path(exists=True, dir_okay=False, path_type=Path),
               help="JSON object role -> joint name, overriding the roles found.")
 @click.option("--json", "as_json", is_flag=True, help="Machine-readable report on stdout.")
@@ -520,7 +523,7 @@ def skeleton(files, checkpoint, joint_map, as_json):
 @click.argument("data_dir", type=click.Path(path_type=Path))
 @click.option("-o", "--output", "report_dir", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="Report folder (report.json, report.md, transfers.tsv, pngs).")
-@click.option("--checkpoint", default=None, type=click.Path(path_type=Path), help="Default: the shipped checkpoint.")
+@click.option("--checkpoint", default=None, type=click.Path(path_type=Path), help=CHECKPOINT_HELP)
 @click.option("--strengths", default="0.5,1,1.5", show_default=True, help="Comma-separated style strengths.")
 @click.option("--split", "split", type=click.Choice(["test", "validation"]), default="test", show_default=True,
               help="Which split to score: make every choice on validation, touch test once.")
