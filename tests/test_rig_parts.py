@@ -1,6 +1,7 @@
 """Skeletons that lack parts are styled: no head joint, no hands, no neck, no toes, no arms (each made
-from the shipped Xia walk, written with ``write_bvh`` and read back), on both of the fit's paths (a
-checkpoint with motion frames, and one without). Each output keeps every invariant, the style acts on
+from the shipped Xia walk, written with ``write_bvh`` and read back), with each of the three readings
+(the default's from joint positions on every frame, motion frames per clip, the rest pose). Each output
+keeps every invariant, the style acts on
 the body that is there as it does on the whole skeleton, and ``find_roles`` says what is missing;
 only a skeleton without two legs and a spine is refused, in one clear error."""
 from __future__ import annotations

@@ -216,8 +216,6 @@ def fit_rig(motion: Motion, ck_skeleton: Skeleton, fill: np.ndarray, joint_map: 
             ends = {j for chain in _ENDS for j in roles.chains[chain]}
             per_frame = {j: frames_f[j] for j in read if j not in ends and j in whole[2].own}
     _end_frames(roles, ck_roles, g_ref, frames_f, frames_c, keep=per_frame or {})
-    if per_frame is not None:  # a joint given the rest pose's frame (a foot with no toe) keeps its own rotation
-        per_frame = {j: f for j, f in per_frame.items() if frames_f[j] is f}
     rig = Rig(roles, ck_roles, axes, ck_axes, u, ck_axes.leg / axes.leg, frames_f, frames_c, fill, ref, up,
               ck_skeleton, overruled=overruled, per_frame=per_frame, _pose=(q.copy(), world, chain),
               _whole=None if whole is None else (motion,) + whole)
