@@ -2,11 +2,12 @@
 
     python benchmarks/stages.py [--style old] [--limit N]
 
-Reads, prepares, styles (the flow, in the CLI's groups), finishes, locks the feet and checks (each a group at
-once) and writes every file as
+Reads, prepares, styles (the flow, in the CLI's groups), finishes (and maps a mapped file back onto its own
+skeleton), locks the feet and checks (each a group at once) and writes every file as
 ``msxfer transfer FOLDER --style old -o OUT --jobs 1`` does, timing each stage with
 ``time.process_time`` (CPU time, which time stolen by the host does not inflate); start-up (``import
-torch``, the checkpoint) is not in it. Outputs go to a temporary folder that is removed.
+torch``, the checkpoint) is not in it. Outputs go to a temporary folder that is removed. A file the gate
+refuses is counted and not written (the CLI styles it again by the whole-clip rule).
 """
 from __future__ import annotations
 
@@ -28,7 +29,8 @@ def measure(style_name: str = "old", limit: int | None = None) -> tuple[dict[str
     ck = load_checkpoint(None)
     style = P.style_from_bank(style_name, ck)
     files = sorted(XIA.rglob("*.bvh"))[:limit]
-    spent = dict(read=0.0, prepare=0.0, flow=0.0, change=0.0, apply=0.0, foot_lock=0.0, check=0.0, write=0.0)
+    spent = dict(read=0.0, prepare=0.0, flow=0.0, change=0.0, apply=0.0, back=0.0, foot_lock=0.0, check=0.0,
+                 write=0.0)
 
     def timed(stage, fn, *args, **kw):
         t = time.process_time()
@@ -50,7 +52,10 @@ def measure(style_name: str = "old", limit: int | None = None) -> tuple[dict[str
             outs = []
             for (job, item), dec in zip(items, decoded):
                 delta = timed("change", P._change, item, dec, ck)
-                outs.append(timed("apply", P._finish_on_checkpoint, item, delta, ck))
+                out = timed("apply", P._finish_on_checkpoint, item, delta, ck)
+                if item.rig is not None:  # a mapped file (every file, with a checkpoint that reads positions)
+                    out = timed("back", item.rig.back, item.original, item.content, out)
+                outs.append(out)
             # the foot lock, on the group at once as the CLI does
             timed("foot_lock", P.lock_outputs, [p for _, p in items], outs, ck)
             # the plausibility gate, on the group at once as the CLI does

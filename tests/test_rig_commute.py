@@ -369,30 +369,30 @@ def test_the_per_frame_reading_reads_a_foot_without_toes_alike_on_any_rig(ck_per
 
 
 def test_the_per_frame_reading_reads_a_leg_without_toes_as_with_them(ck_per_frame, xia_dir):
-    """A leg's per-frame hinge takes the ankle's where the knee is straight, and a foot without a toe
-    shows no ankle: it is read by where its toe would be (``motion_frames._virtual_toe``), so the
-    model reads the thighs and shins of the clip without toes nearly as it reads them with toes
-    (measured, per joint, the mean gap of its normalised channels: 0.007-0.21; with the body's
-    backward for the ankle, 0.11-1.19, a kick's raised thigh the worst), and each foot is read on
-    every frame."""
+    """Every foot is read by where its toe would be, a direction fixed in the foot and found once per
+    clip (``motion_frames._virtual_toe``), and its leg's hinge with it, whether the file has the toe or
+    not: the model reads the thighs, shins and feet of a clip without toes exactly as with them
+    (measured: 0 to float32 rounding, where reading the real toe gave 0.007-0.21 per joint and reading
+    the foot by its own rotation 0.11-1.19, a kick's raised thigh the worst); only the toes' own
+    channels differ (the training mean), and each foot is read on every frame."""
     from msxfer.pipeline import prepare
     from msxfer.rig.random_rig import NATIVE
 
     names = ck_per_frame.skeleton.names
-    legs = [names.index(n) for n in ("LeftUpLeg", "LeftLeg", "RightUpLeg", "RightLeg")]
+    legs = [names.index(n) for n in ("LeftUpLeg", "LeftLeg", "LeftFoot", "RightUpLeg", "RightLeg", "RightFoot")]
     rows = (4 * np.asarray(legs)[:, None] + np.arange(4)).ravel()
-    gaps = []
+    toes = [names.index(n) for n in ("LeftToeBase", "RightToeBase")]
+    others = np.setdiff1d(np.arange(4 * len(names)), (4 * np.asarray(toes)[:, None] + np.arange(4)).ravel())
     for name in ("depressed_22_000.bvh", "strutting_22_000.bvh", "angry_13_000.bvh", "neutral_01_000.bvh"):
         clip = read_bvh(xia_dir / name)
         toeless, _ = random_rig(clip, 0, fix=NATIVE | dict(remove=["toes"]))
         toeless = parse_bvh(format_bvh(toeless), name)
         a, b = prepare(clip, ck_per_frame, name), prepare(toeless, ck_per_frame, name)
-        gap = np.abs(a.x.numpy()[rows] - b.x.numpy()[rows]).mean(axis=1).reshape(len(legs), 4).mean(axis=1)
-        assert gap.max() < 0.25, (name, gap.round(3))
-        gaps.append(gap.mean())
+        xa, xb = a.x.numpy(), b.x.numpy()
+        assert np.abs(xa[rows] - xb[rows]).max() < 1e-4, name
+        assert np.abs(xa[others] - xb[others]).max() < 1e-4, name  # the toes alone differ
         feet = [b.rig.roles.joints[f"{s}_foot"] for s in ("left", "right")]
         assert all(f in b.rig.per_frame for f in feet), name
-    assert np.mean(gaps) < 0.15, gaps
 
 
 def test_the_per_frame_reading_of_a_long_take_in_blocks_is_the_whole_ones(ck_per_frame, xia_dir, monkeypatch):

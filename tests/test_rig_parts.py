@@ -191,10 +191,10 @@ def test_the_mapping_of_a_skeleton_lacking_parts_is_the_whole_ones(lacking, ck, 
             by_mean += 1
         cos = np.abs(rel[:, 0]).clip(0.0, 1.0)
         off = np.degrees(2 * np.arccos(cos)).mean()
-        # a foot without a toe is read by where its toe would be (``motion_frames._virtual_toe``), and
-        # its leg's hinge with it: measured 10.6 degrees from the whole's on the walk's right foot,
-        # 6.4 on its thigh (the walk's mean ankle angle is not the one the reading assumes)
-        limit = 2.0 if mean_read else 12.0 if rig.per_frame is not None and name == "no toes" else 5.0
+        # every foot is read by where its toe would be (``motion_frames._virtual_toe``), with its toe or
+        # without: the per-frame reading of a leg without a toe is the whole one's
+        exact = rig.per_frame is not None and name == "no toes"
+        limit = 2.0 if mean_read else 1e-4 if exact else 5.0  # measured: 3e-7 degrees, the BVH text's precision
         assert off < limit, (name, ck.skeleton.names[c], off)
     # the top of the neck without a head, both arms' upper arm and forearm without hands
     assert by_mean == (0 if rig.per_frame is None else {"no head": 1, "no hands": 4, "no toes": 0}[name])

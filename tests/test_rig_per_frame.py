@@ -8,17 +8,14 @@ from msxfer.rig.motion_frames import PerFrame, _natural_bend, frames_from_payloa
 
 
 class _Leg:
-    """The few directions ``_natural_bend`` reads of a body, for one leg with a toe."""
+    """The few directions ``_natural_bend`` reads of a body, for one leg: where its toe would be."""
 
     forward = np.array([[0.0, 0.0, 1.0]])
 
     def __init__(self, foot: np.ndarray):
         self.foot = foot
 
-    def next_along(self, j):
-        return 1
-
-    def toward(self, a, b):
+    def toe_of(self, roles, foot):
         return self.foot
 
 

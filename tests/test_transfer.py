@@ -330,7 +330,7 @@ def test_the_foot_lock_removes_the_sliding_the_transfer_adds(transferred, clips,
     content, locked, free = [], [], []
     for (p, m, out, _), (_, s, _) in list(zip(transferred, clips))[::4]:
         unlocked = transfer(m, style_stats[names[(names.index(s) + 1) % len(names)]], ck, 1.0, str(p),
-                            foot_lock=False)
+                            foot_lock=False, check=False)  # the model's own sliding, plausible or not
         pc = world_positions(m)
         c, o, share = M.foot_sliding(pc, world_positions(out), feet, m.fps, scale)
         if share:

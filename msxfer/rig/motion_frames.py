@@ -45,9 +45,12 @@ model could not move them, and the rotation judge of the validation panel fell f
 (content kept 94.0% to 81.2%). The model's change goes back as a world change on the file's own
 rotations (``Rig.back``), so the file keeps its own axes and twist.
 
-On a skeleton that lacks parts, the per-frame reading reads what the positions still show: a foot
-without a toe by where its toe would be (``_virtual_toe``: a direction fixed in the foot, found once
-per clip from the knee's hinge and the shin), and its leg's hinge with it; a torso without arms by the
+The per-frame reading reads every foot, with a toe after it or without, by where its toe would be
+(``_virtual_toe``: a direction fixed in the foot, found once per clip from the knee's hinge and the
+shin, turned by the foot's own rotation), and the leg's hinge with it, so that a skeleton without toes
+reads its legs as one with them. Retrained so, the validation panel read the same worst judge (35.7%),
+2.3 points more contents and 3.4 points less on the rotation judge than reading the real toe. On a
+skeleton that lacks other parts it reads what the positions still show: a torso without arms by the
 hips' line for the shoulders'; an arm without a hand, whose hinge no position shows, by its own
 rotation with the clip's mean set to the training mean (``fit._unread_by_the_training_mean``).
 """
@@ -92,8 +95,8 @@ PELVIS_SPINE = 0.1
 class _Shape:
     """What the per-frame reading takes from a clip as a whole, read on some of its frames (joint
     positions ``pos (N, J, 3)`` and world rotations ``world (N, J, 4)``, None without them): which
-    joints stand apart from each other, and the direction of each toe a foot lacks, in the foot's
-    coordinates (``_virtual_toe``). Read on the frames the clip's constants are averaged over, so a
+    joints stand apart from each other, and the direction in which each foot's toe would be, in the
+    foot's coordinates (``_virtual_toe``). Read on the frames the clip's constants are averaged over, so a
     clip read whole and one read a block of frames at a time read alike."""
 
     def __init__(self, roles: Roles, pos: np.ndarray, world: np.ndarray | None = None):
@@ -104,6 +107,7 @@ class _Shape:
         self._apart: dict[tuple[int, int], bool] = {}
         self._toes: dict[int, np.ndarray | None] = {}
         self.own: set[int] = set()  # the joints read by a frame of their own, not the one before them (``per_frame_clip``)
+        self._body: _Body | None = None
 
     def apart(self, a: int, b: int) -> bool:
         """Whether joints ``a`` and ``b`` are ever apart (kept: asked for most joints several times)."""
@@ -118,9 +122,11 @@ class _Shape:
         return self._next[j]
 
     def toe(self, foot: int) -> np.ndarray | None:
-        """``(3,)``: the direction of the toe a foot lacks, in the foot's coordinates, or None."""
+        """``(3,)``: the direction of where a foot's toe would be, in the foot's coordinates, or None."""
         if foot not in self._toes:
-            self._toes[foot] = None if self.world is None else _virtual_toe(self.roles, _Body(self.roles, self.pos, self.world, self), foot)
+            if self.world is not None and self._body is None:
+                self._body = _Body(self.roles, self.pos, self.world, self)  # one for both feet
+            self._toes[foot] = None if self.world is None else _virtual_toe(self.roles, self._body, foot)
         return self._toes[foot]
 
 
@@ -131,9 +137,10 @@ class _Body:
     def __init__(self, roles: Roles, pos: np.ndarray, world: np.ndarray | None = None, shape: _Shape | None = None):
         j = roles.joints
         self.pos = pos
-        self.world = world  # world rotations (T, J, 4), for the toes of feet without them (``toe_of``)
+        self.world = world  # world rotations (T, J, 4), for where the feet's toes would be (``toe_of``)
         self.shape = _Shape(roles, pos, world) if shape is None else shape
         self.tiny = self.shape.tiny
+        self._toes: dict[int, np.ndarray | None] = {}
         self.hips_line = _unit(pos[:, j["left_upper_leg"]] - pos[:, j["right_upper_leg"]])
         arms = all(f"{s}_upper_arm" in j for s in SIDES)  # else the hips' line stands in for the shoulders'
         self.shoulders = _unit(pos[:, j["left_upper_arm"]] - pos[:, j["right_upper_arm"]]) if arms else self.hips_line
@@ -153,11 +160,12 @@ class _Body:
         return self.shape.next_along(j)
 
     def toe_of(self, roles: Roles, foot: int) -> np.ndarray | None:
-        """Unit directions ``(T, 3)`` toward the toe of a foot without one (``_virtual_toe``), or None."""
-        d = self.shape.toe(foot)
-        if d is None or self.world is None:
-            return None
-        return rot.rotate(self.world[:, foot], np.broadcast_to(d, (len(self.pos), 3)))
+        """Unit directions ``(T, 3)`` toward where a foot's toe would be (``_virtual_toe``), or None."""
+        if foot not in self._toes:
+            d = self.shape.toe(foot)
+            self._toes[foot] = None if d is None or self.world is None else \
+                rot.rotate(self.world[:, foot], np.broadcast_to(d, (len(self.pos), 3)))
+        return self._toes[foot]
 
     def own_bone(self, j: int, parents: np.ndarray) -> np.ndarray:
         """Unit directions ``(T, 3)`` of torso joint ``j``'s own bone for the per-frame reading: to
@@ -225,9 +233,10 @@ def _directions(roles: Roles, body: _Body, per_frame: bool = False) -> dict[int,
     for chain, _, _, _ in CHAINS:
         for j in roles.chains[chain]:
             nxt = body.next_along(j)
-            if nxt is None and chain.endswith("_foot") and per_frame and body.toe_of(roles, j) is not None:
+            toe = body.toe_of(roles, j) if per_frame and chain.endswith("_foot") else None
+            if toe is not None:
                 shin = body.toward(_limb_joint(roles, chain.split("_")[0], "lower_leg"), j)
-                out[j] = [(body.toe_of(roles, j), np.cross(shin, body.toe_of(roles, j)))]
+                out[j] = [(toe, np.cross(shin, toe))]
                 continue
             if nxt is None or chain in ("head",) or chain.endswith(("_hand", "_toe")):
                 continue
@@ -264,18 +273,16 @@ ANKLE = 1.0  # the weight of the ankle's hinge in a leg's per-frame hinge
 def _natural_bend(roles: Roles, body: _Body, side: str, upper_role: str, upper: np.ndarray, lower: np.ndarray,
                   end: int) -> np.ndarray:
     """What the per-frame reading adds to a limb's hinge (the cross product of its two bones, as
-    long as the sine of the bend) so that a straight limb does not leave it undefined: for a leg
-    with a toe, ``ANKLE`` times the ankle's hinge (the foot's direction cross the shin's: a knee
+    long as the sine of the bend) so that a straight limb does not leave it undefined: for a leg,
+    ``ANKLE`` times the ankle's hinge (the toe's direction, ``_Body.toe_of``, cross the shin's: a knee
     and an ankle bend about nearly one axis, 3-8 degrees apart, median, on Xia clips where the
     knee bends over 25 degrees, while a nearly straight knee's own hinge swings by up to 150
-    degrees, the knee overstretched by a few degrees in the data); else ``ARM_BEND`` times the
-    hinge of its natural bend, ``upper x bend`` (the body's forward for an arm, its backward for a
-    leg). A bent limb reads mostly its own hinge, a straight one its natural bend, and the
-    reading turns smoothly from one to the other (no switch)."""
+    degrees, the knee overstretched by a few degrees in the data); without the foot's world
+    rotation, and for an arm, ``ARM_BEND`` times the hinge of its natural bend, ``upper x bend``
+    (the body's forward for an arm, its backward for a leg). A bent limb reads mostly its own
+    hinge, a straight one its natural bend, and the reading turns smoothly from one to the other
+    (no switch)."""
     if upper_role == "upper_leg":
-        toe = body.next_along(end)
-        if toe is not None:
-            return ANKLE * np.cross(body.toward(end, toe), lower)
         toe = body.toe_of(roles, end)
         if toe is not None:
             return ANKLE * np.cross(toe, lower)
@@ -287,8 +294,8 @@ FOOT_ANGLE = np.radians(102.0)  # a foot's mean angle to the line up its shin (t
 
 
 def _virtual_toe(roles: Roles, body: _Body, foot: int) -> np.ndarray | None:
-    """For a foot with no toe after it, the direction ``(3,)`` in the foot's coordinates in which
-    its toe would lie, where no position shows it; the foot's own world rotation turns it on every
+    """For a foot, the direction ``(3,)`` in the foot's coordinates in which its toe would lie, read
+    the same whether the file has the toe or not; the foot's own world rotation turns it on every
     frame (``_Body.toe_of``). It is square to the ankle's hinge, taken as the clip's knee hinge in the
     foot's coordinates (averaged over the frames weighted by how much the knee bends: a knee and an
     ankle bend about nearly one axis, 1 - cos 10 degrees apart on average on Xia clips), and at
