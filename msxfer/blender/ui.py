@@ -61,8 +61,6 @@ def _search_styles(settings, context, edit_text):
     return [s for s in _STYLES[key] if edit_text.lower() in s.lower()]
 
 
-
-
 class MSXFER_PG_settings(bpy.types.PropertyGroup):
     """The panel's choices, kept with the scene."""
 

@@ -252,7 +252,7 @@ def _unread_by_the_training_mean(rig: Rig, motion: Motion, ck_frames: PerFrame) 
             if f not in ends and f not in rig.per_frame and source.get(f) in ck_frames and source[f] not in ck_ends]
     if not todo or motion.n_frames == 0:
         return
-    for f in sorted(todo, key=lambda j: _depth(rig.roles.skeleton.parents, j)):
+    for f in sorted(todo):  # parents before children, as a BVH file lists them
         c = source[f]
         q = rig.onto(motion).rotations[:, c]
         q = np.where(np.sum(q * q[:1], axis=-1, keepdims=True) < 0, -q, q)
@@ -260,13 +260,6 @@ def _unread_by_the_training_mean(rig: Rig, motion: Motion, ck_frames: PerFrame) 
         turn = rot.multiply(rot.multiply(rot.conjugate(fc), rot.conjugate(mean)), rot.multiply(rig.fill[c], fc))
         rig.frames_f[f] = rot.normalize(rot.multiply(rig.frames_f[f], turn))
         rig._plan = None  # ``onto``'s plan read the old frames
-
-
-def _depth(parents: np.ndarray, j: int) -> int:
-    d = 0
-    while j >= 0:
-        j, d = int(parents[j]), d + 1
-    return d
 
 
 def _read_by_motion(motion: Motion, roles: Roles, ck_roles: Roles, ck_frames: dict[int, np.ndarray],
